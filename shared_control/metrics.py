@@ -46,7 +46,9 @@ Estimate
     The error ``xi = log(T_peg_hole_true^-1 T_peg_hole_est)`` (the right error in the hole frame, the
     frame of ``cov_hole``) and ``NEES = xi^T cov_hole^-1 xi`` sampled at each estimator output:
     ``est_err_translation_mean_m``, ``est_err_rotation_mean_rad``, their final values, ``nees_mean``
-    (a consistent 6-DoF estimate has mean 6), ``nees_final``, ``est_valid_fraction``.
+    (a consistent 6-DoF estimate has mean 6), ``nees_final``, ``est_valid_fraction``; the estimator's
+    own position uncertainty ``sigma = sqrt(lambda_max(cov_hole[:3, :3]))`` averaged over the ticks with
+    an estimate, ``est_sd_translation_mean_m``, and at the end, ``est_sd_translation_final_m``.
 Jams and retries (documented rules)
     A *jam*: a run of consecutive 0.25 s windows, before insertion, each in contact for at least 90 % of
     its ticks with ``|F_env| >= JAM_FORCE_N`` on average, over which the depth advances less than
@@ -205,11 +207,16 @@ def compute_metrics(sig: Signals, scenario: Scenario, success_tick: int | None, 
         out["est_err_rotation_mean_rad"] = float(er.mean())
         out["est_err_translation_final_m"] = float(et[-1])
         out["est_err_rotation_final_rad"] = float(er[-1])
+        # the estimator's own 1-sigma position uncertainty: sqrt of the largest eigenvalue of cov[:3, :3]
+        sd = np.sqrt(np.clip(np.linalg.eigvalsh(sig["cov"][ok, :3, :3])[:, -1], 0.0, None))
+        out["est_sd_translation_mean_m"] = float(sd.mean())
+        out["est_sd_translation_final_m"] = float(sd[-1])
         out["nees_mean"] = float(nees[ok].mean())
         out["nees_final"] = float(nees[ok][-1])
     else:
         for k in ("est_err_translation_mean_m", "est_err_rotation_mean_rad", "est_err_translation_final_m",
-                  "est_err_rotation_final_rad", "nees_mean", "nees_final"):
+                  "est_err_rotation_final_rad", "est_sd_translation_mean_m", "est_sd_translation_final_m", "nees_mean",
+                  "nees_final"):
             out[k] = None
     depth = sig["depth_m"]
     stop = n if success_tick is None else success_tick

@@ -41,6 +41,7 @@ SIGNALS: dict[str, tuple[int, ...]] = {
     "v_master": (3,),         # master velocity, master frame (1-DoF: column 0) [m/s]
     "w_master": (3,),         # master angular velocity (6-DoF) [rad/s]
     "p_master": (3,),         # master position (1-DoF: column 0) [m]
+    "r_master": (3,),         # 6-DoF handle orientation, rotation vector log(R) in the master base frame [rad]
     "gain_diag": (6,),        # guidance gain matrix in use, diagonal [N/m x3, Nm/rad x3]
     "gain_scale": (6,),       # per-direction fraction of nominal
     "cov": (6, 6),            # estimator's cov_hole (hole frame, SI), as guidance saw it (NaN before the first)
@@ -49,6 +50,11 @@ SIGNALS: dict[str, tuple[int, ...]] = {
     "nees": (),               # xi^T cov_hole^-1 xi (held between estimator updates)
     "stiffness": (6,),        # slave stiffness in use [N/m, Nm/rad]
 }
+
+#: The signals the loop itself writes, in the order :meth:`TrialLoop._run` unpacks them.
+_LOOP_SIGNALS = ("depth_m", "p_peg", "f_env", "contact", "f_ft", "f_felt", "f_fb", "f_guid", "t_guid", "f_guid_slave",
+                 "axis", "f_hand", "v_master", "w_master", "p_master", "gain_diag", "gain_scale", "cov", "est_valid",
+                 "est_err", "nees", "stiffness")
 
 
 class Signals:
@@ -205,6 +211,8 @@ class TrialLoop:
                 for key, a in (("p_master", 0), ("v_master", 3), ("w_master", 15), ("f_felt", 18), ("t_guid", 21),
                                ("f_hand", 24)):
                     A[key][:n] = rows[:n, a:a + 3]
+                if n:
+                    A["r_master"][:n] = se3.so3_log(rows[:n, 6:15].reshape(n, 3, 3))
 
     def _hold_estimate_rows(self) -> None:
         """The estimate's error and NEES at each estimator output, then a sample-and-hold between outputs.
@@ -241,7 +249,7 @@ class TrialLoop:
                                         self.guidance, self.obs)
         A = self.signals.arrays
         (depth_a, ppeg_a, fenv_a, cont_a, fft_a, felt_a, ffb_a, fg_a, tg_a, fgs_a, axis_a, fhand_a, vm_a, wm_a,
-         pm_a, gd_a, gs_a, cov_a, ev_a, err_a, nees_a, stiff_a) = (A[k] for k in SIGNALS)
+         pm_a, gd_a, gs_a, cov_a, ev_a, err_a, nees_a, stiff_a) = (A[k] for k in _LOOP_SIGNALS)
         sp, sf, one, tdpa = self.sp, self.sf, self.one_dof, self.tdpa
         fwd, bwd, video = self.fwd, self.bwd, self.video
         port_m, port_s = self.port_m, self.port_s

@@ -7,10 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from shared_control.errors import ScenarioError
+from shared_control.errors import InputError, ScenarioError
 from shared_control.operator import OPERATORS_DIR, OperatorContext, load_operator
 from shared_control.operator.harness import run_1dof, run_6dof
-from shared_control.operator.replay import read_trajectory
+from shared_control.operator.replay import read_trajectory, write_trajectory
 from shared_control.uncertainty import se3
 
 ARM = """[arm]
@@ -24,11 +24,38 @@ max_force_N = 30.0
 """
 
 
+SYNTHETIC_6DOF = Path(__file__).parent / "data" / "replay" / "synthetic_6dof.csv"  # 20 mm along -z, 6 deg about z
+
+
+def _synthetic_profile(tmp_path: Path) -> Path:
+    (tmp_path / "p.toml").write_text('[operator]\nstrategy = "replay"\n' + ARM +
+                                     f'[replay]\nfile = "{SYNTHETIC_6DOF.as_posix()}"\n')
+    return tmp_path / "p.toml"
+
+
 def test_sample_file_reads_in_si() -> None:
-    kind, cols = read_trajectory(OPERATORS_DIR / "sample_replay_6dof.csv")
+    kind, cols = read_trajectory(SYNTHETIC_6DOF)
     assert kind == "6dof" and sorted(cols) == ["rx", "ry", "rz", "t", "x", "y", "z"]
     assert cols["z"][-1] == pytest.approx(-0.020)  # mm -> m
     assert cols["rz"][-1] == pytest.approx(np.radians(6.0))  # deg -> rad
+
+
+def test_written_trajectory_reads_back(tmp_path: Path) -> None:
+    rng = np.random.default_rng(3)
+    t = np.arange(50) * 0.01
+    pose = np.column_stack([rng.uniform(-0.05, 0.05, (50, 3)), rng.uniform(-0.5, 0.5, (50, 3))])
+    write_trajectory(tmp_path / "w.csv", t, pose, "a comment\nover two lines")
+    kind, cols = read_trajectory(tmp_path / "w.csv")
+    assert kind == "6dof"
+    got = np.column_stack([cols[k] for k in ("x", "y", "z", "rx", "ry", "rz")])
+    np.testing.assert_allclose(got[:, :3], pose[:, :3], atol=0.5e-7)  # 1e-4 mm
+    np.testing.assert_allclose(got[:, 3:], pose[:, 3:], atol=np.radians(0.5e-4) + 1e-12)  # 1e-4 deg
+    np.testing.assert_allclose(cols["t"], t, atol=0.5e-4)
+    assert (tmp_path / "w.csv").read_text().startswith("# a comment\n# over two lines\nt_s,x_mm,")
+    with pytest.raises(InputError, match=r"pose: expected shape \(50, 1\) or \(50, 6\), got \(50, 3\)"):
+        write_trajectory(tmp_path / "x.csv", t, pose[:, :3])
+    with pytest.raises(InputError, match="strictly increase"):
+        write_trajectory(tmp_path / "x.csv", t[::-1], pose)
 
 
 def test_interpolated_onto_ticks() -> None:
@@ -57,8 +84,8 @@ def test_replay_reproduces_the_1dof_trajectory() -> None:
     assert op.done and op.status == "replay_end"
 
 
-def test_replay_reproduces_the_6dof_trajectory() -> None:
-    op = load_operator(OPERATORS_DIR / "replay_sample_6dof.toml", np.random.default_rng(0))
+def test_replay_reproduces_the_6dof_trajectory(tmp_path: Path) -> None:
+    op = load_operator(_synthetic_profile(tmp_path), np.random.default_rng(0))
     T_wh = np.eye(4)
     rec = run_6dof(op, 2.5, T_wh, se3.transform(p=np.array([0.0, 0.0, -0.05])), goal_depth_m=1.0)
     assert rec.p[-1] == pytest.approx([0.0, 0.0, -0.020], abs=2e-4)

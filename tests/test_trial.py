@@ -169,3 +169,33 @@ def test_one_dof_trials_run_about_the_alignment_reference():
         # felt force only along the joystick axis
         felt = s["f_felt"]
         np.testing.assert_allclose(np.cross(felt, axis), 0.0, atol=1e-12)
+
+
+def test_exported_replay_is_the_master_trajectory(tmp_path):
+    """`run --export-replay`: the CSV holds the handle's position and orientation (log R) at the rate asked."""
+    from shared_control.commands.run import export_replay
+    from shared_control.operator.replay import read_trajectory
+    from shared_control.uncertainty import se3
+
+    class Turn(Grip):  # a hand that also turns the handle about its z axis
+        def act(self, obs):
+            super().act(obs)
+            R = self._anchor[1] @ se3.rot_z(0.05 * min(obs.tick * 1e-3, 1.0))
+            return Hand6(self._f, np.zeros(3), self._anchor[0], R, self._k, self._b, 2.0, 0.02)
+
+    sc = load_scenario(DATA / "approach.toml").with_gains("none")
+    comp = build_components(sc, operator=Turn(force=(0.0, 0.0, 0.5), damping=20.0))
+    res = run_trial(sc, components=comp)
+    sig = res.signals
+    R_end = comp.master._S[6:15].reshape(3, 3)
+    np.testing.assert_allclose(sig["r_master"][-1], se3.so3_log(R_end), atol=1e-12)
+    turn = se3.so3_log(se3.so3_exp(sig["r_master"][0]).T @ R_end)
+    assert abs(np.linalg.norm(turn) - 0.05) < 0.01  # the handle followed the hand's 0.05 rad turn
+    kind, cols = read_trajectory(export_replay(res, sc, tmp_path / "r.csv", 50.0))
+    assert kind == "6dof"
+    rows = np.arange(0, sig.used, 20)
+    np.testing.assert_allclose(cols["t"][:-1], rows * sc.tick_s, atol=1e-9)
+    assert cols["t"][-1] == pytest.approx(cols["t"][-2] + 1.0)  # the last pose held one more second
+    np.testing.assert_allclose(np.column_stack([cols[k] for k in "xyz"])[:-1], sig["p_master"][rows], atol=1e-7)
+    np.testing.assert_allclose(np.column_stack([cols[k] for k in ("rx", "ry", "rz")])[:-1], sig["r_master"][rows],
+                               atol=1e-6)

@@ -6,6 +6,10 @@ file, --seed the seed. Everything is checked before the trial starts: a malforme
 operator file is reported in one paragraph (file, key, value, what is allowed) with exit code 2
 and nothing is written. The trial's status is "success", "timeout", "gave_up" or "failed"
 (the physics blew up; the reason is printed); the exit code is 0 for every completed trial.
+
+--export-replay FILE writes the master's trajectory as a replay CSV (shared_control/operator/replay.py,
+sampled at --export-rate, held for one more second at the end), so a trial can be replayed by a
+profile with ``strategy = "replay"``.
 """
 
 from __future__ import annotations
@@ -27,6 +31,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default="logs/runs", help="folder for the JSON record (default: %(default)s)")
     parser.add_argument("--json", action="store_true", help="print the record as JSON instead of a table")
     parser.add_argument("--quiet", action="store_true", help="no progress line")
+    parser.add_argument("--export-replay", metavar="FILE", help="write the master trajectory as a replay CSV")
+    parser.add_argument("--export-rate", type=float, default=100.0, metavar="HZ",
+                        help="sampling rate of --export-replay [Hz] (default: %(default)s)")
 
 
 def _fmt(v: object) -> str:
@@ -53,6 +60,12 @@ def prepare(args: argparse.Namespace):
         if not p.is_file():
             raise ScenarioError(f"--operator {args.operator}: operator file not found")
         sc = sc.with_operator(p)
+    if args.export_replay is not None:
+        rate = args.export_rate
+        every = sc.tick_s * rate
+        if not (rate > 0) or abs(1.0 / every - round(1.0 / every)) > 1e-9:
+            raise ScenarioError(f"--export-rate {rate!r}: expected a rate that divides the {1 / sc.tick_s:g} Hz tick "
+                                f"(e.g. 1000, 500, 100, 50)")
     import numpy as np
 
     draw_operator(sc.operator_profile, np.random.default_rng(0))  # validates the profile (throwaway draw)
@@ -92,4 +105,32 @@ def main(args: argparse.Namespace) -> int:
     sim = res.ticks * sc.tick_s
     print(f"wall time {res.wall_time_s:.2f} s for {sim:.2f} s simulated ({sim / res.wall_time_s:.2f}x real time)")
     print(f"record: {path}")
+    if args.export_replay is not None:
+        print(f"replay trajectory: {export_replay(res, sc, Path(args.export_replay), args.export_rate)}")
     return 0
+
+
+def export_replay(res, sc, file: Path, rate_hz: float) -> Path:
+    """The master's trajectory of a finished trial as a replay CSV (held one second at the end)."""
+    import numpy as np
+
+    from shared_control.operator.replay import write_trajectory
+
+    every = int(round(1.0 / (rate_hz * sc.tick_s)))
+    sig = res.signals
+    rows = np.arange(0, sig.used, every)
+    if sc.master.kind == "1dof":
+        pose = sig["p_master"][rows, :1]
+    else:
+        pose = np.concatenate([sig["p_master"][rows], sig["r_master"][rows]], axis=1)
+    t = rows * sc.tick_s
+    t = np.append(t, t[-1] + 1.0)
+    pose = np.vstack([pose, pose[-1:]])
+    comment = (f"shared-control replay trajectory, {'1-DoF joystick' if sc.master.kind == '1dof' else '6-DoF master'} "
+               f"(see shared_control/operator/replay.py).\n"
+               f"Exported by `shared-control run {sc.name} --gains {sc.guidance.mode} --operator "
+               f"{Path(sc.operator_profile).name} --seed {sc.seed} --export-replay ...`: status {res.status}, "
+               f"{sig.used * sc.tick_s:.3f} s,\nsampled at {rate_hz:g} Hz, the last pose held for 1 s. Columns: t_s time "
+               f"[s]; the master's encoder position [mm]" + ("" if sc.master.kind == "1dof" else
+                                                            " and rotation vector log(R) in its base frame [deg]") + ".")
+    return write_trajectory(file, t, pose, comment)

@@ -110,6 +110,37 @@ def read_trajectory(file: Path) -> tuple[str, dict[str, np.ndarray]]:
     return kind, cols
 
 
+def write_trajectory(file: Path, t_s: np.ndarray, pose: np.ndarray, comment: str = "") -> Path:
+    """Write a replay CSV that :func:`read_trajectory` reads back (mm and deg, 4 decimals).
+
+    ``t_s`` (n,) strictly increasing times [s] from 0; ``pose`` (n, 1) the 1-DoF joystick coordinate
+    [m] or (n, 6) the 6-DoF handle position [m] and rotation vector ``log(R)`` [rad] in the master
+    base frame. ``comment``: lines written first, each as a ``#`` line.
+    """
+    t = np.asarray(t_s, dtype=float)
+    x = np.asarray(pose, dtype=float)
+    if t.ndim != 1 or t.size < 2:
+        raise InputError(f"t_s: expected shape (n,) with n >= 2, got {t.shape}")
+    if x.ndim != 2 or x.shape[0] != t.size or x.shape[1] not in (1, 6):
+        raise InputError(f"pose: expected shape ({t.size}, 1) or ({t.size}, 6), got {x.shape}")
+    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(x))):
+        raise InputError("t_s, pose: non-finite values")
+    if t[0] < 0 or np.any(np.diff(t) <= 0):
+        raise InputError("t_s: times must start at >= 0 and strictly increase")
+    if x.shape[1] == 1:
+        header, scale = "t_s,x_mm", np.array([1e3])
+    else:
+        header, scale = "t_s,x_mm,y_mm,z_mm,rx_deg,ry_deg,rz_deg", np.array([1e3] * 3 + [180.0 / math.pi] * 3)
+    lines = [f"# {ln}" if ln else "#" for ln in comment.splitlines()]
+    lines.append(header)
+    vals = x * scale
+    lines += [f"{ti:.4f}," + ",".join(f"{v:.4f}" for v in row) for ti, row in zip(t, vals)]
+    file = Path(file)
+    file.parent.mkdir(parents=True, exist_ok=True)
+    file.write_text("\n".join(lines) + "\n")
+    return file
+
+
 def check_replay_section(file: Path, table: Any) -> dict[str, str]:
     """The profile's ``[replay]`` table checked: ``{"file": resolved path, "origin": ...}``."""
     if not isinstance(table, dict):
