@@ -1,0 +1,271 @@
+"""The results store of a study: one SQLite file, one row per finished trial, written at once.
+
+Layout (schema version :data:`SCHEMA_VERSION` = 2)::
+
+    meta   (key TEXT PRIMARY KEY, value TEXT)    format = "shared-control results store",
+                                                 schema_version, created_utc
+    trials (trial_id TEXT PRIMARY KEY,           stable id (shared_control.study.design)
+            ordinal INTEGER,                     position in the study's design (record order)
+            study, scenario, scenario_digest,    the study's name, the scenario's name and SHA-256
+            gains, operator, sweep (JSON),       the condition: gain mode, profile stem, sweep values
+            seed INTEGER,
+            status, reason,                      success | timeout | gave_up | failed | error
+            metrics (JSON),                      every metric of shared_control.metrics
+            parameters (JSON),                   the resolved scenario (TrialResult.scenario)
+            operator_draw (JSON),                the operator drawn from the profile
+            calibration (JSON),                  the calibration errors drawn for the trial
+            code_version, wall_time_s REAL, ticks INTEGER, finished_utc)
+
+Schema version 1 (the first layout, :data:`SCHEMA_V1`) lacked ``ordinal``, ``study``,
+``parameters``, ``operator_draw``, ``calibration``, ``code_version`` and ``ticks``;
+:meth:`ResultsStore.open` migrates it in one transaction (``study`` = the store's folder name,
+``code_version`` = "unknown (schema 1)", the rest NULL): a failed migration leaves the file as it was.
+
+Durability: WAL journal, ``synchronous = FULL``, one transaction per trial, written by the one
+process that runs the study (workers only compute). A study killed at any moment loses only the
+trials in flight; an interrupted transaction is rolled back when the file is next opened.
+A file that is not a store, a store of an unknown or newer schema, or a missing file raises
+:class:`~shared_control.errors.DataFileError` and the file is left untouched.
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import subprocess
+import time
+from pathlib import Path
+from typing import Any
+
+from shared_control.errors import DataFileError
+
+FORMAT = "shared-control results store"
+SCHEMA_VERSION = 2
+#: Columns of one trial row (schema 2), in order.
+COLUMNS = ("trial_id", "ordinal", "study", "scenario", "scenario_digest", "gains", "operator", "sweep", "seed",
+           "status", "reason", "metrics", "parameters", "operator_draw", "calibration", "code_version",
+           "wall_time_s", "ticks", "finished_utc")
+_JSON_COLUMNS = ("sweep", "metrics", "parameters", "operator_draw", "calibration")
+#: A trial's status: the trial's own outcome, or "error" (a worker exception, a worker that died, a wall timeout).
+STATUSES = ("success", "timeout", "gave_up", "failed", "error")
+
+SCHEMA_V1 = """
+CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE trials (
+    trial_id TEXT PRIMARY KEY, scenario TEXT NOT NULL, scenario_digest TEXT NOT NULL, gains TEXT NOT NULL,
+    operator TEXT NOT NULL, sweep TEXT NOT NULL, seed INTEGER NOT NULL, status TEXT NOT NULL,
+    reason TEXT NOT NULL, metrics TEXT NOT NULL, wall_time_s REAL NOT NULL, finished_utc TEXT NOT NULL);
+"""
+
+SCHEMA_V2 = """
+CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE trials (
+    trial_id TEXT PRIMARY KEY, ordinal INTEGER, study TEXT NOT NULL, scenario TEXT NOT NULL,
+    scenario_digest TEXT NOT NULL, gains TEXT NOT NULL, operator TEXT NOT NULL, sweep TEXT NOT NULL,
+    seed INTEGER NOT NULL, status TEXT NOT NULL, reason TEXT NOT NULL, metrics TEXT NOT NULL, parameters TEXT,
+    operator_draw TEXT, calibration TEXT, code_version TEXT NOT NULL, wall_time_s REAL NOT NULL, ticks INTEGER,
+    finished_utc TEXT NOT NULL);
+CREATE INDEX trials_condition ON trials (study, gains, operator, seed);
+"""
+
+
+def _migrate_1_to_2(conn: sqlite3.Connection, path: Path) -> None:
+    for col, decl in (("ordinal", "INTEGER"), ("study", "TEXT NOT NULL DEFAULT ''"), ("parameters", "TEXT"),
+                      ("operator_draw", "TEXT"), ("calibration", "TEXT"),
+                      ("code_version", "TEXT NOT NULL DEFAULT 'unknown (schema 1)'"), ("ticks", "INTEGER")):
+        conn.execute(f"ALTER TABLE trials ADD COLUMN {col} {decl}")
+    conn.execute("UPDATE trials SET study = ?, ordinal = rowid", (path.resolve().parent.name,))
+    conn.execute("CREATE INDEX trials_condition ON trials (study, gains, operator, seed)")
+
+
+#: ``from_version -> migration`` (each moves the schema up by one inside the caller's transaction).
+MIGRATIONS = {1: _migrate_1_to_2}
+
+
+def code_version() -> str:
+    """``"<package version> <git describe>"`` when run from a git checkout, else the version and "unknown"."""
+    from shared_control import __version__
+
+    root = Path(__file__).resolve().parents[2]
+    try:
+        out = subprocess.run(["git", "-C", str(root), "describe", "--always", "--dirty", "--tags"],
+                             capture_output=True, text=True, timeout=5)
+        desc = out.stdout.strip() if out.returncode == 0 and (root / ".git").exists() else ""
+    except (OSError, subprocess.SubprocessError):
+        desc = ""
+    return f"{__version__} {desc or 'unknown'}"
+
+
+def _dumps(x: Any) -> str:
+    return json.dumps(x, sort_keys=True, separators=(",", ":"))
+
+
+def _plain_metric(v: Any) -> Any:
+    """A metric as a JSON scalar: bool, int, float (NaN/inf kept as floats) or None."""
+    if v is None or isinstance(v, (bool, str)):
+        return v
+    if hasattr(v, "item"):  # numpy scalar
+        v = v.item()
+    if isinstance(v, bool) or isinstance(v, int):
+        return v
+    if isinstance(v, float):
+        return v
+    if v in ("nan", "inf", "-inf"):
+        return float(v)
+    return v
+
+
+class ResultsStore:
+    """One study's results: an SQLite file (see the module docstring).
+
+    ``ResultsStore(path)`` opens the store at ``path``, creating it (and its folder) if there is no
+    file; :meth:`open` requires an existing store. Both migrate an older schema and refuse a file
+    that is not a store or whose schema is unknown.
+    """
+
+    def __init__(self, path: str | Path, *, create: bool = True) -> None:
+        self.path = Path(path)
+        if not self.path.exists():
+            if not create:
+                raise DataFileError(f"{self.path}: no such results store (run `shared-control compare` first)")
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+        elif self.path.is_dir():
+            raise DataFileError(f"{self.path}: is a folder, not a results store (expected an SQLite file)")
+        self._conn = self._connect(create)
+
+    @classmethod
+    def open(cls, path: str | Path) -> "ResultsStore":
+        """An existing store (error if missing, not a store or of an unknown schema; older schemas migrate)."""
+        return cls(path, create=False)
+
+    # ------------------------------------------------------------------------------- open, check
+    def _connect(self, create: bool) -> sqlite3.Connection:
+        try:
+            conn = sqlite3.connect(self.path, timeout=60.0, isolation_level=None)
+        except sqlite3.Error as exc:
+            raise DataFileError(f"{self.path}: cannot open the results store ({exc})") from None
+        try:
+            tables = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+        except sqlite3.DatabaseError as exc:
+            conn.close()
+            raise DataFileError(f"{self.path}: not a shared-control results store (not an SQLite database: {exc})") from None
+        try:
+            if not tables and create:
+                conn.execute("PRAGMA journal_mode = WAL")
+                created = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+                conn.executescript(  # one transaction: the tables and the meta rows, or nothing
+                    "BEGIN IMMEDIATE;" + SCHEMA_V2 + f"INSERT INTO meta (key, value) VALUES ('format', '{FORMAT}'), "
+                    f"('schema_version', '{SCHEMA_VERSION}'), ('created_utc', '{created}'); COMMIT;")
+            else:
+                self._check_and_migrate(conn, tables)
+                conn.execute("PRAGMA journal_mode = WAL")
+            conn.execute("PRAGMA synchronous = FULL")
+        except BaseException:
+            if conn.in_transaction:
+                conn.execute("ROLLBACK")
+            conn.close()
+            raise
+        return conn
+
+    def _check_and_migrate(self, conn: sqlite3.Connection, tables: set[str]) -> None:
+        meta = dict(conn.execute("SELECT key, value FROM meta")) if "meta" in tables else {}
+        if meta.get("format") != FORMAT or "trials" not in tables:
+            raise DataFileError(f"{self.path}: not a shared-control results store (an SQLite database without its "
+                                f"meta table; tables: {', '.join(sorted(tables)) or 'none'})")
+        raw = meta.get("schema_version")
+        try:
+            version = int(raw)
+        except (TypeError, ValueError):
+            version = None
+        known = f"this shared-control reads schema versions 1 to {SCHEMA_VERSION}"
+        if version is None or version < 1:
+            raise DataFileError(f"{self.path}: unknown results-store schema version {raw!r}; {known}")
+        if version > SCHEMA_VERSION:
+            raise DataFileError(f"{self.path}: results-store schema version {version} was written by a newer "
+                                f"shared-control; {known} (upgrade shared-control to read it)")
+        if version == SCHEMA_VERSION:
+            return
+        conn.execute("BEGIN IMMEDIATE")
+        try:
+            while version < SCHEMA_VERSION:
+                MIGRATIONS[version](conn, self.path)
+                version += 1
+            conn.execute("UPDATE meta SET value = ? WHERE key = 'schema_version'", (str(version),))
+            conn.execute("INSERT OR REPLACE INTO meta (key, value) VALUES ('migrated_utc', ?)",
+                         (time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),))
+            conn.execute("COMMIT")
+        except sqlite3.Error as exc:
+            conn.execute("ROLLBACK")
+            raise DataFileError(f"{self.path}: migrating the results store to schema {SCHEMA_VERSION} failed ({exc}); "
+                                "the file is unchanged") from None
+
+    # -------------------------------------------------------------------------------------- use
+    def close(self) -> None:
+        """Close the connection (idempotent)."""
+        if self._conn is not None:
+            self._conn.close()
+            self._conn = None
+
+    def __enter__(self) -> "ResultsStore":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @property
+    def meta(self) -> dict[str, str]:
+        """The meta table (format, schema_version, created_utc, ...)."""
+        return dict(self._conn.execute("SELECT key, value FROM meta"))
+
+    def add(self, row: dict[str, Any]) -> None:
+        """Write one finished trial in its own transaction (a row of :data:`COLUMNS`; JSON columns as data).
+
+        A row with the id of a stored trial replaces it (``compare --retry-errors`` reruns errors).
+        """
+        missing = [c for c in ("trial_id", "study", "scenario", "scenario_digest", "gains", "operator", "sweep",
+                               "seed", "status", "reason", "metrics", "code_version", "wall_time_s") if c not in row]
+        if missing:
+            raise DataFileError(f"{self.path}: a trial row lacks {', '.join(missing)}")
+        if row["status"] not in STATUSES:
+            raise DataFileError(f"{self.path}: trial {row['trial_id']}: status {row['status']!r}; allowed: "
+                                f"{', '.join(STATUSES)}")
+        vals = dict(row)
+        vals["metrics"] = {k: _plain_metric(v) for k, v in row["metrics"].items()}
+        vals.setdefault("finished_utc", time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
+        args = [(_dumps(vals[c]) if vals.get(c) is not None else None) if c in _JSON_COLUMNS else vals.get(c)
+                for c in COLUMNS]
+        with self._conn:  # BEGIN ... COMMIT (or ROLLBACK on error)
+            self._conn.execute("BEGIN IMMEDIATE")
+            self._conn.execute(f"INSERT OR REPLACE INTO trials ({', '.join(COLUMNS)}) VALUES "
+                               f"({', '.join('?' * len(COLUMNS))})", args)
+
+    def statuses(self) -> dict[str, str]:
+        """``{trial_id: status}`` of every stored trial."""
+        return dict(self._conn.execute("SELECT trial_id, status FROM trials"))
+
+    def __len__(self) -> int:
+        return int(self._conn.execute("SELECT COUNT(*) FROM trials").fetchone()[0])
+
+    def rows(self, study: str | None = None) -> list[dict[str, Any]]:
+        """Every stored trial with all columns (JSON decoded), in design order (study, ordinal, id)."""
+        sql = f"SELECT {', '.join(COLUMNS)} FROM trials"
+        params: tuple = ()
+        if study is not None:
+            sql += " WHERE study = ?"
+            params = (study,)
+        sql += " ORDER BY study, ordinal, trial_id"
+        out = []
+        for r in self._conn.execute(sql, params):
+            d = dict(zip(COLUMNS, r))
+            for c in _JSON_COLUMNS:
+                d[c] = json.loads(d[c]) if d[c] is not None else None
+            out.append(d)
+        return out
+
+    def records(self, study: str | None = None) -> list[dict[str, Any]]:
+        """The trials as the stats engineer's records (see CONTRACTS: trial_id, study, scenario,
+        scenario_digest, gains, operator, sweep, seed, status, reason, metrics, wall_time_s), in design order."""
+        keys = ("trial_id", "study", "scenario", "scenario_digest", "gains", "operator", "sweep", "seed", "status",
+                "reason", "metrics", "wall_time_s")
+        return [{k: r[k] for k in keys} for r in self.rows(study)]
+
