@@ -1,0 +1,497 @@
+"""Statistics of a study: per-condition summaries and paired comparisons of gain modes.
+
+Input: plain record dicts (the study store's ``records()``, see ``shared_control/study/store.py``), each
+with ``trial_id, gains, operator, sweep ({key: value}), seed, status, metrics``. A *condition* is
+(gains, operator, sweep values); a *pair* is two records of one (operator, sweep values, seed) with
+different gains: the same calibration errors, operator draw and noise (common random numbers).
+
+Rules (stated once, applied everywhere)
+    * Records with status ``"error"`` (the software failed, not the trial) are left out of every statistic
+      and listed in :attr:`StudyStats.excluded`. ``timeout``, ``gave_up`` and ``failed`` are trial outcomes.
+    * Success = status ``"success"``. Its rate has a Wilson score interval (Wilson 1927; the same as
+      ``scipy.stats.binomtest(k, n).proportion_ci(method="wilson")``).
+    * A metric value that is missing, ``None`` or not finite is *undefined* for that trial: summaries use the
+      trials where it is defined and report that ``n`` and ``n_missing``; ``task_time_s`` is only defined
+      for successful trials, so its statistics are over successful trials (pairs: both succeeded).
+    * Summary: mean, sd (ddof=1), median, q25/q75 (linear interpolation, numpy's and scipy's default), and a
+      bootstrap percentile CI of the mean.
+    * Paired difference ``d = x(gains) - x(baseline)`` per pair where both are defined. Mean and median of
+      ``d`` with percentile bootstrap CIs (Efron & Tibshirani 1993, ch. 13; ``n_boot`` resamples of the
+      pairs, one seeded Generator per statistic derived from ``seed`` and the statistic's name, so results
+      do not depend on record order or on which other metrics are analysed). Test: Wilcoxon signed-rank
+      on the non-zero differences (zeros dropped first, Wilcoxon's original rule), exact p with ties
+      (:func:`signed_rank_exact_p`, equal to ``scipy.stats.wilcoxon``'s exact and permutation p); all
+      differences zero gives ``p = 1``; fewer than :data:`MIN_PAIRS` pairs gives no test (``p = None``). Effect sizes: the matched-pairs rank-biserial correlation
+      ``r = (W+ - W-) / (W+ + W-)`` over the non-zero differences (Kerby 2014; +1: every pair higher with
+      ``gains``), and Cohen's ``d_z = mean(d) / sd(d)`` (``None`` when sd = 0).
+    * Success is compared with the exact McNemar test: a two-sided binomial test (``scipy.stats.binomtest``,
+      p = 1/2) of the discordant pairs; the effect is the paired difference of success rates.
+    * Holm's step-down correction (Holm 1979) across the metrics (success included) of each comparison.
+    * Comparisons per (operator, sweep values) and, with more than one operator, pooled over operators
+      per sweep value (pairs still matched within an operator; ``operator = "all"``).
+"""
+
+from __future__ import annotations
+
+import math
+import zlib
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from shared_control.errors import InputError, InputTypeError
+
+#: Metrics shown first (and alone in the terminal table), when present.
+KEY_METRICS = ("task_time_s", "hidden_smoothed_mean_N", "hidden_mean_N", "hidden_impulse_Ns", "f_env_peak_N",
+               "f_env_rms_N", "hand_rms_N")
+#: Gain modes in display order; others follow alphabetically.
+GAIN_ORDER = ("none", "fixed", "precision", "thesis")
+#: Fewest pairs for a test and a bootstrap CI (below: ``None``).
+MIN_PAIRS = 2
+#: Most non-zero differences for the exact signed-rank p (above: normal approximation).
+EXACT_MAX = 200
+#: Metric keys that are not numeric metrics of a trial.
+NOT_METRICS = ("status", "success")
+POOLED = "all"
+SUCCESS = "success"
+_RECORD_KEYS = ("trial_id", "gains", "operator", "sweep", "seed", "status", "metrics")
+
+
+@dataclass(frozen=True)
+class Rate:
+    """``k`` successes of ``n`` trials, ``rate = k / n`` with its Wilson interval ``[lo, hi]``."""
+
+    n: int
+    k: int
+    rate: float | None
+    lo: float | None
+    hi: float | None
+
+
+@dataclass(frozen=True)
+class Summary:
+    """One metric in one condition, over the ``n`` trials where it is defined (``n_missing`` where not)."""
+
+    metric: str
+    n: int
+    n_missing: int
+    mean: float | None
+    sd: float | None
+    median: float | None
+    q25: float | None
+    q75: float | None
+    mean_lo: float | None
+    mean_hi: float | None
+
+
+@dataclass(frozen=True)
+class Condition:
+    """Summaries of one (gains, operator, sweep) cell; ``operator == "all"`` pools the operators."""
+
+    gains: str
+    operator: str
+    sweep: tuple[tuple[str, Any], ...]
+    n_trials: int
+    success: Rate
+    summaries: tuple[Summary, ...]
+
+    def summary(self, metric: str) -> Summary:
+        for s in self.summaries:
+            if s.metric == metric:
+                return s
+        raise InputError(f"metric {metric!r} not analysed; analysed: {', '.join(s.metric for s in self.summaries)}")
+
+
+@dataclass(frozen=True)
+class PairedDiff:
+    """``d = x(gains) - x(baseline)`` over ``n`` pairs (``n_missing`` pairs with an undefined value dropped).
+
+    ``n_pos``/``n_neg``/``n_zero`` count pairs with ``d > 0``/``< 0``/``= 0`` (for success: the discordant
+    pairs won by ``gains`` / by the baseline, and the concordant ones). ``test`` is ``"wilcoxon"`` or
+    ``"mcnemar"``; ``p_holm`` the Holm-adjusted p within the comparison.
+    """
+
+    metric: str
+    n: int
+    n_missing: int
+    base_mean: float | None
+    other_mean: float | None
+    mean: float | None
+    mean_lo: float | None
+    mean_hi: float | None
+    median: float | None
+    median_lo: float | None
+    median_hi: float | None
+    n_pos: int
+    n_neg: int
+    n_zero: int
+    test: str
+    statistic: float | None
+    p: float | None
+    p_holm: float | None
+    rank_biserial: float | None
+    cohen_dz: float | None
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """``gains`` against ``baseline`` in one (operator, sweep) cell; unpaired trial ids are listed."""
+
+    gains: str
+    baseline: str
+    operator: str
+    sweep: tuple[tuple[str, Any], ...]
+    n_pairs: int
+    unpaired: tuple[str, ...]
+    diffs: tuple[PairedDiff, ...]
+
+    def diff(self, metric: str) -> PairedDiff:
+        for d in self.diffs:
+            if d.metric == metric:
+                return d
+        raise InputError(f"metric {metric!r} not compared; compared: {', '.join(d.metric for d in self.diffs)}")
+
+
+@dataclass(frozen=True)
+class StudyStats:
+    """Everything :func:`analyze` computed; ``to_text`` / ``to_markdown`` / ``to_dict`` present it."""
+
+    baseline: str
+    confidence: float
+    n_boot: int
+    seed: int
+    n_records: int
+    gains: tuple[str, ...]
+    operators: tuple[str, ...]
+    sweep_keys: tuple[str, ...]
+    metrics: tuple[str, ...]
+    conditions: tuple[Condition, ...]
+    comparisons: tuple[Comparison, ...]
+    excluded: tuple[str, ...]
+    notes: tuple[str, ...] = field(default=())
+
+    def condition(self, gains: str, operator: str, sweep: Sequence[tuple[str, Any]] = ()) -> Condition:
+        key = (gains, operator, tuple(sweep))
+        for c in self.conditions:
+            if (c.gains, c.operator, c.sweep) == key:
+                return c
+        raise InputError(f"no condition gains={gains!r}, operator={operator!r}, sweep={dict(sweep)!r}")
+
+    def comparison(self, gains: str, operator: str, sweep: Sequence[tuple[str, Any]] = ()) -> Comparison:
+        key = (gains, operator, tuple(sweep))
+        for c in self.comparisons:
+            if (c.gains, c.operator, c.sweep) == key:
+                return c
+        raise InputError(f"no comparison gains={gains!r}, operator={operator!r}, sweep={dict(sweep)!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        from shared_control.study.stats_tables import stats_dict
+
+        return stats_dict(self)
+
+    def to_text(self) -> str:
+        from shared_control.study.stats_tables import stats_text
+
+        return stats_text(self)
+
+    def to_markdown(self) -> str:
+        from shared_control.study.stats_tables import stats_markdown
+
+        return stats_markdown(self)
+
+
+# ---------------------------------------------------------------------------------------------- numerics
+def holm(pvalues: Sequence[float | None]) -> list[float | None]:
+    """Holm's step-down adjusted p-values (Holm 1979); ``None`` entries stay ``None`` and do not count.
+
+    With the ``m`` p-values sorted ascending ``p_(1) <= ... <= p_(m)``:
+    ``p~_(i) = min(1, max_{j <= i} (m - j + 1) p_(j))``.
+    """
+    idx = [i for i, p in enumerate(pvalues) if p is not None]
+    out: list[float | None] = [None] * len(pvalues)
+    m = len(idx)
+    running = 0.0
+    for rank, i in enumerate(sorted(idx, key=lambda i: pvalues[i])):
+        running = max(running, min(1.0, (m - rank) * float(pvalues[i])))
+        out[i] = running
+    return out
+
+
+def wilson_interval(k: int, n: int, confidence: float = 0.95) -> tuple[float | None, float | None]:
+    """Wilson score interval of a binomial proportion ``k / n`` (``(None, None)`` for ``n = 0``).
+
+    ``(p + z^2/2n -+ z sqrt(p(1-p)/n + z^2/4n^2)) / (1 + z^2/n)``, ``z`` the normal quantile of
+    ``1 - (1 - confidence)/2`` (Wilson 1927).
+    """
+    if n == 0:
+        return None, None
+    from scipy.stats import norm
+
+    z = float(norm.ppf(0.5 + confidence / 2))
+    p = k / n
+    den = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / den
+    half = z / den * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def _rng(seed: int, key: str) -> np.random.Generator:
+    return np.random.default_rng(np.random.SeedSequence([seed, zlib.crc32(key.encode())]))
+
+
+def bootstrap_ci(x: np.ndarray, stat: str, n_boot: int, confidence: float, rng: np.random.Generator
+                 ) -> tuple[float | None, float | None]:
+    """Percentile bootstrap CI of ``mean`` or ``median`` of ``x`` (n,): ``n_boot`` resamples with replacement."""
+    n = len(x)
+    if n < MIN_PAIRS:
+        return None, None
+    res = x[rng.integers(0, n, size=(n_boot, n))]
+    b = res.mean(axis=1) if stat == "mean" else np.median(res, axis=1)
+    a = (1 - confidence) / 2
+    lo, hi = np.quantile(b, [a, 1 - a])
+    return float(lo), float(hi)
+
+
+def signed_rank_exact_p(nz: np.ndarray) -> float:
+    """Exact two-sided p of the signed-rank statistic of non-zero differences ``nz``, ties included.
+
+    Under H0 each difference's sign is + or - with probability 1/2 independently, given the (average)
+    ranks ``r_i`` of ``|nz|``; the null distribution of ``W+ = sum_{d_i > 0} r_i`` is built by convolution
+    over the doubled ranks ``2 r_i`` (whole numbers, since average ranks are halves), and
+    ``p = min(1, 2 min(P(W+ <= w), P(W+ >= w)))``. Equals ``scipy.stats.wilcoxon``'s exact p without ties
+    and its exact permutation p with ties; costs O(n^3) (n = 200: ~8e6 operations).
+    """
+    from scipy.stats import rankdata
+
+    r2 = np.rint(2 * rankdata(np.abs(nz))).astype(np.int64)
+    prob = np.zeros(int(r2.sum()) + 1)
+    prob[0] = 1.0
+    for w in r2:
+        new = 0.5 * prob
+        new[w:] += 0.5 * prob[:-w]
+        prob = new
+    t = int(r2[nz > 0].sum())
+    return float(min(1.0, 2.0 * min(prob[: t + 1].sum(), prob[t:].sum())))
+
+
+def signed_rank(d: np.ndarray) -> tuple[float | None, float | None, float | None]:
+    """``(W, p, r_rb)`` of the Wilcoxon signed-rank test on the paired differences ``d`` (module rules).
+
+    ``W = min(W+, W-)`` over the non-zero differences (as scipy reports it); ``p`` exact
+    (:func:`signed_rank_exact_p`) up to :data:`EXACT_MAX` non-zero differences, above that scipy's normal
+    approximation with tie correction (``method="asymptotic"``).
+    """
+    if len(d) < MIN_PAIRS:
+        return None, None, None
+    nz = d[d != 0]
+    if len(nz) == 0:
+        return 0.0, 1.0, 0.0
+    from scipy.stats import rankdata, wilcoxon
+
+    r = rankdata(np.abs(nz))
+    w_pos, w_neg = float(r[nz > 0].sum()), float(r[nz < 0].sum())
+    p = signed_rank_exact_p(nz) if len(nz) <= EXACT_MAX else float(wilcoxon(nz, method="asymptotic").pvalue)
+    return min(w_pos, w_neg), p, (w_pos - w_neg) / (w_pos + w_neg)
+
+
+def mcnemar_exact(n_base_only: int, n_other_only: int) -> float:
+    """Exact two-sided McNemar p: binomial test of ``n_other_only`` of the discordant pairs at p = 1/2."""
+    n = n_base_only + n_other_only
+    if n == 0:
+        return 1.0
+    from scipy.stats import binomtest
+
+    return float(binomtest(n_other_only, n, 0.5).pvalue)
+
+
+# ---------------------------------------------------------------------------------------------- records
+def _value(rec: Mapping[str, Any], metric: str) -> float | None:
+    if metric == SUCCESS:
+        return 1.0 if rec["status"] == "success" else 0.0
+    v = rec["metrics"].get(metric)
+    if v is None or isinstance(v, str):
+        return None
+    v = float(v)
+    return v if math.isfinite(v) else None
+
+
+def _sweep_key(v: Any) -> tuple:
+    return (0, float(v), "") if isinstance(v, (int, float)) and not isinstance(v, bool) else (1, 0.0, str(v))
+
+
+def _gain_key(g: str) -> tuple:
+    return (GAIN_ORDER.index(g), "") if g in GAIN_ORDER else (len(GAIN_ORDER), g)
+
+
+def _check_records(records: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    out = []
+    for i, rec in enumerate(records):
+        if not isinstance(rec, Mapping):
+            raise InputTypeError(f"records[{i}]: expected a record dict, got {type(rec).__name__}")
+        missing = [k for k in _RECORD_KEYS if k not in rec]
+        if missing:
+            raise InputError(f"records[{i}] (trial {rec.get('trial_id', '?')!r}): missing key(s) {', '.join(missing)}; "
+                             f"a record has {', '.join(_RECORD_KEYS)}")
+        if not isinstance(rec["metrics"], Mapping) or not isinstance(rec["sweep"], Mapping):
+            raise InputTypeError(f"records[{i}] (trial {rec['trial_id']!r}): 'metrics' and 'sweep' must be dicts")
+        sweep = tuple(sorted((str(k), v) for k, v in rec["sweep"].items()))
+        out.append({**rec, "sweep": sweep, "seed": int(rec["seed"]), "gains": str(rec["gains"]),
+                    "operator": str(rec["operator"])})
+    out.sort(key=lambda r: (_gain_key(r["gains"]), r["operator"], [(k, _sweep_key(v)) for k, v in r["sweep"]],
+                            r["seed"], str(r["trial_id"])))
+    seen: dict[tuple, str] = {}
+    for r in out:
+        key = (r["gains"], r["operator"], r["sweep"], r["seed"])
+        if key in seen:
+            raise InputError(f"trials {seen[key]!r} and {r['trial_id']!r} share gains {key[0]!r}, operator {key[1]!r}, "
+                             f"sweep {dict(key[2])!r} and seed {key[3]}: pairing is ambiguous (records of several "
+                             f"studies? analyse one study at a time)")
+        seen[key] = str(r["trial_id"])
+    return out
+
+
+def _metric_names(records: list[dict[str, Any]], metrics: Sequence[str] | None) -> tuple[str, ...]:
+    found: dict[str, None] = {}
+    for r in records:
+        for k, v in r["metrics"].items():
+            if k not in NOT_METRICS and (v is None or isinstance(v, (int, float))):
+                found.setdefault(k, None)
+    numeric = [k for k in found if any(isinstance(r["metrics"].get(k), (int, float)) for r in records)]
+    if metrics is None:
+        return tuple([k for k in KEY_METRICS if k in numeric] + [k for k in numeric if k not in KEY_METRICS])
+    for m in metrics:
+        if m not in numeric:
+            raise InputError(f"metrics: {m!r} is not a numeric metric of these records; available: "
+                             f"{', '.join(numeric) or '(none)'}")
+    return tuple(m for m in metrics if m != SUCCESS)
+
+
+# ---------------------------------------------------------------------------------------------- analysis
+def _summary(metric: str, recs: list[dict[str, Any]], key: str, n_boot: int, conf: float, seed: int) -> Summary:
+    vals = [_value(r, metric) for r in recs]
+    x = np.array([v for v in vals if v is not None])
+    n = len(x)
+    if n == 0:
+        return Summary(metric, 0, len(vals), None, None, None, None, None, None, None)
+    q25, med, q75 = (float(q) for q in np.quantile(x, [0.25, 0.5, 0.75]))
+    lo, hi = bootstrap_ci(x, "mean", n_boot, conf, _rng(seed, f"summary|{key}|{metric}"))
+    return Summary(metric, n, len(vals) - n, float(x.mean()), float(x.std(ddof=1)) if n > 1 else None,
+                   med, q25, q75, lo, hi)
+
+
+def _condition(gains: str, operator: str, sweep: tuple, recs: list[dict[str, Any]], metrics: tuple[str, ...],
+               n_boot: int, conf: float, seed: int) -> Condition:
+    k = sum(r["status"] == "success" for r in recs)
+    lo, hi = wilson_interval(k, len(recs), conf)
+    rate = Rate(len(recs), k, k / len(recs) if recs else None, lo, hi)
+    key = f"{gains}|{operator}|{sweep!r}"
+    return Condition(gains, operator, sweep, len(recs), rate,
+                     tuple(_summary(m, recs, key, n_boot, conf, seed) for m in metrics))
+
+
+def _paired(metric: str, pairs: list[tuple[dict, dict]], key: str, n_boot: int, conf: float, seed: int) -> dict:
+    both = [(_value(b, metric), _value(o, metric)) for b, o in pairs]
+    xy = np.array([v for v in both if v[0] is not None and v[1] is not None], dtype=float).reshape(-1, 2)
+    d = xy[:, 1] - xy[:, 0]
+    n = len(d)
+    rng_key = f"paired|{key}|{metric}"
+    out: dict[str, Any] = dict(metric=metric, n=n, n_missing=len(pairs) - n, n_pos=int((d > 0).sum()),
+                               n_neg=int((d < 0).sum()), n_zero=int((d == 0).sum()))
+    if n == 0:
+        return out | dict(base_mean=None, other_mean=None, mean=None, mean_lo=None, mean_hi=None, median=None,
+                          median_lo=None, median_hi=None, test="mcnemar" if metric == SUCCESS else "wilcoxon",
+                          statistic=None, p=None, rank_biserial=None, cohen_dz=None)
+    out |= dict(base_mean=float(xy[:, 0].mean()), other_mean=float(xy[:, 1].mean()), mean=float(d.mean()))
+    out["mean_lo"], out["mean_hi"] = bootstrap_ci(d, "mean", n_boot, conf, _rng(seed, rng_key + "|mean"))
+    if metric == SUCCESS:
+        p = mcnemar_exact(out["n_neg"], out["n_pos"]) if n >= MIN_PAIRS else None
+        return out | dict(median=None, median_lo=None, median_hi=None, test="mcnemar",
+                          statistic=float(min(out["n_pos"], out["n_neg"])) if p is not None else None, p=p,
+                          rank_biserial=None, cohen_dz=None)
+    out["median"] = float(np.median(d))
+    out["median_lo"], out["median_hi"] = bootstrap_ci(d, "median", n_boot, conf, _rng(seed, rng_key + "|median"))
+    w, p, rb = signed_rank(d)
+    sd = float(d.std(ddof=1)) if n > 1 else 0.0
+    return out | dict(test="wilcoxon", statistic=w, p=p, rank_biserial=rb,
+                      cohen_dz=float(d.mean() / sd) if sd > 0 else None)
+
+
+def _comparison(gains: str, baseline: str, operator: str, sweep: tuple, base: list[dict], other: list[dict],
+                metrics: tuple[str, ...], n_boot: int, conf: float, seed: int) -> Comparison:
+    by_seed = {(r["operator"], r["seed"]): r for r in base}
+    pairs = [(by_seed[(o["operator"], o["seed"])], o) for o in other if (o["operator"], o["seed"]) in by_seed]
+    paired_ids = {id(r) for pr in pairs for r in pr}
+    unpaired = tuple(sorted(str(r["trial_id"]) for r in base + other if id(r) not in paired_ids))
+    key = f"{gains}|{baseline}|{operator}|{sweep!r}"
+    raw = [_paired(m, pairs, key, n_boot, conf, seed) for m in (SUCCESS, *metrics)]
+    for r, ph in zip(raw, holm([r["p"] for r in raw])):
+        r["p_holm"] = ph
+    return Comparison(gains, baseline, operator, sweep, len(pairs), unpaired, tuple(PairedDiff(**r) for r in raw))
+
+
+def analyze(records: Iterable[Mapping[str, Any]], *, baseline: str = "fixed", metrics: Sequence[str] | None = None,
+            n_boot: int = 2000, seed: int = 0, confidence: float = 0.95) -> StudyStats:
+    """Per-condition summaries and paired comparisons against ``baseline`` (module docstring for the rules).
+
+    Parameters
+    ----------
+    records : record dicts (``trial_id, gains, operator, sweep, seed, status, metrics``), any order.
+    baseline : the gain mode the others are compared with (``d = other - baseline``).
+    metrics : metric names to analyse (default: every numeric metric, :data:`KEY_METRICS` first);
+        success is always analysed.
+    n_boot : bootstrap resamples per CI (>= 100).
+    seed : seeds the bootstrap (same seed and records, same result).
+    confidence : level of every CI, in (0, 1).
+
+    Raises
+    ------
+    InputError
+        Malformed record, duplicate (gains, operator, sweep, seed), unknown metric, baseline not among
+        several gain modes, or a bad ``n_boot`` / ``confidence``.
+    """
+    if isinstance(n_boot, bool) or not isinstance(n_boot, (int, np.integer)) or n_boot < 100:
+        raise InputError(f"n_boot: expected a whole number >= 100, got {n_boot!r}")
+    if not (isinstance(confidence, (int, float)) and 0 < confidence < 1):
+        raise InputError(f"confidence: expected a number in (0, 1), got {confidence!r}")
+    recs_all = _check_records(records)
+    excluded = tuple(str(r["trial_id"]) for r in recs_all if r["status"] == "error")
+    recs = [r for r in recs_all if r["status"] != "error"]
+    names = _metric_names(recs, metrics)
+    gains = tuple(sorted({r["gains"] for r in recs}, key=_gain_key))
+    operators = tuple(sorted({r["operator"] for r in recs}))
+    sweeps = sorted({r["sweep"] for r in recs}, key=lambda s: [(k, _sweep_key(v)) for k, v in s])
+    sweep_keys = tuple(sorted({k for s in sweeps for k, _ in s}))
+    notes = []
+    if excluded:
+        notes.append(f"{len(excluded)} trial(s) with status 'error' left out: {', '.join(excluded)}")
+    if "task_time_s" in names:
+        notes.append("task_time_s is defined for successful trials only: its statistics are over successful trials "
+                     "(paired: pairs where both succeeded)")
+    if baseline not in gains:
+        if len(gains) > 1:
+            raise InputError(f"baseline: {baseline!r} is not a gain mode of these records; choose one of "
+                             f"{', '.join(gains)}")
+        notes.append(f"baseline {baseline!r} not in the records (gain modes: {', '.join(gains) or 'none'}): "
+                     f"no paired comparisons")
+    ops_cells = list(operators) + ([POOLED] if len(operators) > 1 else [])
+    group: dict[tuple, list] = {}
+    for r in recs:
+        group.setdefault((r["gains"], r["operator"], r["sweep"]), []).append(r)
+        if len(operators) > 1:
+            group.setdefault((r["gains"], POOLED, r["sweep"]), []).append(r)
+    conditions, comparisons = [], []
+    for sw in sweeps:
+        for op in ops_cells:
+            for g in gains:
+                if (g, op, sw) in group:
+                    conditions.append(_condition(g, op, sw, group[(g, op, sw)], names, n_boot, confidence, seed))
+            if baseline not in gains:
+                continue
+            for g in gains:
+                if g != baseline and ((g, op, sw) in group or (baseline, op, sw) in group):
+                    comparisons.append(_comparison(g, baseline, op, sw, group.get((baseline, op, sw), []),
+                                                   group.get((g, op, sw), []), names, n_boot, confidence, seed))
+    return StudyStats(baseline, float(confidence), int(n_boot), int(seed), len(recs_all), gains, operators,
+                      sweep_keys, names, tuple(conditions), tuple(comparisons), excluded, tuple(notes))

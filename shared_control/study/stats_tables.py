@@ -1,0 +1,189 @@
+"""Presentation of :class:`shared_control.study.stats.StudyStats`: terminal table, Markdown and JSON.
+
+The terminal table shows the key metrics (:data:`shared_control.study.stats.KEY_METRICS`); Markdown and
+JSON hold every analysed metric. Units are read from the metric name's suffix (:func:`unit`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from shared_control.study.stats import Comparison, Condition, StudyStats
+
+#: Suffix of a metric name -> unit, longest suffix first.
+UNITS = (("_N_per_m", "N/m"), ("_Ns", "N s"), ("_rad", "rad"), ("_N", "N"), ("_s", "s"), ("_m", "m"), ("_J", "J"))
+#: Short column heads of the key metrics.
+SHORT = {"success": "success", "task_time_s": "task time [s]", "hidden_smoothed_mean_N": "hidden smooth [N]",
+         "hidden_mean_N": "hidden mean [N]", "hidden_impulse_Ns": "hidden imp. [N s]", "f_env_peak_N": "F_env peak [N]",
+         "f_env_rms_N": "F_env rms [N]", "hand_rms_N": "hand rms [N]"}
+
+
+def unit(metric: str) -> str:
+    """The unit of a metric from its name (``""`` for counts, ratios and fractions)."""
+    for suffix, u in UNITS:
+        if metric.endswith(suffix):
+            return u
+    return ""
+
+
+def label(metric: str) -> str:
+    """``"name [unit]"`` (no brackets for a dimensionless metric)."""
+    u = unit(metric)
+    return f"{metric} [{u}]" if u else metric
+
+
+def _g(v: float | None, digits: int = 4) -> str:
+    return "-" if v is None else f"{v:.{digits}g}"
+
+
+def _ci(lo: float | None, hi: float | None) -> str:
+    return "-" if lo is None else f"[{_g(lo)}, {_g(hi)}]"
+
+
+def _sweep_text(sweep: tuple, keys: tuple[str, ...]) -> str:
+    if len(keys) == 1:
+        return ", ".join(str(v) for _, v in sweep)
+    return ", ".join(f"{k.rsplit('.', 1)[-1]}={v}" for k, v in sweep)
+
+
+def _sweep_head(keys: tuple[str, ...]) -> str:
+    return keys[0].rsplit(".", 1)[-1] if len(keys) == 1 else "sweep"
+
+
+def _plain(v: Any) -> Any:
+    if isinstance(v, dict):
+        return {k: _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    return v
+
+
+def stats_dict(st: StudyStats) -> dict[str, Any]:
+    """JSON-ready dict of every figure; sweeps as ``{key: value}``."""
+    d = dataclasses.asdict(st)
+    for group in ("conditions", "comparisons"):
+        for c in d[group]:
+            c["sweep"] = dict(c["sweep"])
+    d["rules"] = {"success_ci": "Wilson score", "mean_ci": "bootstrap percentile", "paired_test": "Wilcoxon signed-rank "
+                  "on non-zero differences; success: exact McNemar", "effect_sizes": "rank_biserial (matched pairs), "
+                  "cohen_dz = mean(d)/sd(d)", "multiplicity": "Holm across the metrics of each comparison",
+                  "difference": "gains - baseline"}
+    return _plain(d)
+
+
+def _table(head: list[str], rows: list[list[str]], right_from: int) -> list[str]:
+    w = [max(len(h), *(len(r[i]) for r in rows)) if rows else len(h) for i, h in enumerate(head)]
+
+    def line(cells: list[str]) -> str:
+        return "  ".join(c.rjust(w[i]) if i >= right_from else c.ljust(w[i]) for i, c in enumerate(cells)).rstrip()
+
+    return [line(head), line(["-" * x for x in w])] + [line(r) for r in rows]
+
+
+def _cell_prefix(st: StudyStats, op: str, sweep: tuple) -> list[str]:
+    return [op] + ([_sweep_text(sweep, st.sweep_keys)] if st.sweep_keys else [])
+
+
+def _prefix_head(st: StudyStats) -> list[str]:
+    return ["operator"] + ([_sweep_head(st.sweep_keys)] if st.sweep_keys else [])
+
+
+def _header(st: StudyStats) -> list[str]:
+    sweep = f"; sweep {', '.join(st.sweep_keys)}" if st.sweep_keys else ""
+    pct = f"{100 * st.confidence:g} %"
+    lines = [f"{st.n_records} trials; gain modes {', '.join(st.gains)}; operators {', '.join(st.operators)}{sweep}; "
+             f"baseline {st.baseline}",
+             f"CIs {pct}: success rate Wilson score; means and paired differences bootstrap percentile "
+             f"({st.n_boot} resamples, seed {st.seed})"]
+    return lines + [f"note: {n}" for n in st.notes]
+
+
+def _success_cell(c: Condition) -> str:
+    s = c.success
+    if s.rate is None:
+        return "-"
+    return f"{s.k}/{s.n} {100 * s.rate:.0f}% [{100 * s.lo:.0f}-{100 * s.hi:.0f}]"
+
+
+def stats_text(st: StudyStats) -> str:
+    """The terminal table: key metrics per condition (mean ± sd (n)), then their paired differences."""
+    keys = [m for m in st.metrics if m in SHORT]
+    out = ["Study statistics"] + _header(st) + ["", "Per condition: success k/n rate [CI]; metrics mean ± sd (n defined)"]
+    rows = []
+    for c in st.conditions:
+        cells = _cell_prefix(st, c.operator, c.sweep) + [c.gains, _success_cell(c)]
+        for m in keys:
+            s = c.summary(m)
+            cells.append("-" if s.mean is None else f"{_g(s.mean)} ± {_g(s.sd, 2)} ({s.n})")
+        rows.append(cells)
+    pre = _prefix_head(st)
+    out += _table(pre + ["gains", "success"] + [SHORT[m] for m in keys], rows, len(pre) + 1)
+    if st.comparisons:
+        out += ["", f"Paired differences (gains - {st.baseline}; pairs: same operator, sweep values and seed); "
+                    f"p: Wilcoxon signed-rank (success: exact McNemar), Holm over all {len(st.metrics) + 1} metrics "
+                    f"of a comparison; r_rb rank-biserial, d_z Cohen's"]
+        rows = []
+        for cmp in st.comparisons:
+            for m in ["success"] + keys:
+                d = cmp.diff(m)
+                rows.append(_cell_prefix(st, cmp.operator, cmp.sweep) + [
+                    cmp.gains, SHORT[m], str(d.n), _g(d.base_mean), _g(d.other_mean),
+                    f"{_g(d.mean)} {_ci(d.mean_lo, d.mean_hi)}", f"{_g(d.median)} {_ci(d.median_lo, d.median_hi)}",
+                    _g(d.p, 3), _g(d.p_holm, 3), _g(d.rank_biserial, 2), _g(d.cohen_dz, 2)])
+        out += _table(pre + ["gains", "metric", "n", st.baseline, "gains", "mean diff [CI]", "median diff [CI]",
+                             "p", "p Holm", "r_rb", "d_z"], rows, len(pre) + 2)
+        for cmp in st.comparisons:
+            if cmp.unpaired:
+                out.append(f"unpaired ({cmp.gains} vs {st.baseline}, operator {cmp.operator}"
+                           f"{', ' + _sweep_text(cmp.sweep, st.sweep_keys) if cmp.sweep else ''}): "
+                           f"{len(cmp.unpaired)} trial(s) {', '.join(cmp.unpaired)}")
+    return "\n".join(out)
+
+
+def _md_table(head: list[str], rows: list[list[str]]) -> list[str]:
+    return ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"] + \
+        ["| " + " | ".join(r) + " |" for r in rows] + [""]
+
+
+def _cmp_title(st: StudyStats, cmp: Comparison) -> str:
+    sweep = f", {_sweep_text(cmp.sweep, st.sweep_keys)}" if cmp.sweep else ""
+    return f"{cmp.gains} - {cmp.baseline}, operator {cmp.operator}{sweep} ({cmp.n_pairs} pairs)"
+
+
+def stats_markdown(st: StudyStats) -> str:
+    """Markdown: success rates, every metric per condition, every paired difference per comparison."""
+    out = ["# Study statistics", ""] + [f"- {x}" for x in _header(st)] + [""]
+    pre = _prefix_head(st)
+    out += ["## Success rate", ""]
+    out += _md_table(pre + ["gains", "n", "successes", "rate", "CI"], [
+        _cell_prefix(st, c.operator, c.sweep) + [c.gains, str(c.success.n), str(c.success.k), _g(c.success.rate),
+                                                  _ci(c.success.lo, c.success.hi)] for c in st.conditions])
+    out += ["## Metrics per condition", ""]
+    for m in st.metrics:
+        out += [f"### {label(m)}", ""]
+        rows = []
+        for c in st.conditions:
+            s = c.summary(m)
+            rows.append(_cell_prefix(st, c.operator, c.sweep) + [c.gains, str(s.n), str(s.n_missing), _g(s.mean),
+                                                                  _g(s.sd), _g(s.median), _g(s.q25), _g(s.q75),
+                                                                  _ci(s.mean_lo, s.mean_hi)])
+        out += _md_table(pre + ["gains", "n", "undefined", "mean", "sd", "median", "q25", "q75", "mean CI"], rows)
+    if st.comparisons:
+        out += ["## Paired differences", "",
+                f"d = x(gains) - x({st.baseline}) over pairs of equal operator, sweep values and seed. p: Wilcoxon "
+                f"signed-rank on the non-zero differences (success: exact McNemar on the discordant pairs); "
+                f"p Holm: Holm across the metrics of the comparison; r_rb: matched-pairs rank-biserial; "
+                f"d_z: mean(d)/sd(d). +/-/0: pairs with d > 0, < 0, = 0.", ""]
+        for cmp in st.comparisons:
+            out += [f"### {_cmp_title(st, cmp)}", ""]
+            if cmp.unpaired:
+                out += [f"Unpaired trials (not in any pair): {', '.join(cmp.unpaired)}", ""]
+            rows = [[label(d.metric), str(d.n), str(d.n_missing), _g(d.base_mean), _g(d.other_mean), _g(d.mean),
+                     _ci(d.mean_lo, d.mean_hi), _g(d.median), _ci(d.median_lo, d.median_hi),
+                     f"{d.n_pos}/{d.n_neg}/{d.n_zero}", d.test, _g(d.p, 3), _g(d.p_holm, 3), _g(d.rank_biserial, 3),
+                     _g(d.cohen_dz, 3)] for d in cmp.diffs]
+            out += _md_table(["metric", "n", "undefined", st.baseline, cmp.gains, "mean d", "CI", "median d", "CI",
+                              "+/-/0", "test", "p", "p Holm", "r_rb", "d_z"], rows)
+    return "\n".join(out)
