@@ -66,10 +66,11 @@ def stats_dict(st: StudyStats) -> dict[str, Any]:
     for group in ("conditions", "comparisons"):
         for c in d[group]:
             c["sweep"] = dict(c["sweep"])
-    d["rules"] = {"success_ci": "Wilson score", "mean_ci": "bootstrap percentile", "paired_test": "Wilcoxon signed-rank "
-                  "on non-zero differences; success: exact McNemar", "effect_sizes": "rank_biserial (matched pairs), "
-                  "cohen_dz = mean(d)/sd(d)", "multiplicity": "Holm across the metrics of each comparison",
-                  "difference": "gains - baseline"}
+    d["rules"] = {"success_ci": "Wilson score", "mean_ci": "bootstrap expanded percentile (Hesterberg 2015)",
+                  "paired_test": "Wilcoxon signed-rank on non-zero differences (exact, ties included); success: "
+                                 "exact McNemar",
+                  "effect_sizes": "rank_biserial (matched pairs, Kerby 2014), cohen_dz = mean(d)/sd(d)",
+                  "multiplicity": "Holm across the metrics of each comparison", "difference": "gains - baseline"}
     return _plain(d)
 
 
@@ -95,7 +96,7 @@ def _header(st: StudyStats) -> list[str]:
     pct = f"{100 * st.confidence:g} %"
     lines = [f"{st.n_records} trials; gain modes {', '.join(st.gains)}; operators {', '.join(st.operators)}{sweep}; "
              f"baseline {st.baseline}",
-             f"CIs {pct}: success rate Wilson score; means and paired differences bootstrap percentile "
+             f"CIs {pct}: success rate Wilson score; means and paired differences bootstrap expanded percentile "
              f"({st.n_boot} resamples, seed {st.seed})"]
     return lines + [f"note: {n}" for n in st.notes]
 
@@ -110,7 +111,8 @@ def _success_cell(c: Condition) -> str:
 def stats_text(st: StudyStats) -> str:
     """The terminal table: key metrics per condition (mean ± sd (n)), then their paired differences."""
     keys = [m for m in st.metrics if m in SHORT]
-    out = ["Study statistics"] + _header(st) + ["", "Per condition: success k/n rate [CI]; metrics mean ± sd (n defined)"]
+    out = ["Study statistics"] + _header(st)
+    out += ["", "Per condition: success k/n rate [CI]; metrics mean ± sd (n defined)"]
     rows = []
     for c in st.conditions:
         cells = _cell_prefix(st, c.operator, c.sweep) + [c.gains, _success_cell(c)]
