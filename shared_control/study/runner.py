@@ -1,0 +1,394 @@
+"""Run a study's trials: local worker processes (``--jobs``) or a Dask cluster, results into the store.
+
+Every trial is deterministic given its spec (:func:`shared_control.trial.run_trial` on the spec's
+resolved scenario), so the order in which workers finish does not matter: the parent process
+writes each result to the :class:`~shared_control.study.store.ResultsStore` as it arrives, one
+transaction per trial, and the store orders records by the design. Trials already in the store
+(matched by trial id) are skipped, which is how a rerun of an interrupted study resumes.
+
+Local engine (:func:`run_local`): ``jobs`` worker processes, each fed one trial at a time over its
+own pipe. A worker that raises records ``status = "error"`` with the exception; a worker that dies
+(a crash in native code) or runs past the per-trial wall timeout is killed, its trial recorded as
+an error with the reason, and a fresh worker takes its place; the study goes on. Workers ignore
+SIGINT and die with the parent (Linux ``PR_SET_PDEATHSIG``); on SIGINT the parent kills them and
+returns what is stored (trials in flight are lost and rerun next time).
+
+Compiled kernels: numba compiles the trial's kernels on first use (30-50 s on a fresh install; the
+cache in ``__pycache__`` makes later processes load them in about a second). :func:`warm_up` runs
+a 0.3 s trial of each kind in the study in the parent first, so the cache is written once by one
+process; workers are forked from the warmed parent (Linux) and inherit the compiled code, so no
+worker compiles or loads anything and no two processes write the cache at once.
+
+Dask engine (:func:`run_dask`): the same trial function submitted to a ``distributed`` cluster
+(an address, or ``"local"`` for a LocalCluster of ``jobs`` single-threaded worker processes); the
+parent writes the store as futures complete. The per-trial wall timeout is not enforced there (a
+task cannot be stopped from outside); a worker the cluster loses is recorded as an error.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import multiprocessing as mp
+import os
+import signal
+import sys
+import time
+import traceback
+from collections import deque
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from multiprocessing.connection import wait
+from pathlib import Path
+from typing import Any
+
+from shared_control.study.design import TrialSpec
+
+#: Seconds of simulated time of the warm-up trial (enough to call every kernel of the loop once).
+WARM_UP_S = 0.3
+
+
+# --------------------------------------------------------------------------------- one trial
+def _run_trial(scenario, recorder=None):
+    """The trial call (a seam for tests that make a trial fail)."""
+    from shared_control.trial import run_trial
+
+    if recorder is None:
+        return run_trial(scenario)
+    return run_trial(scenario, recorder=recorder)
+
+
+def _scalar(v: Any) -> Any:
+    return v.item() if hasattr(v, "item") else v
+
+
+def execute(spec: TrialSpec, record: Any = None) -> dict[str, Any]:
+    """Run one trial and return its result fields for the store; never raises.
+
+    ``record``: an optional :class:`shared_control.study.recordings.RecordPlan`-like object with
+    ``recorder(spec)`` and ``finish(spec, status)`` (``None``: no recording).
+    """
+    t0 = time.perf_counter()
+    try:
+        recorder = record.recorder(spec) if record is not None else None
+        res = _run_trial(spec.scenario, recorder)
+        out = {"status": res.status, "reason": res.reason, "metrics": {k: _scalar(v) for k, v in res.metrics.items()},
+               "scenario_digest": res.scenario_digest, "parameters": res.scenario, "operator_draw": res.operator,
+               "calibration": res.calibration, "wall_time_s": float(res.wall_time_s), "ticks": int(res.ticks)}
+        if record is not None:
+            out["recording"] = record.finish(spec, res.status)
+        return out
+    except Exception as exc:  # recorded with its reason; the study goes on
+        tb = traceback.extract_tb(exc.__traceback__)
+        where = f" at {Path(tb[-1].filename).name}:{tb[-1].lineno}" if tb else ""
+        return error_result(spec, f"worker exception: {type(exc).__name__}: {exc}{where}", time.perf_counter() - t0)
+
+
+def error_result(spec: TrialSpec, reason: str, wall_time_s: float) -> dict[str, Any]:
+    """The result fields of a trial that produced no result (``status = "error"``)."""
+    return {"status": "error", "reason": reason, "metrics": {}, "scenario_digest": spec.scenario.digest(),
+            "parameters": spec.scenario.to_dict(), "operator_draw": None, "calibration": None,
+            "wall_time_s": float(wall_time_s), "ticks": None}
+
+
+def store_row(spec: TrialSpec, result: dict[str, Any], code_version: str) -> dict[str, Any]:
+    """The store row of a trial's result."""
+    row = {k: result.get(k) for k in ("status", "reason", "metrics", "scenario_digest", "parameters", "operator_draw",
+                                      "calibration", "wall_time_s", "ticks")}
+    row.update(trial_id=spec.trial_id, ordinal=spec.ordinal, study=spec.study, scenario=spec.scenario_name,
+               gains=spec.gains, operator=spec.operator, sweep=spec.sweep_dict, seed=spec.seed,
+               code_version=code_version)
+    return row
+
+
+def warm_up(specs: Iterable[TrialSpec]) -> float:
+    """Compile (or load) the trial's kernels in this process: a :data:`WARM_UP_S` trial of each
+    (master kind, passivity, gain mode) in ``specs``. Returns the wall time [s]."""
+    from shared_control.trial import run_trial
+
+    t0 = time.perf_counter()
+    seen = set()
+    for s in specs:
+        sc = s.scenario
+        key = (sc.master.kind, sc.coupling.passivity, sc.guidance.mode)
+        if key in seen:
+            continue
+        seen.add(key)
+        run_trial(dataclasses.replace(sc, time_limit_s=WARM_UP_S))
+    return time.perf_counter() - t0
+
+
+# ---------------------------------------------------------------------------------- progress
+class Progress:
+    """The progress line on stderr: trials done / total, failures, elapsed and estimated time left."""
+
+    def __init__(self, total: int, stored: int, label: str, stream=None, enabled: bool = True) -> None:
+        self.total, self.stored, self.label = total, stored, label
+        self.stream = stream if stream is not None else sys.stderr
+        self.enabled = enabled
+        self.done = 0
+        self.failures = 0
+        self.t0 = time.perf_counter()
+        self._last = 0.0
+        self._tty = hasattr(self.stream, "isatty") and self.stream.isatty()
+
+    def update(self, status: str | None = None, force: bool = False) -> None:
+        if status is not None:
+            self.done += 1
+            self.failures += status in ("failed", "error")
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        if not force and not self._tty and now - self._last < 10.0 and self.done + self.stored < self.total:
+            return
+        self._last = now
+        el = now - self.t0
+        todo = self.total - self.stored - self.done
+        left = f"~{_hms(el / self.done * todo)} left" if self.done else "estimating time left"
+        line = (f"{self.label}: {self.stored + self.done}/{self.total} trials"
+                + (f" ({self.stored} stored before)" if self.stored else "")
+                + f", {self.failures} failed, {_hms(el)} elapsed, {left}")
+        print(("\r" + line + "\x1b[K") if self._tty else line, end="" if self._tty else "\n", file=self.stream,
+              flush=True)
+
+    def close(self) -> None:
+        if self.enabled and self._tty:
+            print(file=self.stream, flush=True)
+
+
+def _hms(s: float) -> str:
+    s = int(round(s))
+    return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60}:{s % 60:02d}"
+
+
+@dataclass
+class RunSummary:
+    """What one run did: trials run now, stored before, failures, interrupted, wall times."""
+
+    total: int
+    stored_before: int
+    ran: int = 0
+    failures: int = 0
+    interrupted: bool = False
+    warm_up_s: float = 0.0
+    wall_s: float = 0.0
+
+
+# ------------------------------------------------------------------------------ local engine
+def _die_with_parent() -> None:
+    """Ask Linux to SIGKILL this process when its parent dies (no orphans running trials)."""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
+def _worker_main(conn, parent_pid: int) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _die_with_parent()
+    if os.getppid() != parent_pid:  # the parent died before prctl took effect
+        os._exit(1)
+    while True:
+        try:
+            msg = conn.recv()
+        except (EOFError, OSError):
+            return
+        if msg is None:
+            return
+        spec, record = msg
+        out = execute(spec, record)
+        try:
+            conn.send((spec.trial_id, out))
+        except (BrokenPipeError, OSError):
+            return
+
+
+def _context():
+    return mp.get_context("fork" if "fork" in mp.get_all_start_methods() and sys.platform.startswith("linux")
+                          else "spawn")
+
+
+class _Worker:
+    def __init__(self, ctx) -> None:
+        self.conn, child = ctx.Pipe(duplex=True)
+        self.proc = ctx.Process(target=_worker_main, args=(child, os.getpid()), daemon=True)
+        self.proc.start()
+        child.close()
+        self.spec: TrialSpec | None = None
+        self.started = 0.0
+
+    def give(self, spec: TrialSpec, record: Any) -> None:
+        self.spec, self.started = spec, time.perf_counter()
+        self.conn.send((spec, record))
+
+    def kill(self) -> None:
+        if self.proc.is_alive():
+            self.proc.kill()
+        self.proc.join(5.0)
+        self.conn.close()
+
+
+def pending_specs(specs: Iterable[TrialSpec], store, retry_errors: bool = False) -> tuple[list[TrialSpec], int]:
+    """The specs not yet in ``store`` (errors too when ``retry_errors``) and how many are stored."""
+    stored = store.statuses()
+    todo, have = [], 0
+    for s in specs:
+        st = stored.get(s.trial_id)
+        if st is None or (retry_errors and st == "error"):
+            todo.append(s)
+        else:
+            have += 1
+    return todo, have
+
+
+def run_local(specs: list[TrialSpec], store, *, jobs: int | None = None, timeout_s: float = 600.0,
+              record: Any = None, progress: Progress | None = None, code_version: str = "unknown",
+              retry_errors: bool = False, on_result: Callable[[TrialSpec, dict], None] | None = None,
+              warm: bool = True) -> RunSummary:
+    """Run the specs not yet in ``store`` on ``jobs`` local worker processes (default ``os.cpu_count()``)."""
+    t_start = time.perf_counter()
+    todo, have = pending_specs(specs, store, retry_errors)
+    summary = RunSummary(total=len(specs), stored_before=have)
+    if progress is not None:
+        progress.total, progress.stored = len(specs), have
+    if not todo:
+        return summary
+    if warm:
+        summary.warm_up_s = warm_up(todo)
+    if progress is not None:
+        progress.t0 = time.perf_counter()
+    n = max(1, min(jobs or os.cpu_count() or 1, len(todo)))
+    ctx = _context()
+    queue = deque(todo)
+    workers = [_Worker(ctx) for _ in range(n)]
+
+    def finish(spec: TrialSpec, result: dict) -> None:
+        store.add(store_row(spec, result, code_version))
+        summary.ran += 1
+        summary.failures += result["status"] in ("failed", "error")
+        if progress is not None:
+            progress.update(result["status"])
+        if on_result is not None:
+            on_result(spec, result)
+
+    try:
+        while True:
+            for w in workers:
+                if w.spec is None and queue:
+                    w.give(queue.popleft(), record)
+            busy = [w for w in workers if w.spec is not None]
+            if not busy:
+                break
+            now = time.perf_counter()
+            wait_s = max(0.01, min(timeout_s - (now - w.started) for w in busy))
+            wait([w.conn for w in busy] + [w.proc.sentinel for w in busy], timeout=min(wait_s, 5.0))
+            for i, w in enumerate(workers):
+                if w.spec is None:
+                    continue
+                spec = w.spec
+                if w.conn.poll():
+                    try:
+                        tid, result = w.conn.recv()
+                    except (EOFError, OSError):
+                        tid, result = None, None
+                    if tid == spec.trial_id:
+                        w.spec = None
+                        finish(spec, result)
+                        continue
+                elapsed = time.perf_counter() - w.started
+                dead = not w.proc.is_alive()
+                if dead or elapsed > timeout_s:
+                    reason = (f"worker died (exit code {w.proc.exitcode}) during the trial" if dead else
+                              f"wall timeout: the trial ran longer than {timeout_s:g} s (--timeout); worker killed")
+                    w.kill()
+                    workers[i] = _Worker(ctx)
+                    finish(spec, error_result(spec, reason, elapsed))
+    except KeyboardInterrupt:
+        summary.interrupted = True
+    finally:
+        for w in workers:
+            w.kill()
+        if progress is not None:
+            progress.update(force=True)
+            progress.close()
+    summary.wall_s = time.perf_counter() - t_start
+    return summary
+
+
+# ------------------------------------------------------------------------------- Dask engine
+def _dask_warm() -> bool:
+    """Run on each Dask worker: import the trial's modules (the kernels load on the first trial)."""
+    import shared_control.trial  # noqa: F401
+
+    return True
+
+
+def run_dask(specs: list[TrialSpec], store, *, address: str, jobs: int | None = None, record: Any = None,
+             progress: Progress | None = None, code_version: str = "unknown", retry_errors: bool = False,
+             on_result: Callable[[TrialSpec, dict], None] | None = None, warm: bool = True) -> RunSummary:
+    """Run the specs not yet in ``store`` on a Dask ``distributed`` cluster at ``address`` (or ``"local"``).
+
+    The kernels are compiled once in this process first (the cache on disk then serves workers on
+    this machine); then one warm-up trial per kind runs on the cluster before the rest fan out.
+    """
+    from shared_control.errors import InputError
+
+    try:
+        from distributed import Client, LocalCluster, as_completed
+    except ImportError:
+        raise InputError("--cluster: Dask distributed is not installed (pip install 'shared-control[cluster]')") from None
+    t_start = time.perf_counter()
+    todo, have = pending_specs(specs, store, retry_errors)
+    summary = RunSummary(total=len(specs), stored_before=have)
+    if progress is not None:
+        progress.total, progress.stored = len(specs), have
+    if not todo:
+        return summary
+    if warm:
+        summary.warm_up_s = warm_up(todo)
+    cluster = None
+    if address == "local":
+        cluster = LocalCluster(n_workers=max(1, jobs or os.cpu_count() or 1), threads_per_worker=1, processes=True,
+                               dashboard_address=None)
+        client = Client(cluster)
+    else:
+        try:
+            client = Client(address, timeout=30)
+        except (OSError, TimeoutError) as exc:
+            raise InputError(f"--cluster {address}: cannot reach the Dask scheduler ({exc})") from None
+    if progress is not None:
+        progress.t0 = time.perf_counter()
+    futures: dict[Any, TrialSpec] = {}
+    try:
+        client.run(_dask_warm)
+        for s in todo:
+            futures[client.submit(execute, s, record, key=f"trial-{s.trial_id}", pure=False)] = s
+        for fut in as_completed(list(futures)):
+            spec = futures[fut]
+            try:
+                result = fut.result()
+            except Exception as exc:  # the cluster lost the worker, or could not run the task
+                result = error_result(spec, f"cluster: {type(exc).__name__}: {exc}", 0.0)
+            store.add(store_row(spec, result, code_version))
+            summary.ran += 1
+            summary.failures += result["status"] in ("failed", "error")
+            if progress is not None:
+                progress.update(result["status"])
+            if on_result is not None:
+                on_result(spec, result)
+    except KeyboardInterrupt:
+        summary.interrupted = True
+    finally:
+        for fut in futures:
+            fut.cancel()
+        client.close()
+        if cluster is not None:
+            cluster.close()
+        if progress is not None:
+            progress.update(force=True)
+            progress.close()
+    summary.wall_s = time.perf_counter() - t_start
+    return summary
