@@ -326,7 +326,8 @@ def mcnemar_exact(n_base_only: int, n_other_only: int) -> float:
 
 
 # ---------------------------------------------------------------------------------------------- records
-def _value(rec: Mapping[str, Any], metric: str) -> float | None:
+def metric_value(rec: Mapping[str, Any], metric: str) -> float | None:
+    """A record's value of ``metric`` as a float, ``None`` where undefined; ``"success"`` is 1.0 or 0.0."""
     if metric == SUCCESS:
         return 1.0 if rec["status"] == "success" else 0.0
     v = rec["metrics"].get(metric)
@@ -336,15 +337,17 @@ def _value(rec: Mapping[str, Any], metric: str) -> float | None:
     return v if math.isfinite(v) else None
 
 
-def _sweep_key(v: Any) -> tuple:
+def sweep_key(v: Any) -> tuple:
     return (0, float(v), "") if isinstance(v, (int, float)) and not isinstance(v, bool) else (1, 0.0, str(v))
 
 
-def _gain_key(g: str) -> tuple:
+def gain_key(g: str) -> tuple:
     return (GAIN_ORDER.index(g), "") if g in GAIN_ORDER else (len(GAIN_ORDER), g)
 
 
-def _check_records(records: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
+def prepare_records(records: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """Checked copies of the records, sweeps as sorted ``((key, value), ...)``, in a canonical order
+    (gain mode, operator, sweep, seed); raises on a malformed record or a duplicate condition and seed."""
     out = []
     for i, rec in enumerate(records):
         if not isinstance(rec, Mapping):
@@ -358,7 +361,7 @@ def _check_records(records: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]
         sweep = tuple(sorted((str(k), v) for k, v in rec["sweep"].items()))
         out.append({**rec, "sweep": sweep, "seed": int(rec["seed"]), "gains": str(rec["gains"]),
                     "operator": str(rec["operator"])})
-    out.sort(key=lambda r: (_gain_key(r["gains"]), r["operator"], [(k, _sweep_key(v)) for k, v in r["sweep"]],
+    out.sort(key=lambda r: (gain_key(r["gains"]), r["operator"], [(k, sweep_key(v)) for k, v in r["sweep"]],
                             r["seed"], str(r["trial_id"])))
     seen: dict[tuple, str] = {}
     for r in out:
@@ -389,7 +392,7 @@ def _metric_names(records: list[dict[str, Any]], metrics: Sequence[str] | None) 
 
 # ---------------------------------------------------------------------------------------------- analysis
 def _summary(metric: str, recs: list[dict[str, Any]], key: str, n_boot: int, conf: float, seed: int) -> Summary:
-    vals = [_value(r, metric) for r in recs]
+    vals = [metric_value(r, metric) for r in recs]
     x = np.array([v for v in vals if v is not None])
     n = len(x)
     if n == 0:
@@ -411,7 +414,7 @@ def _condition(gains: str, operator: str, sweep: tuple, recs: list[dict[str, Any
 
 
 def _paired(metric: str, pairs: list[tuple[dict, dict]], key: str, n_boot: int, conf: float, seed: int) -> dict:
-    both = [(_value(b, metric), _value(o, metric)) for b, o in pairs]
+    both = [(metric_value(b, metric), metric_value(o, metric)) for b, o in pairs]
     xy = np.array([v for v in both if v[0] is not None and v[1] is not None], dtype=float).reshape(-1, 2)
     d = xy[:, 1] - xy[:, 0]
     n = len(d)
@@ -474,13 +477,13 @@ def analyze(records: Iterable[Mapping[str, Any]], *, baseline: str = "fixed", me
         raise InputError(f"n_boot: expected a whole number >= 100, got {n_boot!r}")
     if not (isinstance(confidence, (int, float)) and 0 < confidence < 1):
         raise InputError(f"confidence: expected a number in (0, 1), got {confidence!r}")
-    recs_all = _check_records(records)
+    recs_all = prepare_records(records)
     excluded = tuple(str(r["trial_id"]) for r in recs_all if r["status"] == "error")
     recs = [r for r in recs_all if r["status"] != "error"]
     names = _metric_names(recs, metrics)
-    gains = tuple(sorted({r["gains"] for r in recs}, key=_gain_key))
+    gains = tuple(sorted({r["gains"] for r in recs}, key=gain_key))
     operators = tuple(sorted({r["operator"] for r in recs}))
-    sweeps = sorted({r["sweep"] for r in recs}, key=lambda s: [(k, _sweep_key(v)) for k, v in s])
+    sweeps = sorted({r["sweep"] for r in recs}, key=lambda s: [(k, sweep_key(v)) for k, v in s])
     sweep_keys = tuple(sorted({k for s in sweeps for k, _ in s}))
     notes = []
     if excluded:

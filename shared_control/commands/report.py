@@ -1,0 +1,41 @@
+"""Regenerate a study's tables and plots from its results store (summary.md, summary.json, plots/).
+
+DB is a study's SQLite results store (``shared-control compare`` writes it to
+logs/studies/<study>/results.sqlite). Per condition (gain mode, operator, sweep values): mean, sd, median,
+IQR of every metric and the success rate; paired differences of each gain mode against --baseline
+(pairs: same operator, sweep values and seed) with bootstrap CIs, Wilcoxon signed-rank / McNemar tests,
+effect sizes and Holm's correction. The files go next to the database, or into --out. A missing file, a
+file that is not a results store, or a store without trials is reported in one paragraph (exit code 2).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+COMMAND = "report"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("db", metavar="DB", help="the study's results store (SQLite file)")
+    parser.add_argument("--out", metavar="DIR", help="folder for summary.md, summary.json, plots/ (default: DB's folder)")
+    parser.add_argument("--baseline", default="fixed", help="gain mode to compare against (default: %(default)s)")
+    parser.add_argument("--study", help="the study to report, when the store holds several")
+    parser.add_argument("--n-boot", type=int, default=2000, help="bootstrap resamples per CI (default: %(default)s)")
+    parser.add_argument("--seed", type=int, default=0, help="bootstrap seed (default: %(default)s)")
+    parser.add_argument("--no-plots", action="store_true", help="write the tables only")
+    parser.add_argument("--json", action="store_true", help="print the statistics as JSON instead of the table")
+
+
+def main(args: argparse.Namespace) -> int:
+    from shared_control.study.report import write_report
+
+    rep = write_report(args.db, args.out, baseline=args.baseline, study=args.study, n_boot=args.n_boot,
+                       seed=args.seed, plots=not args.no_plots)
+    if args.json:
+        print(json.dumps(json.loads(rep.json_path.read_text()), indent=1))
+        return 0
+    print(rep.text)
+    print()
+    print(rep.paths_text())
+    return 0
