@@ -129,6 +129,7 @@ class Progress:
         self.failures = 0
         self.t0 = time.perf_counter()
         self._last = 0.0
+        self._line = ""
         self._tty = hasattr(self.stream, "isatty") and self.stream.isatty()
 
     def update(self, status: str | None = None, force: bool = False) -> None:
@@ -147,6 +148,9 @@ class Progress:
         line = (f"{self.label}: {self.stored + self.done}/{self.total} trials"
                 + (f" ({self.stored} stored before)" if self.stored else "")
                 + f", {self.failures} failed, {_hms(el)} elapsed, {left}")
+        if line == self._line:
+            return
+        self._line = line
         print(("\r" + line + "\x1b[K") if self._tty else line, end="" if self._tty else "\n", file=self.stream,
               flush=True)
 
