@@ -12,6 +12,9 @@
 * ``sweep_<metric>.png`` for success and each key metric, when the study has a sweep: the mean per gain mode
   against the sweep value with its bootstrap CI as a band (success: rate and Wilson band), a panel per
   operator (and pooled).
+
+Titles and axis labels give the metric, its unit and the number of trials; each PNG also carries its
+title as PNG text (key ``Title``).
 """
 
 from __future__ import annotations
@@ -46,8 +49,9 @@ def _figure(rows: int, cols: int, w: float = 3.4, h: float = 3.0):
     return fig, axes
 
 
-def _save(fig, path: Path, out: list[Path]) -> None:
-    fig.savefig(path, dpi=110)
+def _save(fig, path: Path, out: list[Path], title: str) -> None:
+    fig.suptitle(title)
+    fig.savefig(path, dpi=110, metadata={"Title": title, "Software": "shared-control"})
     out.append(path)
 
 
@@ -82,8 +86,7 @@ def _success_plot(stats: StudyStats, sweeps: list[tuple], path: Path, out: list[
         ax.set_title(_sweep_label(sw, stats.sweep_keys) or "all trials", fontsize=9)
     axes[0][0].legend(title="gains", fontsize=8)
     pct = f"{100 * stats.confidence:g} %"
-    fig.suptitle(f"Success rate by gain mode (Wilson {pct} CI); n = {n_total} trials")
-    _save(fig, path, out)
+    _save(fig, path, out, f"Success rate by gain mode (Wilson {pct} CI); n = {n_total} trials")
 
 
 def _distribution_plot(metric: str, recs: list[dict], stats: StudyStats, sweeps: list[tuple], path: Path,
@@ -123,8 +126,7 @@ def _distribution_plot(metric: str, recs: list[dict], stats: StudyStats, sweeps:
             if c_i == 0:
                 ax.set_ylabel(label(metric))
     note = " (successful trials)" if metric == "task_time_s" else ""
-    fig.suptitle(f"{metric}{note} by gain mode; n = {n_total} trials; lines join one seed")
-    _save(fig, path, out)
+    _save(fig, path, out, f"{metric}{note} by gain mode; n = {n_total} trials; lines join one seed")
 
 
 def _uncertainty_plot(recs: list[dict], stats: StudyStats, path: Path, out: list[Path]) -> bool:
@@ -151,9 +153,9 @@ def _uncertainty_plot(recs: list[dict], stats: StudyStats, path: Path, out: list
         note = ", successful trials" if y_metric == "task_time_s" else ""
         ax.set_title(f"{y_metric} (n = {n}{note})", fontsize=9)
         ax.legend(title="gains (n)", fontsize=7)
-    fig.suptitle(f"Against the estimate's uncertainty ({UNCERTAINTY}, mean over the trial)" if x_metric == UNCERTAINTY
-                 else f"Against the estimate's error ({UNCERTAINTY_FALLBACK}): these records have no {UNCERTAINTY}")
-    _save(fig, path, out)
+    _save(fig, path, out, f"Against the estimate's uncertainty ({UNCERTAINTY}, mean over the trial)"
+          if x_metric == UNCERTAINTY else
+          f"Against the estimate's error ({UNCERTAINTY_FALLBACK}): these records have no {UNCERTAINTY}")
     return True
 
 
@@ -201,8 +203,8 @@ def _sweep_plot(metric: str, stats: StudyStats, sweeps: list[tuple], path: Path,
     axes[0][0].legend(title="gains", fontsize=8)
     what = "rate, Wilson" if metric == SUCCESS else "mean, bootstrap"
     note = " (successful trials)" if metric == "task_time_s" else ""
-    fig.suptitle(f"{metric}{note} against the sweep ({what} {100 * stats.confidence:g} % band); n = {n_total} trials")
-    _save(fig, path, out)
+    _save(fig, path, out, f"{metric}{note} against the sweep ({what} {100 * stats.confidence:g} % band); "
+                          f"n = {n_total} trials")
 
 
 def make_plots(records: Iterable[Mapping[str, Any]], stats: StudyStats, out_dir: str | Path) -> list[Path]:
