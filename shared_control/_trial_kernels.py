@@ -109,12 +109,13 @@ def incoming6(tick, io, wg, Es, bb, bvals, bsent, bI, bF, bu, bheld, sf, S, C, H
 
 @njit(cache=True)
 def remote_reads(sd, site_xpos, site_xmat, xipos, cvel, subtree_com, P, Q, io, bf, bt, bxmat, bxpos, bw, bcom,
-                 tip_xpos, tip_xmat, T_peg, env, ppeg, fenv, fft):  # pragma: no cover
+                 tip_xpos, tip_xmat, T_peg, env, ppeg, fenv, fft, qpos, qrow, rrow):  # pragma: no cover
     """The world's per-tick truth and loop signals after a step, and their records, in one call.
 
     ``T_peg`` (4, 4, identity on entry) = ``World.T_world_peg_true`` from the tip site's live views;
     ``io`` (18,) = ``World.read_loop_signals``; ``env`` (6,) = ``World.environment_wrench``; then the
-    rows ``ppeg`` = tip position, ``fenv`` = ``env[0:3]``, ``fft`` = ``io[0:3]``.
+    rows ``ppeg`` = tip position, ``fenv`` = ``env[0:3]``, ``fft`` = ``io[0:3]``, ``qrow`` = the joint
+    positions ``qpos`` (MjData's live view) and ``rrow`` (3, 3) = the tip's rotation (for recordings).
     """
     for i in range(3):
         T_peg[i, 3] = tip_xpos[i]
@@ -126,3 +127,7 @@ def remote_reads(sd, site_xpos, site_xmat, xipos, cvel, subtree_com, P, Q, io, b
         ppeg[i] = tip_xpos[i]
         fenv[i] = env[i]
         fft[i] = io[i]
+        for j in range(3):
+            rrow[i, j] = tip_xmat[3 * i + j]
+    for i in range(qpos.size):
+        qrow[i] = qpos[i]

@@ -128,7 +128,8 @@ def build_components(scenario: Scenario, operator_path: str | Path | None = None
 
 
 def run_trial(scenario: Scenario, gains: str | None = None, operator_path: str | Path | None = None,
-              seed: int | None = None, *, progress=None, components: Components | None = None) -> TrialResult:
+              seed: int | None = None, *, progress=None, components: Components | None = None,
+              recorder=None) -> TrialResult:
     """Run one trial; deterministic bit for bit for the same scenario, gains, operator and seed.
 
     Parameters
@@ -139,6 +140,10 @@ def run_trial(scenario: Scenario, gains: str | None = None, operator_path: str |
     seed : seed override; default: the scenario's.
     progress : optional callable ``(fraction_done: float) -> None``, called every simulated second.
     components : prebuilt parts (tests); by default :func:`build_components`.
+    recorder : optional trial recorder (e.g. :class:`shared_control.recording.TrialRecorder`):
+        ``recorder.start(loop, progress)`` before the loop returns the progress callable the loop calls
+        (the recorder streams the finished rows from it), ``recorder.finish(loop, result)`` at the end.
+        ``None``: no recording, the trial exactly as without the keyword.
     """
     if gains is not None:
         scenario = scenario.with_gains(gains)
@@ -149,6 +154,8 @@ def run_trial(scenario: Scenario, gains: str | None = None, operator_path: str |
     t0 = time.perf_counter()
     comp = components if components is not None else build_components(scenario)
     loop = TrialLoop(scenario, comp)
+    if recorder is not None:
+        progress = recorder.start(loop, progress)
     status, reason = loop.run(progress)
     from shared_control.metrics import compute_metrics
 
@@ -156,7 +163,7 @@ def run_trial(scenario: Scenario, gains: str | None = None, operator_path: str |
     op = comp.operator
     calib = getattr(comp.perception, "calibration", None)
     calib = calib.as_dict() if hasattr(calib, "as_dict") else {}
-    return TrialResult(
+    res = TrialResult(
         status=status, reason=reason, metrics=metrics, scenario=scenario.to_dict(), scenario_digest=scenario.digest(),
         gains=scenario.guidance.mode, seed=scenario.seed,
         operator={"profile": scenario.operator_profile, "parameters": dict(getattr(op, "parameters", {}) or {}),
@@ -164,4 +171,8 @@ def run_trial(scenario: Scenario, gains: str | None = None, operator_path: str |
         calibration=calib,
         wall_time_s=time.perf_counter() - t0, ticks=loop.signals.used, signals=loop.signals,
     )
+    if recorder is not None:
+        recorder.finish(loop, res)
+        res.wall_time_s = time.perf_counter() - t0
+    return res
 

@@ -49,6 +49,12 @@ SIGNALS: dict[str, tuple[int, ...]] = {
     "est_err": (6,),          # e = log(T_peg_hole_used^-1 T_peg_hole_true), hole frame (held between updates)
     "nees": (),               # xi^T cov_hole^-1 xi (held between estimator updates)
     "stiffness": (6,),        # slave stiffness in use [N/m, Nm/rad]
+    # for recordings (shared_control.recording): the scene's pose, the estimate in the world, vision, TDPA books
+    "qpos": (14,),            # MuJoCo joint positions: arm 1 (camera) joints 1-7, then arm 2 (slave) joints 1-7 [rad]
+    "R_peg": (3, 3),          # true peg-tip orientation, world
+    "T_world_hole_est": (4, 4),  # estimated hole in the world, T_world_peg T_peg_hole_est (held; NaN before the first)
+    "vision": (4,),           # at a camera frame's tick: [1, found, dropped, matching score]; zeros elsewhere
+    "energy": (5,),           # TDPA only: master port in, out, dissipated, slave port in [J], master controller active
 }
 
 #: The signals the loop itself writes, in the order :meth:`TrialLoop._run` unpacks them.
@@ -63,7 +69,7 @@ class Signals:
     def __init__(self, n: int, tick_s: float) -> None:
         self.n, self.used, self.tick_s = int(n), 0, float(tick_s)
         self.arrays = {k: np.zeros((self.n, *s)) for k, s in SIGNALS.items()}
-        for k in ("cov", "est_err", "nees"):
+        for k in ("cov", "est_err", "nees", "T_world_hole_est"):
             self.arrays[k].fill(np.nan)
 
     def __getitem__(self, name: str) -> Array:
@@ -112,6 +118,9 @@ class TrialLoop:
         c = s.coupling
         self.sp, self.sf = c.position_scale, c.force_scale
         self.signals = Signals(s.n_ticks, self.tick_s)
+        if w.model.nq != SIGNALS["qpos"][0]:
+            raise SharedControlError(f"the world's model has {w.model.nq} joint positions; the signal qpos holds "
+                                     f"{SIGNALS['qpos'][0]}")
         self.success_tick: int | None = None
         # the arm's impedance, then the pre-positioning move to the start
         w.set_stiffness(np.asarray(s.arm.stiffness), damping_ratio=np.full(6, s.arm.damping_ratio), immediately=True)
@@ -198,23 +207,33 @@ class TrialLoop:
         self._derived_signals()
         return out
 
-    def _derived_signals(self) -> None:
+    def fill_rows(self, k0: int, k1: int) -> None:
+        """Fill the derived and held signals of rows ``k0 .. k1-1`` now, as the end of :meth:`run` does for all.
+
+        For streaming a running trial's signals (:mod:`shared_control.recording`): call it from the
+        ``progress`` callback with rows the loop has finished (``k1`` at most the current tick). The
+        end of :meth:`run` recomputes every row, so calling this changes no signal and no metric.
+        """
+        self._hold_estimate_rows(k0, k1)
+        self._derived_signals(k0, k1)
+
+    def _derived_signals(self, k0: int = 0, k1: int | None = None) -> None:
         """Signals that follow from others, filled after the loop: contact, gain diagonal, 6-DoF stiffness."""
-        n, A = self.signals.used, self.signals.arrays
-        fe = A["f_env"][:n]
-        A["contact"][:n] = np.einsum("ij,ij->i", fe, fe) > CONTACT_MIN_N * CONTACT_MIN_N
-        A["gain_diag"][:n] = A["gain_scale"][:n] * np.asarray(self.scenario.guidance.stiffness, dtype=float)
+        n, A = self.signals.used if k1 is None else k1, self.signals.arrays
+        fe = A["f_env"][k0:n]
+        A["contact"][k0:n] = np.einsum("ij,ij->i", fe, fe) > CONTACT_MIN_N * CONTACT_MIN_N
+        A["gain_diag"][k0:n] = A["gain_scale"][k0:n] * np.asarray(self.scenario.guidance.stiffness, dtype=float)
         if not self.one_dof:  # only the 1-DoF alignment changes the slave's stiffness after the start
-            A["stiffness"][:n] = self.world.controller.k_cur
+            A["stiffness"][k0:n] = self.world.controller.k_cur
             rows = getattr(self, "_mS_rows", None)
             if rows is not None:  # the 6-DoF master's state after each tick (layout M_* of teleop._kernels)
                 for key, a in (("p_master", 0), ("v_master", 3), ("w_master", 15), ("f_felt", 18), ("t_guid", 21),
                                ("f_hand", 24)):
-                    A[key][:n] = rows[:n, a:a + 3]
-                if n:
-                    A["r_master"][:n] = se3.so3_log(rows[:n, 6:15].reshape(n, 3, 3))
+                    A[key][k0:n] = rows[k0:n, a:a + 3]
+                if n > k0:
+                    A["r_master"][k0:n] = se3.so3_log(rows[k0:n, 6:15].reshape(n - k0, 3, 3))
 
-    def _hold_estimate_rows(self) -> None:
+    def _hold_estimate_rows(self, k0: int = 0, k1: int | None = None) -> None:
         """The estimate's error and NEES at each estimator output, then a sample-and-hold between outputs.
 
         ``e = log(T_peg_hole_est^-1 T_peg_hole_true)`` (hole frame, as
@@ -224,9 +243,9 @@ class TrialLoop:
         rows = getattr(self, "_est_rows", None)
         if rows is None:
             return
-        n = self.signals.used
+        n = self.signals.used if k1 is None else k1
         A = self.signals.arrays
-        valid = np.flatnonzero(rows[:n] & (A["est_valid"][:n] > 0.5))
+        valid = k0 + np.flatnonzero(rows[k0:n] & (A["est_valid"][k0:n] > 0.5))
         if valid.size:
             T_true = self._T_true_rows[valid] @ self.T_world_hole_true  # T_peg_world T_world_hole
             e = se3.log(se3.inv(self._T_est_rows[valid]) @ T_true)
@@ -239,10 +258,11 @@ class TrialLoop:
             A["nees"][valid] = nees
         idx = np.where(rows[:n], np.arange(n), -1)
         np.maximum.accumulate(idx, out=idx)
+        idx = idx[k0:]
         have = idx >= 0
-        for key in ("cov", "est_valid", "est_err", "nees"):
+        for key in ("cov", "est_valid", "est_err", "nees", "T_world_hole_est"):
             a = A[key]
-            a[:n][have] = a[idx[have]]
+            a[k0:n][have] = a[idx[have]]
 
     def _run(self, progress) -> tuple[str, str]:
         s, w, m, op, perc, guid, obs = (self.scenario, self.world, self.master, self.operator, self.perception,
@@ -250,6 +270,7 @@ class TrialLoop:
         A = self.signals.arrays
         (depth_a, ppeg_a, fenv_a, cont_a, fft_a, felt_a, ffb_a, fg_a, tg_a, fgs_a, axis_a, fhand_a, vm_a, wm_a,
          pm_a, gd_a, gs_a, cov_a, ev_a, err_a, nees_a, stiff_a) = (A[k] for k in _LOOP_SIGNALS)
+        qpos_a, rpeg_a, hest_a, vis_a, en_a = (A[k] for k in ("qpos", "R_peg", "T_world_hole_est", "vision", "energy"))
         sp, sf, one, tdpa = self.sp, self.sf, self.one_dof, self.tdpa
         fwd, bwd, video = self.fwd, self.bwd, self.video
         port_m, port_s = self.port_m, self.port_s
@@ -301,7 +322,11 @@ class TrialLoop:
         env_args = (w._board_f, w._board_t, w._board_xmat, w._board_xpos, w._board_weight, w._board_com, w._tip_xpos)
         env = np.zeros(6)
         tip_xmat = w.data.site_xmat[w._sid["peg_tip"]]  # a live view (the position is env_args[-1])
+        qpos = w.data.qpos  # a live view: the joint positions, copied into their row by the compiled read
         eye4 = np.eye(4)
+        last_vision = perc.last_vision
+        E_m, E_s = port_m.E, port_s.E  # the TDPA books (layout E_* of teleop._kernels), recorded when TDPA runs
+        e_books = (TK.E_IN, TK.E_OUT, TK.E_DISS, TK.E_ACTIVE)
         if not one:
             mS = m._S  # the master's state vector (layout M_* of teleop._kernels), updated in place by its tick
             mapA = self.mapping.A
@@ -374,7 +399,10 @@ class TrialLoop:
             # World.T_world_peg_true, .read_loop_signals (flange contact wrench, commanded wrench, peg twist)
             # and .environment_wrench in one compiled call, with the rows of p_peg, f_env and f_ft
             T_peg = eye4.copy()
-            reads(*wargs, io, *env_args, tip_xmat, T_peg, env, ppeg_a[k], fenv_a[k], fft_a[k])
+            reads(*wargs, io, *env_args, tip_xmat, T_peg, env, ppeg_a[k], fenv_a[k], fft_a[k], qpos, qpos_a[k], rpeg_a[k])
+            if perc.last_vision is not last_vision:  # a camera frame on this tick
+                last_vision = lv = perc.last_vision
+                vis_a[k, 0], vis_a[k, 1], vis_a[k, 2], vis_a[k, 3] = 1.0, lv.found, lv.dropped, lv.score
             guid.update(est, T_peg)
             wg = guid.wrench(T_peg, tw_peg)
             if one:
@@ -444,12 +472,17 @@ class TrialLoop:
             if est is not None and est.tick != est_tick:
                 est_tick = est.tick
                 cov_a[k] = est.cov_hole
+                np.matmul(T_peg, est.T_peg_hole_est, out=hest_a[k])
                 upd[k] = True
                 if est.valid:
                     ev_a[k] = 1.0
                     T_est_rows[k] = est.T_peg_hole_est
                     _inv_into(T_peg, T_true_rows[k])
             gs_a[k] = guid.scale if gdiag is None else gdiag
+            if tdpa:
+                er = en_a[k]
+                er[0], er[1], er[2], er[3], er[4] = (E_m[e_books[0]], E_m[e_books[1]], E_m[e_books[2]], E_s[e_books[0]],
+                                                     E_m[e_books[3]])
             if one:
                 stiff_a[k] = w.controller.k_cur
             if not k % FINITE_CHECK_TICKS:
