@@ -1,50 +1,43 @@
-"""Run the main job: the thesis reproductions, then the default trial with each guidance mode.
+"""Run the main job: the default study, fixed against precision-scaled guidance (and none), with statistics.
 
-Until the study command exists this runs ``reproduce banana``, ``reproduce inverse`` and
-``reproduce sensitivity`` (reports and plots under ``--out``, default ``logs/reproduce/``), then one
-trial of the default scenario (``scenarios/lab_6dof.toml``, its operator and seed) with guidance
-``none``, ``fixed`` and ``precision`` (records under ``logs/runs/``), and ends with a summary.
-One trial per mode illustrates; it does not decide which mode is better.
+Equivalent to ``shared-control compare lab_6dof --gains none,fixed,precision --trials 10 --out
+logs/studies/demo --record failures``: the default scenario, the shipped operator profiles that fit
+its 6-DoF master, 10 seeds per cell (paired: each seed fixes the calibration errors, the operator
+drawn from the profile and the noise for all three gain modes), on all cores. It ends with the
+statistics table and the paths of the database, the report, the plots and the recordings of the
+trials that did not succeed (``--record none`` skips them; recordings need shared_control.recording).
+Interrupted, the same command resumes. Budget: under 5 minutes on a 2-core machine from a fresh
+install, numba's first compile included.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
-from pathlib import Path
 
 COMMAND = "demo"
-GAIN_MODES = ("none", "fixed", "precision")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--out", default="logs/reproduce", help="folder for reports and plots (default: %(default)s)")
-    parser.add_argument("--runs", default="logs/runs", help="folder for the trial records (default: %(default)s)")
-    parser.add_argument("--scenario", default="lab_6dof", help="scenario of the trials (default: %(default)s)")
+    parser.add_argument("--scenario", default="lab_6dof", help="scenario (default: %(default)s)")
+    parser.add_argument("--trials", type=int, default=10, help="seeds per cell (default: %(default)s)")
+    parser.add_argument("--jobs", type=int, default=None, help="worker processes (default: all cores)")
+    parser.add_argument("--out", default="logs/studies/demo", help="study folder (default: %(default)s)")
+    parser.add_argument("--record", default=None,
+                        help="none, failures or all (default: failures when recordings are available, else none)")
+    parser.add_argument("--quiet", action="store_true", help="no progress line")
 
 
 def main(args: argparse.Namespace) -> int:
-    from shared_control.cli import main as cli_main
+    from shared_control.commands import compare
+    from shared_control.study.recordings import available
 
-    for what in ("banana", "inverse", "sensitivity"):
-        print(f"\n=== shared-control reproduce {what} ===", flush=True)
-        code = cli_main(["reproduce", what, "--out", args.out])
-        if code:
-            return code
-    records = []
-    for gains in GAIN_MODES:
-        print(f"\n=== shared-control run {args.scenario} --gains {gains} ===", flush=True)
-        code = cli_main(["run", args.scenario, "--gains", gains, "--out", args.runs, "--quiet"])
-        if code:
-            return code
-        # run writes <scenario>-<gains>-<operator>-seed<N>.json; the newest one is this trial's
-        written = max(Path(args.runs).glob(f"*-{gains}-*.json"), key=lambda p: p.stat().st_mtime_ns)
-        records.append((gains, written))
-    print("\n=== summary: the default trial, one seed per guidance mode ===")
-    print(f"{'gains':<10} {'status':<8} {'task time':>10} {'peak F_env':>11} {'hidden impulse':>15}")
-    for gains, path in records:
-        m = json.loads(path.read_text())["metrics"]
-        t = f"{m['task_time_s']:.2f} s" if m["success"] else "-"
-        print(f"{gains:<10} {m['status']:<8} {t:>10} {m['f_env_peak_N']:>9.1f} N {m['hidden_impulse_Ns']:>11.2f} N s")
-    print(f"\nreports and plots: {args.out}/   trial records: {args.runs}/")
-    return 0
+    record = args.record or ("failures" if available() is None else "none")
+    argv = [args.scenario, "--gains", "none,fixed,precision", "--trials", str(args.trials), "--out", args.out,
+            "--record", record]
+    if args.jobs is not None:
+        argv += ["--jobs", str(args.jobs)]
+    if args.quiet:
+        argv.append("--quiet")
+    parser = argparse.ArgumentParser(prog="shared-control compare")
+    compare.add_arguments(parser)
+    return compare.main(parser.parse_args(argv))

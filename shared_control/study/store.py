@@ -97,7 +97,7 @@ def code_version() -> str:
 
 
 def _dumps(x: Any) -> str:
-    return json.dumps(x, sort_keys=True, separators=(",", ":"))
+    return json.dumps(x, separators=(",", ":"))  # metrics keep shared_control.metrics' order
 
 
 def _plain_metric(v: Any) -> Any:
