@@ -46,7 +46,8 @@ import numpy as np
 
 from shared_control.errors import InputError
 from shared_control.operator.delay import DelayLine
-from shared_control.operator.motion import duration_s, min_jerk, rotvec_exp_into, ticks_for
+from shared_control.operator.motion import duration_s, min_jerk, ticks_for
+from shared_control.teleop._kernels import rotvec_exp_into
 from shared_control.operator.perception import OperatorPerception, angle_of
 from shared_control.operator.profile import Bound, OperatorDraw
 from shared_control.operator.protocol import OperatorContext, OperatorObservation
@@ -387,7 +388,7 @@ class PegInHole:
                 np.multiply(self._seg_dp, acc, out=self.a_int3)
                 if self._seg_rot:
                     ph = self._seg_phi
-                    rotvec_exp_into(self._E, s * float(ph[0]), s * float(ph[1]), s * float(ph[2]))
+                    rotvec_exp_into(s * float(ph[0]), s * float(ph[1]), s * float(ph[2]), self._E)
                     np.matmul(self._seg_R0, self._E, out=self.R_int)
                     np.multiply(self._seg_w, rate, out=self.w_int)
             return
@@ -418,7 +419,7 @@ class PegInHole:
                     sc, dsc, _ = min_jerk(t / half)
                     th = P["wiggle_angle_rad"] * sn
                     t0, t1, t2 = self._turn.tolist()
-                    rotvec_exp_into(self._E, th * l0 + sc * t0, th * l1 + sc * t1, th * l2 + sc * t2)
+                    rotvec_exp_into(th * l0 + sc * t0, th * l1 + sc * t1, th * l2 + sc * t2, self._E)
                     np.matmul(self._E, self._base_R, out=self.R_int)
                     u, w = P["wiggle_angle_rad"] * om * cs, dsc / half
                     wi = self.w_int

@@ -94,9 +94,9 @@ def test_context_validation(kw, message) -> None:
 
 
 def test_in_place_rodrigues_matches_se3() -> None:
-    from shared_control.operator.motion import rotvec_exp_into
+    from shared_control.teleop._kernels import rotvec_exp_into  # the strategies' in-place map
 
     out = np.empty((3, 3))
     for phi in ([0.0, 0.0, 0.0], [1e-9, -2e-9, 0.0], [0.3, -0.2, 0.1], [0.0, 0.0, 3.0]):
-        rotvec_exp_into(out, *phi)
+        rotvec_exp_into(*phi, out)
         np.testing.assert_allclose(out, se3.so3_exp(np.array(phi)), atol=1e-14)

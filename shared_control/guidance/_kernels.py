@@ -9,6 +9,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from shared_control.sim._kernels import is_rigid_transform
+
 
 @njit(cache=True)
 def blend(S_cur, S_tgt, step):  # pragma: no cover - compiled
@@ -77,9 +79,9 @@ def wrench(state, T_peg, twist, tol, out):  # pragma: no cover - compiled
     the unsaturated hole-frame wrench ``-(k^(1/2) o S (k^(1/2) o err) + d^(1/2) o S (d^(1/2) o v_hole))``
     and ``w_world = out[12:18]``, that wrench rotated into the world with force and torque norms
     clipped to ``f_max``, ``t_max``. Returns False (and writes nothing) unless ``T_peg`` is a rigid
-    transform within ``tol`` (:func:`is_rigid`) and ``twist`` is finite.
+    transform within ``tol`` (:func:`shared_control.sim._kernels.is_rigid_transform`) and ``twist`` is finite.
     """
-    if not is_rigid(T_peg, tol):
+    if not is_rigid_transform(T_peg, tol):
         return False
     for i in range(6):
         if not np.isfinite(twist[i]):
@@ -231,23 +233,3 @@ def precision_scale(C, depth, w, idx, psd_rtol, sym_rtol, S):  # pragma: no cove
             S[idx[b], idx[a]] = acc
     return 0
 
-
-@njit(cache=True)
-def is_rigid(T, tol):  # pragma: no cover - compiled
-    """True if ``T`` (4, 4) is finite with an orthonormal rotation (det +1 within ``tol``) and last row 0 0 0 1."""
-    for i in range(4):
-        for j in range(4):
-            if not np.isfinite(T[i, j]):
-                return False
-    if T[3, 0] != 0.0 or T[3, 1] != 0.0 or T[3, 2] != 0.0 or T[3, 3] != 1.0:
-        return False
-    for i in range(3):
-        for j in range(3):
-            a = 0.0
-            for k in range(3):
-                a += T[k, i] * T[k, j]
-            if abs(a - (1.0 if i == j else 0.0)) > tol:
-                return False
-    det = (T[0, 0] * (T[1, 1] * T[2, 2] - T[1, 2] * T[2, 1]) - T[0, 1] * (T[1, 0] * T[2, 2] - T[1, 2] * T[2, 0])
-           + T[0, 2] * (T[1, 0] * T[2, 1] - T[1, 1] * T[2, 0]))
-    return abs(det - 1.0) <= tol

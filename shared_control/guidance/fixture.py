@@ -82,7 +82,7 @@ def _matrix6(name: str, C: ArrayLike) -> Array:
 def _rigid(name: str, T: ArrayLike) -> Array:
     """A 4x4 rigid transform, checked by the compiled test (the full check only for its message)."""
     A = _fast_pose(name, T)
-    if not K.is_rigid(A, checks.ROTATION_TOL):
+    if not K.is_rigid_transform(A, checks.ROTATION_TOL):
         return checks.as_transform(name, A)
     return A
 

@@ -39,21 +39,3 @@ def ticks_for(seconds: float, tick_s: float) -> int:
     """A duration in whole ticks, at least one."""
     return max(1, int(math.ceil(seconds / tick_s - 1e-9)))
 
-
-def rotvec_exp_into(out, x: float, y: float, z: float) -> None:
-    """``exp(hat([x, y, z]))`` written into ``out`` (3, 3) in place (Rodrigues' formula, scalar)."""
-    t2 = x * x + y * y + z * z
-    if t2 < 1e-16:
-        a, b = 1.0 - t2 / 6.0, 0.5 - t2 / 24.0
-    else:
-        t = math.sqrt(t2)
-        a, b = math.sin(t) / t, (1.0 - math.cos(t)) / t2
-    out[0, 0] = 1.0 - b * (y * y + z * z)
-    out[0, 1] = -a * z + b * x * y
-    out[0, 2] = a * y + b * x * z
-    out[1, 0] = a * z + b * x * y
-    out[1, 1] = 1.0 - b * (x * x + z * z)
-    out[1, 2] = -a * x + b * y * z
-    out[2, 0] = -a * y + b * x * z
-    out[2, 1] = a * x + b * y * z
-    out[2, 2] = 1.0 - b * (x * x + y * y)

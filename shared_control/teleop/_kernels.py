@@ -68,6 +68,7 @@ def mat3_vec(A, x, out):  # pragma: no cover - compiled
 
 @njit(cache=True)
 def rotvec_exp_into(x, y, z, out):  # pragma: no cover - compiled
+    """``out = exp(hat([x, y, z]))`` (3, 3) in place, Rodrigues' formula on scalars (series below 1e-8 rad)."""
     t2 = x * x + y * y + z * z
     if t2 < 1e-16:
         a, b = 1.0 - t2 / 6.0, 0.5 - t2 / 24.0
