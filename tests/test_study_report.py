@@ -55,7 +55,7 @@ def test_report_writes_tables_and_plots_next_to_the_database(tmp_path):
     md = rep.markdown_path.read_text()
     assert md.startswith(f"Study `demo`, scenario `lab_6dof`, store `{db}`") and "### jams" in md
     assert "- [uncertainty.png](plots/uncertainty.png)" in md
-    assert "Paired differences (gains - fixed" in rep.text and "precision" in rep.text
+    assert "\n== all operators (pooled) ==\n" in rep.text and "\nprecision - fixed (8 pairs)  " in rep.text
 
 
 def test_report_is_reproducible_and_removes_stale_figures(tmp_path):

@@ -229,7 +229,7 @@ def test_an_unpaired_record_is_reported_not_paired():
     assert cmp.n_pairs == 5 and cmp.unpaired == ("precision-novice-{'perception.scales.hand_eye': 0.5}-3",)
     assert st_.comparison("precision", "all", key).unpaired == cmp.unpaired
     assert st_.comparison("precision", "careful", key).unpaired == ()
-    assert "unpaired (precision vs fixed, operator novice, 0.5): 1 trial(s)" in st_.to_text()
+    assert "unpaired (precision vs fixed): 1 trial(s) precision-novice-" in st_.to_text()
 
 
 def test_error_records_are_left_out_and_listed():
@@ -245,7 +245,9 @@ def test_error_records_are_left_out_and_listed():
 def test_text_markdown_and_json_hold_the_figures():
     st_ = analyze(_study(np.random.default_rng(2)), n_boot=500)
     text, md = st_.to_text(), st_.to_markdown()
-    assert "task time [s]" in text and "hand rms [N]" in text and "Paired differences (gains - fixed" in text
+    assert "task time [s]" in text and "hand rms [N]" in text
+    assert "\n== all operators (pooled), perception.scales.hand_eye = 0.5 ==\nmetric " in text
+    assert "\nprecision - fixed (12 pairs)   n   fixed  precision  " in text
     assert "### hand_rms_N [N]" in md and "### precision - fixed, operator all, 0.5 (12 pairs)" in md
     d = json.loads(json.dumps(st_.to_dict(), allow_nan=False))
     assert d["comparisons"][0]["sweep"] == {"perception.scales.hand_eye": 0.5}

@@ -108,39 +108,54 @@ def _success_cell(c: Condition) -> str:
     return f"{s.k}/{s.n} {100 * s.rate:.0f}% [{100 * s.lo:.0f}-{100 * s.hi:.0f}]"
 
 
+def _cells(st: StudyStats) -> list[tuple[tuple, str]]:
+    """``[(sweep, operator), ...]`` in display order: per sweep value the pooled cell first, then each operator."""
+    seen: dict[tuple, None] = {}
+    for c in st.conditions:
+        seen.setdefault((c.sweep, c.operator), None)
+    return sorted(seen, key=lambda k: ([c.sweep for c in st.conditions].index(k[0]), k[1] != "all",
+                                       list(st.operators).index(k[1]) if k[1] in st.operators else -1))
+
+
+def _mean_sd(s) -> str:
+    return "-" if s.mean is None else f"{_g(s.mean)} ± {_g(s.sd, 2)} ({s.n})"
+
+
+def _block_title(st: StudyStats, sweep: tuple, op: str) -> str:
+    who = "all operators (pooled)" if op == "all" else f"operator {op}"
+    where = f", {', '.join(f'{k} = {v}' for k, v in sweep)}" if sweep else ""
+    return f"== {who}{where} =="
+
+
 def stats_text(st: StudyStats) -> str:
-    """The terminal table: key metrics per condition (mean ± sd (n)), then their paired differences."""
+    """The terminal table: per (sweep value, operator) block, the key metrics per gain mode (mean ± sd (n))
+    and their paired differences against the baseline."""
     keys = [m for m in st.metrics if m in SHORT]
     out = ["Study statistics"] + _header(st)
-    out += ["", "Per condition: success k/n rate [CI]; metrics mean ± sd (n defined)"]
-    rows = []
-    for c in st.conditions:
-        cells = _cell_prefix(st, c.operator, c.sweep) + [c.gains, _success_cell(c)]
+    out += ["Per gain mode: success k/n rate [CI], metrics mean ± sd (n defined). Paired: means over the n "
+            f"pairs, d = gains - {st.baseline}, mean and median of d [CI]; p Wilcoxon signed-rank (success: exact "
+            f"McNemar), Holm over the {len(st.metrics) + 1} metrics; r_rb rank-biserial, d_z Cohen's."]
+    for sweep, op in _cells(st):
+        conds = [c for c in st.conditions if (c.sweep, c.operator) == (sweep, op)]
+        rows = [["success"] + [_success_cell(c) for c in conds]]
         for m in keys:
-            s = c.summary(m)
-            cells.append("-" if s.mean is None else f"{_g(s.mean)} ± {_g(s.sd, 2)} ({s.n})")
-        rows.append(cells)
-    pre = _prefix_head(st)
-    out += _table(pre + ["gains", "success"] + [SHORT[m] for m in keys], rows, len(pre) + 1)
-    if st.comparisons:
-        out += ["", f"Paired differences (gains - {st.baseline}; pairs: same operator, sweep values and seed); "
-                    f"p: Wilcoxon signed-rank (success: exact McNemar), Holm over all {len(st.metrics) + 1} metrics "
-                    f"of a comparison; r_rb rank-biserial, d_z Cohen's"]
-        rows = []
+            rows.append([SHORT[m]] + [_mean_sd(c.summary(m)) for c in conds])
+        out += ["", _block_title(st, sweep, op)] + _table(["metric"] + [c.gains for c in conds], rows, 1)
         for cmp in st.comparisons:
+            if (cmp.sweep, cmp.operator) != (sweep, op):
+                continue
+            rows = []
             for m in ["success"] + keys:
                 d = cmp.diff(m)
-                rows.append(_cell_prefix(st, cmp.operator, cmp.sweep) + [
-                    cmp.gains, SHORT[m], str(d.n), _g(d.base_mean), _g(d.other_mean),
-                    f"{_g(d.mean)} {_ci(d.mean_lo, d.mean_hi)}", f"{_g(d.median)} {_ci(d.median_lo, d.median_hi)}",
-                    _g(d.p, 3), _g(d.p_holm, 3), _g(d.rank_biserial, 2), _g(d.cohen_dz, 2)])
-        out += _table(pre + ["gains", "metric", "n", st.baseline, "gains", "mean diff [CI]", "median diff [CI]",
-                             "p", "p Holm", "r_rb", "d_z"], rows, len(pre) + 2)
-        for cmp in st.comparisons:
+                rows.append([SHORT[m], str(d.n), _g(d.base_mean), _g(d.other_mean),
+                             f"{_g(d.mean)} {_ci(d.mean_lo, d.mean_hi)}",
+                             "-" if d.median is None else f"{_g(d.median)} {_ci(d.median_lo, d.median_hi)}",
+                             _g(d.p, 3), _g(d.p_holm, 3), _g(d.rank_biserial, 2), _g(d.cohen_dz, 2)])
+            out += [""] + _table([f"{cmp.gains} - {cmp.baseline} ({cmp.n_pairs} pairs)", "n", st.baseline, cmp.gains,
+                                  "mean d [CI]", "median d [CI]", "p", "p Holm", "r_rb", "d_z"], rows, 1)
             if cmp.unpaired:
-                out.append(f"unpaired ({cmp.gains} vs {st.baseline}, operator {cmp.operator}"
-                           f"{', ' + _sweep_text(cmp.sweep, st.sweep_keys) if cmp.sweep else ''}): "
-                           f"{len(cmp.unpaired)} trial(s) {', '.join(cmp.unpaired)}")
+                out.append(f"unpaired ({cmp.gains} vs {st.baseline}): {len(cmp.unpaired)} trial(s) "
+                           f"{', '.join(cmp.unpaired)}")
     return "\n".join(out)
 
 
