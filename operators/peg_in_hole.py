@@ -47,11 +47,10 @@ import numpy as np
 from shared_control.errors import InputError
 from shared_control.operator.delay import DelayLine
 from shared_control.operator.motion import duration_s, min_jerk, ticks_for
-from shared_control.teleop._kernels import rotvec_exp_into
+from shared_control.teleop._kernels import rotvec_exp_into, rotvec_log_into
 from shared_control.operator.perception import OperatorPerception, angle_of
 from shared_control.operator.profile import Bound, OperatorDraw
 from shared_control.operator.protocol import OperatorContext, OperatorObservation
-from shared_control.teleop._rot import rotvec_log
 from shared_control.teleop.masters import Hand, Hand6
 
 PARAMETERS = {
@@ -239,7 +238,7 @@ class PegInHole:
                 R_then = self._vd[21:30].reshape(3, 3)
                 M = R_then @ self.ctx.R_handle_peg
                 R_al = (M @ self.perc.T_peg_hole[:3, :3] @ M.T) @ R_then
-                self._turn[:] = rotvec_log(R_al @ self.R_int.T)
+                rotvec_log_into(R_al @ self.R_int.T, self._turn)
             self._base_R[:] = self.R_int
             self._enter("wiggle", k)
         elif ph == "wiggle" and k - self._phase_k >= self.wiggle_ticks:
@@ -315,7 +314,7 @@ class PegInHole:
         self._seg_p0[:] = self.p_int
         self._seg_dp[:] = p_f - self.p_int
         self._seg_R0[:] = self.R_int
-        self._seg_phi[:] = rotvec_log(self.R_int.T @ R_f)
+        rotvec_log_into(self.R_int.T @ R_f, self._seg_phi)
         self._seg_w[:] = self._seg_R0 @ self._seg_phi
         self._seg_rot = bool(np.any(self._seg_phi != 0.0))
         dist = float(np.linalg.norm(self._seg_dp))

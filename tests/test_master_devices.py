@@ -171,8 +171,18 @@ def test_6dof_hand_holds_orientation_and_position():
 
 
 def test_fast_rotation_maps_match_se3():
-    from shared_control.teleop._rot import rotvec_exp, rotvec_log
+    from shared_control.teleop._kernels import rotvec_exp_into, rotvec_log_into
     from shared_control.uncertainty.se3 import so3_exp, so3_log
+
+    def rotvec_exp(phi):
+        out = np.empty((3, 3))
+        rotvec_exp_into(phi[0], phi[1], phi[2], out)
+        return out
+
+    def rotvec_log(R):
+        out = np.empty(3)
+        rotvec_log_into(R, out)
+        return out
 
     rng = np.random.default_rng(5)
     axes = rng.normal(size=(200, 3))

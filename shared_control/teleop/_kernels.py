@@ -3,7 +3,8 @@
 :class:`~shared_control.teleop.masters.Impedance6Dof` and :class:`~shared_control.teleop.channel.Channel`
 keep their parameters and state in flat arrays (layouts below) and call these kernels, so the model
 lives here once and the Python and dispatch overhead is paid once a tick. The maths is documented on
-those classes; the rotation maps are those of :mod:`shared_control.teleop._rot`.
+those classes; the rotation maps are :func:`shared_control.uncertainty.se3.so3_exp` / ``so3_log`` on
+scalars (tested against them).
 """
 
 from __future__ import annotations
@@ -88,6 +89,7 @@ def rotvec_exp_into(x, y, z, out):  # pragma: no cover - compiled
 
 @njit(cache=True)
 def rotvec_log_into(R, out):  # pragma: no cover - compiled
+    """``out = vee(log(R))`` (3,) in place, angle in [0, pi] (near pi from the symmetric part of ``R``)."""
     c = 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)
     c = min(1.0, max(-1.0, c))
     w0, w1, w2 = R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]
