@@ -1,0 +1,152 @@
+"""The camera view: a Pinhole on arm 1's camera, MuJoCo's image (JPEG), and the estimate drawn on it.
+
+Entities: ``/world/camera`` (the optical frame's pose, :mod:`~shared_control.recording.scene`),
+``/world/camera/image`` (``Pinhole``, static; ``EncodedImage`` JPEG at the image ticks),
+``/world/camera/image/ellipse_p<P>`` (the outline of the position ellipsoid at probability ``P``,
+:func:`~shared_control.recording.uncertainty.project_ellipsoid`), ``.../hole_true`` (the true
+hole's entry rim) and ``.../hole_est`` (the estimated entry point).
+
+Intrinsics at the recorded resolution ``W x H`` (H from the camera's aspect): MuJoCo renders with a
+vertical field of view ``fovy``, square pixels and the principal point at the centre, so
+``f = (H / 2) / tan(fovy / 2)``, ``K = [[f, 0, W/2], [0, f, H/2], [0, 0, 1]]`` (at the camera's own
+640 x 480 this is :attr:`World.camera_matrix`). Images are rendered after the fact from the
+recorded joint positions (the scene is posed by ``qpos`` alone), so the loop renders nothing.
+Without an OpenGL backend (``MUJOCO_GL=egl`` works headless; ``osmesa`` too) the view keeps the
+projected geometry and the text log says why.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import os
+
+import numpy as np
+from numpy.typing import NDArray
+
+from shared_control.recording.uncertainty import precision_colors, project_ellipsoid
+
+Array = NDArray[np.float64]
+
+
+def intrinsics(width_px: int, height_px: int, fovy_deg: float) -> Array:
+    """``K`` (3, 3) [px] of MuJoCo's camera rendered at ``width_px x height_px`` (module docstring)."""
+    f = 0.5 * height_px / math.tan(math.radians(fovy_deg) / 2.0)
+    return np.array([[f, 0.0, 0.5 * width_px], [0.0, f, 0.5 * height_px], [0.0, 0.0, 1.0]])
+
+
+class CameraView:
+    """Pinhole, rendered images and overlays of one trial's recording.
+
+    Parameters
+    ----------
+    scene : :class:`~shared_control.recording.scene.SceneModel`
+    camera : the scene's :class:`~shared_control.sim.params.CameraIntrinsics` (resolution, ``fovy_deg``).
+    width_px : recorded width [px]; images : render (else overlays only); jpeg_quality : 1..100.
+    """
+
+    def __init__(self, scene, camera, width_px: int, images: bool, jpeg_quality: int) -> None:
+        self.scene = scene
+        self.width = int(width_px)
+        self.height = max(1, int(round(width_px * camera.height_px / camera.width_px)))
+        self.K = intrinsics(self.width, self.height, camera.fovy_deg)
+        self.images = bool(images)
+        self.quality = int(jpeg_quality)
+        self._renderer = None
+        self.gl_error: str | None = None
+
+    def log_static(self, rec) -> None:
+        import rerun as rr
+
+        rec.log("world/camera/image", rr.Pinhole(image_from_camera=self.K, resolution=[self.width, self.height],
+                                                 camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=0.1),
+                static=True)
+
+    def _render(self, qpos: Array) -> bytes | None:
+        """JPEG bytes of the camera image at ``qpos``, or None without OpenGL (the reason in :attr:`gl_error`)."""
+        if not self.images or self.gl_error is not None:
+            return None
+        import mujoco
+
+        if self._renderer is None:
+            os.environ.setdefault("MUJOCO_GL", "egl")
+            try:
+                self._renderer = mujoco.Renderer(self.scene.model, self.height, self.width)
+            except Exception as exc:  # the GL backends raise several unrelated types
+                self.gl_error = f"{type(exc).__name__}: {exc}"
+                return None
+        data = self.scene.pose_data(qpos)
+        self._renderer.update_scene(data, camera=self.scene.cam_id)
+        img = self._renderer.render()
+        from PIL import Image
+
+        buf = io.BytesIO()
+        Image.fromarray(img).save(buf, format="JPEG", quality=self.quality)
+        return buf.getvalue()
+
+    def send(self, rec, times: Array, qpos: Array, T_world_camera: Array, T_world_hole_est: Array, cov: Array,
+             T_world_hole_true: Array, hole_half_side_m: float, scales: dict[float, float], tolerance: Array) -> int:
+        """Images (if on) and overlays at ``times`` [s]; the inputs are the rows at those ticks. Returns images sent."""
+        import rerun as rr
+
+        n = len(times)
+        if n == 0:
+            return 0
+        tcol = rr.TimeColumn("sim_time", duration=times)
+        blobs, bt = [], []
+        for i in range(n):
+            b = self._render(qpos[i])
+            if b is not None:
+                blobs.append(b)
+                bt.append(times[i])
+        if blobs:
+            rec.send_columns("world/camera/image", indexes=[rr.TimeColumn("sim_time", duration=np.asarray(bt))],
+                             columns=rr.EncodedImage.columns(blob=blobs, media_type=["image/jpeg"] * len(blobs)))
+        # the true rim (fixed in the world, the camera moves) and the estimate's entry point
+        h = hole_half_side_m
+        rim_h = np.array([[h, h, 0, 1], [-h, h, 0, 1], [-h, -h, 0, 1], [h, -h, 0, 1], [h, h, 0, 1]], dtype=float)
+        rim_w = (T_world_hole_true @ rim_h.T).T
+        rims, est_pts = [], []
+        ell: dict[float, list] = {p: [] for p in scales}
+        from shared_control.recording.uncertainty import precision_fraction
+
+        color = precision_colors(precision_fraction(cov, tolerance))
+        for i in range(n):
+            T_cw = _inv(T_world_camera[i])
+            rims.append(_project(self.K, T_cw, rim_w[:, :3]))
+            He = T_world_hole_est[i]
+            if np.isfinite(He).all() and np.isfinite(cov[i]).all():
+                est_pts.append(_project(self.K, T_cw, He[None, :3, 3]))
+                R = He[:3, :3]
+                for p, k in scales.items():
+                    A = k * k * (R @ cov[i, :3, :3] @ R.T)
+                    pts = project_ellipsoid(self.K, T_cw, He[:3, 3], A)
+                    ell[p].append(np.zeros((0, 2)) if pts is None else pts)
+            else:
+                est_pts.append(np.zeros((0, 2)))
+                for p in scales:
+                    ell[p].append(np.zeros((0, 2)))
+        rec.send_columns("world/camera/image/hole_true", indexes=[tcol],
+                         columns=rr.LineStrips2D.columns(strips=rims, colors=[(60, 220, 60, 255)] * n))
+        rec.send_columns("world/camera/image/hole_est", indexes=[tcol],
+                         columns=rr.Points2D.columns(positions=np.concatenate(est_pts)).partition(
+                             [len(p) for p in est_pts]))
+        for p, strips in ell.items():
+            rec.send_columns(f"world/camera/image/ellipse_p{round(100 * p):d}", indexes=[tcol],
+                             columns=rr.LineStrips2D.columns(strips=strips, colors=color))
+        return len(blobs)
+
+
+def _inv(T: Array) -> Array:
+    out = np.eye(4)
+    out[:3, :3] = T[:3, :3].T
+    out[:3, 3] = -(T[:3, :3].T @ T[:3, 3])
+    return out
+
+
+def _project(K: Array, T_cw: Array, pts_w: Array) -> Array:
+    """Pinhole projection (N, 2) [px] of world points (N, 3); points behind the camera are dropped."""
+    pc = pts_w @ T_cw[:3, :3].T + T_cw[:3, 3]
+    pc = pc[pc[:, 2] > 1e-9]
+    uv = pc @ K.T
+    return uv[:, :2] / uv[:, 2:3]

@@ -1,0 +1,324 @@
+"""One trial's Rerun recording, streamed in blocks while the trial runs: :class:`TrialRecorder`.
+
+Use: ``run_trial(scenario, recorder=TrialRecorder(path, RecordSettings()))``. The trial calls
+:meth:`TrialRecorder.start` before its loop (the file is opened, the blueprint, the static scene,
+the resolved parameters as recording properties are written) and :meth:`TrialRecorder.finish` after
+it (the last rows, the end-of-trial events, the metrics and the JSON record as properties, the file
+closed with its footer). In between the loop's once-per-simulated-second progress callback hands
+the recorder each finished second of rows (:meth:`TrialLoop.fill_rows` fills their derived
+signals); the recorder sends them in columns (``send_columns``: one call per entity and block, no
+Rerun call per tick) and flushes, so a trial killed mid-way leaves a file readable up to its last
+flushed block (``RrdReader(path).stream()``; :func:`~shared_control.recording.merge.repair` rewrites
+it with a footer).
+
+Contents (entity paths; time line ``sim_time``, the trial's time, tick 0 = 0 s):
+
+- ``/world/bodies/<body>/<primitive>``: the MuJoCo geoms (static), the moving bodies' poses at the
+  pose rate (:mod:`~shared_control.recording.scene`); ``/world/camera``: the camera's optical frame;
+- ``/world/hole_true`` (static) and ``/world/hole_est`` (the estimate in the world) with
+  ``ellipsoid_p<P>`` (position, chi-square 3 dof) and ``cone_p<P>`` (axis, 2 dof) children coloured by
+  precision (:mod:`~shared_control.recording.uncertainty`);
+- ``/world/forces/<name>``: arrows at the peg tip (world, :data:`PEG_ARROW_M_PER_N`):
+  ``environment`` (taskboard sensor), ``wrist_ft`` (the measured contact force fed back),
+  ``guidance`` (the guidance force computed at the remote site) and ``operator`` (the hand's force
+  divided by the force scale, task axes);
+- ``/master/handle`` (pose) and ``/master/forces/<name>`` (master base frame, whose axes are the
+  task axes, :data:`MASTER_ARROW_M_PER_N`): ``felt`` (the motor's force on the hand), ``feedback``
+  and ``guidance`` (its two parts), ``operator`` (the hand's force on the handle);
+- ``/world/camera/image``: pinhole, images, overlays (:mod:`~shared_control.recording.camera`);
+- ``/signals/...`` time series (:mod:`~shared_control.recording.series`), ``/events`` text log
+  (:mod:`~shared_control.recording.events`).
+
+Recording properties (``/__properties/<name>``): ``trial`` (scenario name, gains, seed, digest,
+operator profile, recording id), ``scenario`` (the resolved scenario flattened to dotted keys, and
+its JSON under ``json``), ``settings``; at the end ``result`` (status, reason, ticks, wall time),
+``metrics`` (every defined metric; ``None`` ones listed in ``metrics_undefined``) and ``record``
+(``TrialResult.to_dict()`` as JSON).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from shared_control.errors import InputTypeError
+from shared_control.recording.settings import RecordSettings, sigma_scale
+
+APPLICATION_ID = "shared-control"
+#: Arrow length per newton at the peg [m/N] and at the master handle [m/N].
+PEG_ARROW_M_PER_N = 0.004
+MASTER_ARROW_M_PER_N = 0.01
+#: Length of the axis cone drawn out of the hole [m].
+CONE_LENGTH_M = 0.06
+_PEG_ARROWS = (("environment", (230, 60, 60)), ("wrist_ft", (240, 150, 40)), ("guidance", (60, 120, 240)),
+               ("operator", (60, 200, 90)))
+_MASTER_ARROWS = (("felt", (200, 80, 200)), ("feedback", (240, 150, 40)), ("guidance", (60, 120, 240)),
+                  ("operator", (60, 200, 90)))
+
+
+def default_recording_id(scenario) -> str:
+    """``<digest[:16]>-<gains>-<seed>`` of a resolved scenario (the ``run`` command's trial id)."""
+    return f"{scenario.digest()[:16]}-{scenario.guidance.mode}-{scenario.seed}"
+
+
+def _flatten(d: dict, prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(_flatten(v, key + "."))
+        elif isinstance(v, (list, tuple)) and not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
+            out[key] = json.dumps(v)
+        elif isinstance(v, (list, tuple)) and not v:
+            continue
+        elif v is not None:
+            out[key] = v
+    return out
+
+
+def _num(v: Any) -> Any:
+    """Numbers as float (booleans and strings as they are): ``AnyValues`` fixes a field's type per process."""
+    if isinstance(v, bool) or isinstance(v, str):
+        return v
+    if isinstance(v, (int, float)):
+        return float(v)
+    if isinstance(v, (list, tuple)):
+        return [_num(x) for x in v]
+    return v
+
+
+def _values(d: dict[str, Any]):
+    import rerun as rr
+
+    return rr.AnyValues(**{k: _num(v) for k, v in d.items()})
+
+
+def _rows(k0: int, k1: int, every: int) -> np.ndarray:
+    return np.arange(-(-k0 // every) * every, k1, every, dtype=np.int64)
+
+
+class TrialRecorder:
+    """Streams one trial into a ``.rrd`` file (module docstring).
+
+    Parameters
+    ----------
+    path : the ``.rrd`` file to write (its folder is created).
+    settings : what to record and how often (default :class:`RecordSettings`).
+    recording_id : the trial's id (default :func:`default_recording_id` of the scenario).
+    on_flush : optional ``callable(rows_flushed: int)`` called after each flushed block.
+    """
+
+    def __init__(self, path: str | Path, settings: RecordSettings | None = None, *, recording_id: str | None = None,
+                 on_flush=None) -> None:
+        if settings is None:
+            settings = RecordSettings()
+        if not isinstance(settings, RecordSettings):
+            raise InputTypeError(f"settings: expected a RecordSettings, got {type(settings).__name__}")
+        if recording_id is not None and (not isinstance(recording_id, str) or not recording_id):
+            raise InputTypeError(f"recording_id: expected a non-empty string, got {recording_id!r}")
+        self.path = Path(path)
+        self.settings = settings
+        self.recording_id = recording_id
+        self.on_flush = on_flush
+        self.blocks = 0
+        self.images = 0
+        self._rec = None
+
+    # ------------------------------------------------------------------ start
+    def start(self, loop, progress=None):
+        """Open the file and write the static part; returns the progress callable for the loop."""
+        import rerun as rr
+
+        from shared_control.recording import series
+        from shared_control.recording.blueprint import default_blueprint
+        from shared_control.recording.camera import CameraView
+        from shared_control.recording.events import EventFinder
+        from shared_control.recording.scene import SceneModel
+
+        sc, st = loop.scenario, self.settings
+        self._periods = st.periods(loop.tick_s)  # refuses a rate that is not a whole number of ticks, before writing
+        self.recording_id = self.recording_id or default_recording_id(sc)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        rec = self._rec = rr.RecordingStream(APPLICATION_ID, recording_id=self.recording_id)
+        rec.save(self.path, default_blueprint=default_blueprint())
+        rec.send_recording_name(f"{sc.name}-{sc.guidance.mode}-{sc.seed}")
+        rec.send_property("trial", _values({"scenario": sc.name, "gains": sc.guidance.mode, "seed": int(sc.seed),
+                                            "scenario_digest": sc.digest(), "operator_profile": str(sc.operator_profile),
+                                            "recording_id": self.recording_id, "tick_s": float(loop.tick_s)}))
+        d = sc.to_dict()
+        rec.send_property("scenario", _values({**_flatten(d), "json": json.dumps(d)}))
+        rec.send_property("settings", _values(st.to_dict()))
+        self.tick_s, self.n = loop.tick_s, loop.signals.n
+        self.ctx = series.Context(force_scale=float(sc.coupling.force_scale), one_dof=loop.one_dof,
+                                  tolerance=np.asarray(sc.guidance.tolerance[:3], dtype=float), tdpa=bool(loop.tdpa))
+        self.scene = SceneModel(loop.world.model)
+        self.scene.log_static(rec)
+        self.camera = CameraView(self.scene, sc.scene.camera, st.image_width_px, st.images, st.jpeg_quality)
+        self.camera.log_static(rec)
+        self.scales3 = {p: sigma_scale(p, 3) for p in st.probabilities}
+        self.scales2 = {p: sigma_scale(p, 2) for p in st.probabilities}
+        self.T_world_hole_true = loop.T_world_hole_true.copy()
+        self.hole_half_side = 0.5 * sc.scene.taskboard.peg_side_m + sc.scene.taskboard.clearance_m
+        self._log_static_estimate(rec)
+        series.log_styles(rec, self.ctx)
+        self.events = EventFinder(loop.tick_s, bool(loop.tdpa))
+        self._k = 0
+        self._gl_noted = False
+        rec.flush()
+        n = loop.signals.n
+
+        def on_progress(frac: float) -> None:
+            self.block(loop, int(round(frac * n)))
+            if progress is not None:
+                progress(frac)
+
+        return on_progress
+
+    def _log_static_estimate(self, rec) -> None:
+        import rerun as rr
+
+        from shared_control.recording.scene import xyzw
+        from shared_control.recording.uncertainty import unit_cone_strips
+        from shared_control.uncertainty import se3
+
+        T = self.T_world_hole_true
+        rec.log("world/hole_true", rr.Transform3D(translation=T[:3, 3], quaternion=xyzw(se3.rotation_to_quaternion(T[:3, :3]))),
+                rr.TransformAxes3D(axis_length=0.03), static=True)
+        rec.log("world/hole_est", rr.TransformAxes3D(axis_length=0.04), static=True)
+        for p in self.settings.probabilities:
+            rec.log(f"world/hole_est/ellipsoid_p{round(100 * p):d}",
+                    rr.Ellipsoids3D.from_fields(fill_mode="majorwireframe", labels=[f"position {100 * p:g} %"]),
+                    static=True)
+            rec.log(f"world/hole_est/cone_p{round(100 * p):d}",
+                    rr.LineStrips3D(unit_cone_strips(), radii=0.0004, labels=[f"axis {100 * p:g} %"]), static=True)
+        rec.log("master", rr.TransformAxes3D(axis_length=0.05), static=True)
+        rec.log("master/handle", rr.Boxes3D(half_sizes=[0.008, 0.008, 0.03], colors=[(90, 90, 100)], fill_mode="solid"),
+                static=True)
+
+    # ------------------------------------------------------------------ blocks
+    def block(self, loop, k1: int) -> None:
+        """Send rows ``[last flushed, k1)`` (finished by the loop) and flush."""
+        k0 = self._k
+        if k1 <= k0:
+            return
+        from shared_control.recording import series
+        from shared_control.recording.events import send_events
+
+        rec, A, dt, P = self._rec, loop.signals.arrays, self.tick_s, self._periods
+        loop.fill_rows(k0, k1)
+        vis = k0 + np.flatnonzero(A["vision"][k0:k1, 0] > 0.5)
+        series.send_block(rec, A, {"signal": _rows(k0, k1, P["signal"]), "vision": vis}, dt, self.ctx)
+        pr = _rows(k0, k1, P["pose"])
+        if len(pr):
+            T_wc = self.scene.send_poses(rec, pr * dt, A["qpos"][pr])
+            self._send_estimate(rec, A, pr, dt)
+            self._send_forces(rec, A, pr, dt)
+        ir = _rows(k0, k1, P["image"])
+        if len(ir):
+            T_wc = self.scene.poses(A["qpos"][ir])[2]
+            self.images += self.camera.send(rec, ir * dt, A["qpos"][ir], T_wc, A["T_world_hole_est"][ir], A["cov"][ir],
+                                            self.T_world_hole_true, self.hole_half_side, self.scales3,
+                                            self.ctx.tolerance)
+            if self.camera.gl_error and not self._gl_noted:
+                from shared_control.recording.events import Event
+
+                self._gl_noted = True
+                note = Event(int(ir[0]), "WARN", f"no camera images: no OpenGL backend ({self.camera.gl_error}); "
+                                                 "the camera view shows the projected geometry only")
+                self.events.events.append(note)
+                send_events(rec, [note], dt)
+        send_events(rec, self.events.block(A, k0, k1), dt)
+        rec.flush()
+        self._k = k1
+        self.blocks += 1
+        if self.on_flush is not None:
+            self.on_flush(k1)
+
+    def _send_estimate(self, rec, A: dict, pr: np.ndarray, dt: float) -> None:
+        import rerun as rr
+
+        from shared_control.recording.scene import xyzw
+        from shared_control.recording.uncertainty import axis_cone, position_ellipsoids, precision_colors, precision_fraction
+        from shared_control.uncertainty import se3
+
+        H, C = A["T_world_hole_est"][pr], A["cov"][pr]
+        ok = np.isfinite(H).all(axis=(1, 2)) & np.isfinite(C).all(axis=(1, 2))
+        if not ok.any():
+            return
+        r, H, C = pr[ok], H[ok], C[ok]
+        t = rr.TimeColumn("sim_time", duration=r * dt)
+        rec.send_columns("world/hole_est", indexes=[t], columns=rr.Transform3D.columns(
+            translation=H[:, :3, 3], quaternion=xyzw(se3.rotation_to_quaternion(H[:, :3, :3]))))
+        colors = precision_colors(precision_fraction(C, self.ctx.tolerance))
+        for p in self.settings.probabilities:
+            half, q = position_ellipsoids(C, self.scales3[p])
+            rec.send_columns(f"world/hole_est/ellipsoid_p{round(100 * p):d}", indexes=[t],
+                             columns=rr.Ellipsoids3D.columns(half_sizes=half, quaternions=q, colors=colors))
+            ang, roll = axis_cone(C, self.scales2[p])
+            L = CONE_LENGTH_M
+            scale = np.stack([L * np.tan(ang[:, 0]), L * np.tan(ang[:, 1]), np.full(len(r), L)], axis=1)
+            qz = np.stack([np.zeros(len(r)), np.zeros(len(r)), np.sin(roll / 2), np.cos(roll / 2)], axis=1)
+            rec.send_columns(f"world/hole_est/cone_p{round(100 * p):d}", indexes=[t],
+                             columns=[*rr.Transform3D.columns(scale=scale, quaternion=qz),
+                                      *rr.LineStrips3D.columns(colors=colors)])
+
+    def _send_forces(self, rec, A: dict, pr: np.ndarray, dt: float) -> None:
+        import rerun as rr
+
+        t = rr.TimeColumn("sim_time", duration=pr * dt)
+        n = len(pr)
+        origin = A["p_peg"][pr]
+        sf = self.ctx.force_scale
+        f_hand = A["f_hand"][pr].copy()
+        p_m = A["p_master"][pr].copy()
+        if self.ctx.one_dof:  # the joystick: its coordinate and force along its axis (task frame)
+            ax = A["axis"][pr]
+            f_hand = f_hand[:, :1] * ax
+            p_m[:, 1:] = 0.0
+        op_slave = f_hand / sf if sf > 0 else np.zeros_like(f_hand)
+        peg = {"environment": A["f_env"][pr], "wrist_ft": A["f_ft"][pr], "guidance": A["f_guid_slave"][pr, :3],
+               "operator": op_slave}
+        for name, col in _PEG_ARROWS:
+            rec.send_columns(f"world/forces/{name}", indexes=[t], columns=rr.Arrows3D.columns(
+                vectors=PEG_ARROW_M_PER_N * peg[name], origins=origin, colors=np.tile((*col, 255), (n, 1))))
+        if self.ctx.one_dof:
+            quat = np.tile([0.0, 0.0, 0.0, 1.0], (n, 1))
+        else:
+            from shared_control.recording.scene import xyzw
+            from shared_control.uncertainty import se3
+
+            quat = xyzw(se3.rotation_to_quaternion(se3.so3_exp(A["r_master"][pr])))
+        rec.send_columns("master/handle", indexes=[t], columns=rr.Transform3D.columns(translation=p_m, quaternion=quat))
+        mas = {"felt": A["f_felt"][pr], "feedback": A["f_fb"][pr], "guidance": A["f_guid"][pr], "operator": f_hand}
+        for name, col in _MASTER_ARROWS:
+            rec.send_columns(f"master/forces/{name}", indexes=[t], columns=rr.Arrows3D.columns(
+                vectors=MASTER_ARROW_M_PER_N * mas[name], origins=p_m, colors=np.tile((*col, 255), (n, 1))))
+
+    # ------------------------------------------------------------------ finish
+    def finish(self, loop, result) -> None:
+        """The last rows, the end-of-trial events, the metrics and the record as properties; close the file."""
+        from shared_control.recording.events import send_events
+
+        rec = self._rec
+        self.block(loop, loop.signals.used)
+        A = loop.signals.arrays
+        send_events(rec, self.events.finish(A, loop.signals.used, loop.success_tick, result.status, result.reason),
+                    self.tick_s)
+        metrics = result.metrics
+        defined = {k: v for k, v in metrics.items() if v is not None}
+        for k, v in defined.items():
+            if isinstance(v, float) and not math.isfinite(v):  # pragma: no cover - compute_metrics maps these to None
+                defined[k] = str(v)
+        rec.send_property("metrics", _values(defined))
+        rec.send_property("metrics_undefined", _values({"names": [k for k, v in metrics.items() if v is None] or [""]}))
+        rec.send_property("result", _values({"status": result.status, "reason": result.reason, "ticks": int(result.ticks),
+                                             "wall_time_s": float(result.wall_time_s), "images_sent": int(self.images),
+                                             "success_tick": -1 if loop.success_tick is None else int(loop.success_tick)}))
+        rec.send_property("record", _values({"json": json.dumps(result.to_dict())}))
+        rec.flush()
+        rec.disconnect()
+        self._rec = None

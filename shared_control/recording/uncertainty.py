@@ -1,0 +1,156 @@
+"""The estimate's uncertainty as geometry: position ellipsoids, the axis cone, their colour, their image.
+
+Frames. ``cov_hole`` (6, 6) is the covariance of the right error ``xi = [rho, phi]`` of the hole
+estimate in the *estimated hole* frame (``T_true = T_est exp(hat(xi))``, se3.py order). To first
+order the true entry point is ``p_est + R_est rho``, so the position covariance in the estimated
+hole frame is ``Sigma_p = cov_hole[:3, :3]`` and in the world ``R_est Sigma_p R_est^T``; the true
+axis direction is ``R_est (z + phi x z) = R_est (z + [phi_y, -phi_x, 0])``, so the axis's lateral
+deviation ``d = M phi_xy``, ``M = [[0, 1], [-1, 0]]``, has covariance ``M Sigma_phi_xy M^T``.
+
+Ellipsoid at probability ``P``: ``{x : x^T Sigma_p^-1 x <= k^2}``, ``k = sqrt(chi2.ppf(P, 3))``
+(:func:`~shared_control.recording.settings.sigma_scale`): half-axes ``k sqrt(lambda_i)`` along the
+eigenvectors of ``Sigma_p``. Cone at ``P``: half-angles ``atan(k2 sqrt(mu_i))``, ``k2`` with 2 dof,
+``mu_i`` the eigenvalues of the axis deviation's covariance.
+
+Colour (thesis 4.3, digest section 8: "colour and size follow the precision"): the precision in
+tolerance units of the worst direction, ``s = 1 / (1 + lambda_max(W Sigma_p W))``, ``W = diag(1 / t)``
+with ``t`` the guidance tolerance (as in :mod:`shared_control.guidance.gains`): ``s -> 1`` (green)
+when the estimate is far tighter than the tolerance, ``1/2`` (yellow) at the tolerance, ``-> 0``
+(red) when it is much looser.
+
+Image of an ellipsoid (Hartley & Zisserman 2004, 8.3, the dual quadric): with ``A = k^2 Sigma_w``
+and centre ``c`` (world), ``Q* = [[A - c c^T, -c], [-c^T, -1]]``; under ``P = K [R | t]`` the
+outline is the conic with dual ``C* = P Q* P^T``; :func:`project_ellipsoid` returns points on it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from shared_control.uncertainty import se3
+
+Array = NDArray[np.float64]
+_FLIP = np.array([[0.0, 1.0], [-1.0, 0.0]])
+
+
+def _sym_eig(S: Array) -> tuple[Array, Array]:
+    """Eigenvalues (clipped at 0) and a right-handed eigenvector basis of symmetric matrices (..., n, n)."""
+    w, V = np.linalg.eigh(0.5 * (S + np.swapaxes(S, -1, -2)))
+    if V.shape[-1] == 3:
+        det = np.linalg.det(V)
+        V[..., :, 2] *= np.where(det < 0, -1.0, 1.0)[..., None]
+    return np.maximum(w, 0.0), V
+
+
+def position_ellipsoids(cov_hole: Array, k: float) -> tuple[Array, Array]:
+    """Half-axes (N, 3) [m] and orientation quaternions ``[x, y, z, w]`` (N, 4) in the estimated hole frame.
+
+    ``cov_hole`` (N, 6, 6) [SI]; ``k`` the Mahalanobis radius (e.g. 2.795 for 95 %). Rows with a
+    non-finite covariance give NaN.
+    """
+    C = np.asarray(cov_hole, dtype=float)[..., :3, :3]
+    ok = np.isfinite(C).all(axis=(-1, -2))
+    out_h = np.full(C.shape[:-1], np.nan)
+    out_q = np.full(C.shape[:-2] + (4,), np.nan)
+    if ok.any():
+        w, V = _sym_eig(C[ok])
+        out_h[ok] = k * np.sqrt(w)
+        q = se3.rotation_to_quaternion(V)  # [w, x, y, z]
+        out_q[ok] = q[..., [1, 2, 3, 0]]
+    return out_h, out_q
+
+
+def axis_cone(cov_hole: Array, k2: float) -> tuple[Array, Array]:
+    """Half-angles (N, 2) [rad] of the axis cone and its roll about the hole's z (N,) [rad].
+
+    The cone's principal directions are the eigenvectors of ``M Sigma_phi_xy M^T`` (module
+    docstring); angle ``i`` is ``atan(k2 sqrt(mu_i))`` along the axis rotated by ``roll`` from x.
+    """
+    C = np.asarray(cov_hole, dtype=float)[..., 3:5, 3:5]
+    D = _FLIP @ C @ _FLIP.T
+    ok = np.isfinite(D).all(axis=(-1, -2))
+    ang = np.full(D.shape[:-1], np.nan)
+    roll = np.full(D.shape[:-2], np.nan)
+    if ok.any():
+        w, V = _sym_eig(D[ok])
+        ang[ok] = np.arctan(k2 * np.sqrt(w))
+        roll[ok] = np.arctan2(V[..., 1, 0], V[..., 0, 0])
+    return ang, roll
+
+
+def precision_fraction(cov_hole: Array, tolerance_m: Array) -> Array:
+    """``s = 1 / (1 + lambda_max(W Sigma_p W))`` (N,) in (0, 1]; NaN where the covariance is not finite."""
+    C = np.asarray(cov_hole, dtype=float)[..., :3, :3]
+    W = 1.0 / np.asarray(tolerance_m, dtype=float)
+    Z = C * W[:, None] * W[None, :]
+    ok = np.isfinite(Z).all(axis=(-1, -2))
+    out = np.full(Z.shape[:-2], np.nan)
+    if ok.any():
+        out[ok] = 1.0 / (1.0 + np.linalg.eigvalsh(0.5 * (Z[ok] + np.swapaxes(Z[ok], -1, -2)))[..., -1])
+    return out
+
+
+def precision_colors(s: Array, alpha: int = 255) -> NDArray[np.uint8]:
+    """RGBA (N, 4) uint8: red at ``s = 0``, yellow at 1/2, green at 1 (grey where ``s`` is NaN)."""
+    s = np.asarray(s, dtype=float)
+    out = np.empty(s.shape + (4,), dtype=np.uint8)
+    c = np.clip(np.nan_to_num(s, nan=0.5), 0.0, 1.0)
+    r = np.where(c < 0.5, 1.0, 2.0 * (1.0 - c))
+    g = np.where(c < 0.5, 2.0 * c, 1.0)
+    out[..., 0] = np.round(230 * r)
+    out[..., 1] = np.round(200 * g)
+    out[..., 2] = 40
+    out[..., 3] = alpha
+    out[np.isnan(s)] = (128, 128, 128, alpha)
+    return out
+
+
+def project_ellipsoid(K: Array, T_camera_world: Array, center_w: Array, A_w: Array, n: int = 48) -> Array | None:
+    """``n`` points (n, 2) [px] on the image outline of the ellipsoid ``(x - c)^T A^-1 (x - c) = 1``.
+
+    ``K`` (3, 3) intrinsics, ``T_camera_world`` (4, 4) the world in the optical frame (z forward),
+    ``center_w`` (3,) and ``A_w`` (3, 3) (world, m^2). None when the ellipsoid is not wholly in front
+    of the camera (its outline is then not an ellipse).
+    """
+    R, t = T_camera_world[:3, :3], T_camera_world[:3, 3]
+    c_cam = R @ center_w + t
+    A_cam = R @ A_w @ R.T
+    if not c_cam[2] - np.sqrt(max(A_cam[2, 2], 0.0)) > 0.0:
+        return None
+    P = K @ np.hstack([R, t[:, None]])
+    c = np.asarray(center_w, dtype=float)
+    Qd = np.empty((4, 4))
+    Qd[:3, :3] = A_w - np.outer(c, c)
+    Qd[:3, 3] = Qd[3, :3] = -c
+    Qd[3, 3] = -1.0
+    Cd = P @ Qd @ P.T
+    try:
+        C = np.linalg.inv(Cd)
+    except np.linalg.LinAlgError:
+        return None
+    A2, b, c0 = C[:2, :2], C[:2, 2], C[2, 2]
+    try:
+        u0 = -np.linalg.solve(A2, b)
+    except np.linalg.LinAlgError:
+        return None
+    kk = float(u0 @ A2 @ u0 - c0)
+    if kk == 0.0:
+        return None
+    w, V = np.linalg.eigh(0.5 * (A2 + A2.T) / kk)
+    if not (w > 0).all():
+        return None
+    th = np.linspace(0.0, 2.0 * np.pi, n)
+    circle = np.stack([np.cos(th), np.sin(th)], axis=1)
+    return u0 + (circle / np.sqrt(w)) @ V.T
+
+
+def unit_cone_strips(n: int = 32) -> list[Array]:
+    """Line strips of a cone with apex at the origin opening along -z, radius 1 at z = -1 (half-angle 45 deg).
+
+    Scaled by ``(L tan a_x, L tan a_y, L)`` it is the cone of half-angles ``a_x, a_y`` and length ``L``.
+    """
+    th = np.linspace(0.0, 2.0 * np.pi, n)
+    rim = np.stack([np.cos(th), np.sin(th), -np.ones_like(th)], axis=1)
+    spokes = [np.array([[0.0, 0.0, 0.0], [np.cos(a), np.sin(a), -1.0]]) for a in np.arange(4) * np.pi / 2]
+    return [rim, *spokes, np.array([[0.0, 0.0, 0.0], [0.0, 0.0, -1.0]])]
