@@ -99,9 +99,13 @@ def test_paired_comparison_through_analyze_equals_scipy():
 
 
 def test_all_zero_differences_and_too_few_pairs():
-    same = analyze(paired_records([1.0, 2.0, 3.0], [1.0, 2.0, 3.0]), n_boot=500).comparison("precision", "op")
+    x = [1.0, 2.0, 3.0, 4.0, 5.0]
+    same = analyze(paired_records(x, x), n_boot=500).comparison("precision", "op")
     d = same.diff("hand_rms_N")
     assert (d.p, d.rank_biserial, d.cohen_dz, d.mean, d.mean_lo, d.mean_hi) == (1.0, 0.0, None, 0.0, 0.0, 0.0)
+    four = analyze(paired_records(x[:4], [2.0, 2.5, 4.0, 4.5]), n_boot=500).comparison("precision", "op")
+    d4 = four.diff("hand_rms_N")  # a test, but no bootstrap CI from 4 pairs
+    assert (d4.n, d4.mean, d4.mean_lo, d4.median_hi, d4.p) == (4, 0.75, None, None, 0.125)
     one = analyze(paired_records([1.0], [2.0]), n_boot=500).comparison("precision", "op").diff("hand_rms_N")
     assert (one.n, one.mean, one.p, one.mean_lo, one.p_holm) == (1, 1.0, None, None, None)
 

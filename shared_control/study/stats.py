@@ -18,7 +18,8 @@ Rules (stated once, applied everywhere)
     * Paired difference ``d = x(gains) - x(baseline)`` per pair where both are defined. Mean and median of
       ``d`` with expanded percentile bootstrap CIs (Efron & Tibshirani 1993, ch. 13; Hesterberg 2015;
       ``n_boot`` resamples of the pairs, one seeded Generator per statistic derived from ``seed`` and the
-      statistic's name, so results do not depend on record order or on which other metrics are analysed).
+      statistic's name, so results do not depend on record order or on which other metrics are analysed);
+      no CI from fewer than :data:`MIN_BOOT` values.
     * Test: Wilcoxon signed-rank on the non-zero differences (zeros dropped first, Wilcoxon's original rule),
       exact p with ties (:func:`signed_rank_exact_p`, equal to ``scipy.stats.wilcoxon``'s exact and
       permutation p); all differences zero gives ``p = 1``; fewer than :data:`MIN_PAIRS` pairs: no test
@@ -49,8 +50,11 @@ KEY_METRICS = ("task_time_s", "hidden_smoothed_mean_N", "hidden_mean_N", "hidden
                "f_env_rms_N", "hand_rms_N")
 #: Gain modes in display order; others follow alphabetically.
 GAIN_ORDER = ("none", "fixed", "precision", "thesis")
-#: Fewest pairs for a test and a bootstrap CI (below: ``None``).
+#: Fewest pairs for a test (below: ``p = None``).
 MIN_PAIRS = 2
+#: Fewest values for a bootstrap CI (below: ``None``): with 2-4 values the resampled statistic takes a
+#: handful of values and its "interval" is the sample's range.
+MIN_BOOT = 5
 #: Most non-zero differences for the exact signed-rank p (above: normal approximation).
 EXACT_MAX = 200
 #: Metric keys that are not numeric metrics of a trial.
@@ -256,7 +260,7 @@ def expanded_alpha(n: int, confidence: float) -> float:
 
 def bootstrap_ci(x: np.ndarray, stat: str, n_boot: int, confidence: float, rng: np.random.Generator
                  ) -> tuple[float | None, float | None]:
-    """Expanded percentile bootstrap CI of ``mean`` or ``median`` of ``x`` (n,), ``None`` for n < 2.
+    """Expanded percentile bootstrap CI of ``mean`` or ``median`` of ``x`` (n,), ``None`` for n < :data:`MIN_BOOT`.
 
     ``n_boot`` resamples of ``x`` with replacement (one (n_boot, n) index draw), the statistic per resample,
     and its empirical quantiles at ``a`` and ``1 - a``, ``a`` = :func:`expanded_alpha` ``(n, confidence)``.
@@ -264,7 +268,7 @@ def bootstrap_ci(x: np.ndarray, stat: str, n_boot: int, confidence: float, rng: 
     30); exponential (skewness 2) data 0.87 (n = 5), 0.90 (n = 10), 0.92 (n = 20), 0.93 (n = 30).
     """
     n = len(x)
-    if n < MIN_PAIRS:
+    if n < MIN_BOOT:
         return None, None
     res = x[rng.integers(0, n, size=(n_boot, n))]
     b = res.mean(axis=1) if stat == "mean" else np.median(res, axis=1)
