@@ -11,11 +11,11 @@ from shared_control.study.stats import analyze
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
-def study_records(*, sweep=True, uncertainty=True, seeds=5):
+def study_records(*, sweep=True, uncertainty=True, seeds=5, values=(0.5, 2.0)):
     rng = np.random.default_rng(11)
     recs = []
     for op in ("careful", "novice"):
-        for sw in ((0.5, 2.0) if sweep else (None,)):
+        for sw in (values if sweep else (None,)):
             for seed in range(seeds):
                 base = rng.normal(10.0, 2.0)
                 for g, dv in (("fixed", 0.0), ("precision", -1.0)):
@@ -24,7 +24,7 @@ def study_records(*, sweep=True, uncertainty=True, seeds=5):
                          "hidden_mean_N": abs(rng.normal(1.0, 0.3)), "hand_rms_N": abs(rng.normal(2.0, 0.5)),
                          "est_err_translation_mean_m": abs(rng.normal(2e-3, 5e-4))}
                     if uncertainty:
-                        m["est_sd_translation_mean_m"] = abs(rng.normal(1e-3, 3e-4)) * (sw or 1.0)
+                        m["est_sd_translation_mean_m"] = abs(rng.normal(1e-3, 3e-4))
                     status = "success" if ok else "timeout"
                     recs.append({"trial_id": f"{g}-{op}-{sw}-{seed}", "study": "s", "scenario": "lab",
                                  "scenario_digest": "x", "gains": g, "operator": op,
@@ -77,3 +77,11 @@ def test_error_trials_are_left_out_and_no_records_give_no_figures(tmp_path):
     paths = make_plots(recs, st, tmp_path)
     assert png_title(paths[1]) == "hand_rms_N by gain mode; n = 12 trials; lines join one seed"
     assert make_plots([], st, tmp_path / "none") == []
+
+
+def test_a_sweep_of_words_and_lists_is_plotted_on_a_categorical_axis(tmp_path):
+    recs = study_records(values=("hold", [1.0, 2.0]), seeds=3)
+    st = analyze(recs, metrics=["hand_rms_N"], n_boot=200)
+    paths = make_plots(recs, st, tmp_path)
+    assert [p.name for p in paths][-2:] == ["sweep_success.png", "sweep_hand_rms_N.png"]
+    assert png_title(paths[-1]) == "hand_rms_N against the sweep (mean, bootstrap 95 % band); n = 24 trials"

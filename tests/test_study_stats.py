@@ -223,6 +223,17 @@ def test_pairs_match_operator_sweep_and_seed_in_any_record_order():
     assert st_.gains == ("none", "fixed", "precision") and st_.operators == ("careful", "novice")
 
 
+def test_sweep_values_of_any_toml_type():
+    recs = []
+    for sw in ([1.0, 2.0], [0.5, 3.0], True, "hold", 2, 0.5):
+        recs += [rec(g, s, {"hand_rms_N": float(s) + (g == "precision")}, sweep={"camera.x": sw})
+                 for g in ("fixed", "precision") for s in range(3)]
+    st_ = analyze(recs, n_boot=500)
+    assert [c.sweep[0][1] for c in st_.comparisons] == [0.5, 2, (0.5, 3.0), (1.0, 2.0), True, "hold"]  # numbers first
+    assert [c.n_pairs for c in st_.comparisons] == [3] * 6
+    assert st_.to_dict()["comparisons"][2]["sweep"] == {"camera.x": [0.5, 3.0]}
+
+
 def test_an_unpaired_record_is_reported_not_paired():
     recs = [r for r in _study(np.random.default_rng(2))
             if not (r["gains"] == "fixed" and r["operator"] == "novice" and r["seed"] == 3 and r["sweep"]

@@ -341,6 +341,11 @@ def metric_value(rec: Mapping[str, Any], metric: str) -> float | None:
     return v if math.isfinite(v) else None
 
 
+def _freeze(v: Any) -> Any:
+    """A sweep value made hashable: lists (TOML arrays) as tuples."""
+    return tuple(_freeze(x) for x in v) if isinstance(v, (list, tuple)) else v
+
+
 def sweep_key(v: Any) -> tuple:
     return (0, float(v), "") if isinstance(v, (int, float)) and not isinstance(v, bool) else (1, 0.0, str(v))
 
@@ -362,7 +367,7 @@ def prepare_records(records: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]
                              f"a record has {', '.join(_RECORD_KEYS)}")
         if not isinstance(rec["metrics"], Mapping) or not isinstance(rec["sweep"], Mapping):
             raise InputTypeError(f"records[{i}] (trial {rec['trial_id']!r}): 'metrics' and 'sweep' must be dicts")
-        sweep = tuple(sorted((str(k), v) for k, v in rec["sweep"].items()))
+        sweep = tuple(sorted((str(k), _freeze(v)) for k, v in rec["sweep"].items()))
         out.append({**rec, "sweep": sweep, "seed": int(rec["seed"]), "gains": str(rec["gains"]),
                     "operator": str(rec["operator"])})
     out.sort(key=lambda r: (gain_key(r["gains"]), r["operator"], [(k, sweep_key(v)) for k, v in r["sweep"]],
