@@ -7,6 +7,11 @@ operator file is reported in one paragraph (file, key, value, what is allowed) w
 and nothing is written. The trial's status is "success", "timeout", "gave_up" or "failed"
 (the physics blew up; the reason is printed); the exit code is 0 for every completed trial.
 
+--record PATH writes the trial's Rerun recording there (default
+logs/runs/<scenario>-<gains>-<seed>.rrd under --out; ``--record none``: no recording; open it with
+``rerun FILE``); --no-images leaves the camera images out (about 30-50 ms each to render with software OpenGL).
+The JSON record then names the recording under ``"recording"``.
+
 --export-replay FILE writes the master's trajectory as a replay CSV (shared_control/operator/replay.py,
 sampled at --export-rate, held for one more second at the end), so a trial can be replayed by a
 profile with ``strategy = "replay"``.
@@ -31,6 +36,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default="logs/runs", help="folder for the JSON record (default: %(default)s)")
     parser.add_argument("--json", action="store_true", help="print the record as JSON instead of a table")
     parser.add_argument("--quiet", action="store_true", help="no progress line")
+    parser.add_argument("--record", metavar="none|PATH", default=None,
+                        help="Rerun recording (.rrd) of the trial (default: <out>/<scenario>-<gains>-<seed>.rrd; none: off)")
+    parser.add_argument("--no-images", action="store_true", help="record without camera images")
     parser.add_argument("--export-replay", metavar="FILE", help="write the master trajectory as a replay CSV")
     parser.add_argument("--export-rate", type=float, default=100.0, metavar="HZ",
                         help="sampling rate of --export-replay [Hz] (default: %(default)s)")
@@ -66,13 +74,29 @@ def prepare(args: argparse.Namespace):
         if not (rate > 0) or abs(1.0 / every - round(1.0 / every)) > 1e-9:
             raise ScenarioError(f"--export-rate {rate!r}: expected a rate that divides the {1 / sc.tick_s:g} Hz tick "
                                 f"(e.g. 1000, 500, 100, 50)")
+    record = getattr(args, "record", None)
+    if record is not None and record != "none" and not str(record).endswith(".rrd"):
+        raise ScenarioError(f"--record {record}: expected 'none' or a path ending in .rrd")
     import numpy as np
 
     draw_operator(sc.operator_profile, np.random.default_rng(0))  # validates the profile (throwaway draw)
     return sc
 
 
+def recording_path(args: argparse.Namespace, sc) -> Path | None:
+    """Where ``run`` records the trial: ``--record PATH``, or ``<out>/<scenario>-<gains>-<seed>.rrd``; None for ``none``."""
+    record = getattr(args, "record", None)
+    if record == "none":
+        return None
+    if record is not None:
+        return Path(record)
+    return Path(args.out) / f"{sc.name}-{sc.guidance.mode}-{sc.seed}.rrd"
+
+
 def main(args: argparse.Namespace) -> int:
+    import os
+
+    os.environ.setdefault("MUJOCO_GL", "egl")  # before MuJoCo is first imported: headless camera images
     from shared_control.trial import run_trial
 
     sc = prepare(args)
@@ -83,10 +107,18 @@ def main(args: argparse.Namespace) -> int:
             print(f"\r{sc.name}: {f * sc.time_limit_s:6.1f} / {sc.time_limit_s:g} s simulated", end="", file=sys.stderr,
                   flush=True)
 
-    res = run_trial(sc, progress=progress)
+    rrd = recording_path(args, sc)
+    recorder = None
+    if rrd is not None:
+        from shared_control.recording import RecordSettings, TrialRecorder
+
+        recorder = TrialRecorder(rrd, RecordSettings(images=not getattr(args, "no_images", False)))
+    res = run_trial(sc, progress=progress, recorder=recorder)
     if show:
         print(file=sys.stderr)
     rec = res.to_dict()
+    if rrd is not None:
+        rec["recording"] = str(rrd)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / f"{sc.name}-{sc.guidance.mode}-{Path(sc.operator_profile).stem}-seed{sc.seed}.json"
@@ -105,6 +137,9 @@ def main(args: argparse.Namespace) -> int:
     sim = res.ticks * sc.tick_s
     print(f"wall time {res.wall_time_s:.2f} s for {sim:.2f} s simulated ({sim / res.wall_time_s:.2f}x real time)")
     print(f"record: {path}")
+    if rrd is not None:
+        note = f"; no images: {recorder.camera.gl_error}" if recorder.camera.gl_error else ""
+        print(f"recording: {rrd} (open it with: rerun {rrd}){note}")
     if args.export_replay is not None:
         print(f"replay trajectory: {export_replay(res, sc, Path(args.export_replay), args.export_rate)}")
     return 0

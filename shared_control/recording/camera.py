@@ -11,8 +11,9 @@ vertical field of view ``fovy``, square pixels and the principal point at the ce
 ``f = (H / 2) / tan(fovy / 2)``, ``K = [[f, 0, W/2], [0, f, H/2], [0, 0, 1]]`` (at the camera's own
 640 x 480 this is :attr:`World.camera_matrix`). Images are rendered after the fact from the
 recorded joint positions (the scene is posed by ``qpos`` alone), so the loop renders nothing.
-Without an OpenGL backend (``MUJOCO_GL=egl`` works headless; ``osmesa`` too) the view keeps the
-projected geometry and the text log says why.
+Shadows are off (they cost ~90 % of a frame with software OpenGL:
+~30 ms instead of ~360 ms at 320 x 240 on this machine). Without an OpenGL backend (``MUJOCO_GL=egl``
+works headless; ``osmesa`` too) the view keeps the projected geometry and the text log says why.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from __future__ import annotations
 import io
 import math
 import os
+import sys
 
 import numpy as np
 from numpy.typing import NDArray
@@ -27,6 +29,21 @@ from numpy.typing import NDArray
 from shared_control.recording.uncertainty import precision_colors, project_ellipsoid
 
 Array = NDArray[np.float64]
+
+
+def gl_problem() -> str | None:
+    """Why MuJoCo cannot render here, or None. MuJoCo picks its OpenGL backend from ``MUJOCO_GL`` when it
+    is first imported; GLFW without a display aborts the process, so it is refused before trying."""
+    import mujoco
+
+    ctx = getattr(mujoco, "GLContext", None)
+    if ctx is None:
+        return "MuJoCo has no OpenGL backend (MUJOCO_GL disabled or its libraries missing)"
+    if "glfw" in getattr(ctx, "__module__", "") and sys.platform.startswith("linux") and not (
+            os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        return ("MuJoCo was imported with its GLFW backend and there is no display; set MUJOCO_GL=egl (or osmesa) "
+                "before MuJoCo is first imported")
+    return None
 
 
 def intrinsics(width_px: int, height_px: int, fovy_deg: float) -> Array:
@@ -69,12 +86,16 @@ class CameraView:
         import mujoco
 
         if self._renderer is None:
-            os.environ.setdefault("MUJOCO_GL", "egl")
+            self.gl_error = gl_problem()
+            if self.gl_error is not None:
+                return None
             try:
                 self._renderer = mujoco.Renderer(self.scene.model, self.height, self.width)
             except Exception as exc:  # the GL backends raise several unrelated types
                 self.gl_error = f"{type(exc).__name__}: {exc}"
                 return None
+            # shadows cost ~90 % of a software-rendered frame (~330 of ~360 ms at 320 x 240 here)
+            self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
         data = self.scene.pose_data(qpos)
         self._renderer.update_scene(data, camera=self.scene.cam_id)
         img = self._renderer.render()

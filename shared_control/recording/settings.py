@@ -52,8 +52,8 @@ class RecordSettings:
     ----------
     images : bool
         Render the camera's image with MuJoCo (``MUJOCO_GL=egl`` headless); without an OpenGL
-        backend the camera view shows the projected geometry only. About 100-200 ms a frame with
-        software rendering: keep the rate low.
+        backend the camera view shows the projected geometry only. About 30-50 ms a frame at 320 px
+        with software OpenGL (shadows off): keep the rate low.
     image_rate_hz : float
         Camera images per simulated second.
     image_width_px : int

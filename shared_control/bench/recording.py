@@ -1,0 +1,136 @@
+"""Cost of recording a trial (Rerun): wall time with and without the recorder, with images, file size.
+
+In one process, after a short warm-up (compiled kernels loaded, rerun imported): the default
+scenario's trial (scenarios/lab_6dof.toml unless --scenario) run by ``run_trial`` without a
+recorder and with one that records everything but images (``RecordSettings(images=False)``),
+alternately, --repeats times each; the ratio of the median wall times must stay at or below 1.15.
+Then once with the default settings (camera images on; the rendering's cost is reported, not
+bounded), and the file size of a 30 s trial with the default settings (the scenario with its
+insertion depth set beyond reach, so the trial runs to its 30 s limit; must stay below 20 MB).
+Every file written is checked with ``rerun rrd verify`` (analytics off: ``CI=1``). Files go to
+--out (default logs/bench/recording/). Timings on a shared machine vary with its load.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+COMMAND = "bench recording"
+#: The bound on the recording's cost without images (issue 8) and on a 30 s file with defaults.
+MAX_RATIO = 1.15
+MAX_MB_30S = 20.0
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--scenario", default="lab_6dof", help="scenario file or name (default: %(default)s)")
+    parser.add_argument("--repeats", type=int, default=2, help="trials timed with and without recording (default: %(default)s)")
+    parser.add_argument("--no-30s", action="store_true", help="skip the 30 s file-size trial")
+    parser.add_argument("--json", action="store_true", help="print the results as JSON")
+    parser.add_argument("--out", default="logs/bench/recording", help="folder for the files and recording.json (default: %(default)s)")
+
+
+def verify(path: Path) -> tuple[bool, str]:
+    """``rerun rrd verify path`` (analytics off through ``CI``): (passed, its output)."""
+    exe = Path(sys.executable).with_name("rerun")
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "rerun_cli"]
+    p = subprocess.run([*cmd, "rrd", "verify", str(path)], capture_output=True, text=True, env={**os.environ, "CI": "1"},
+                       timeout=300)
+    return p.returncode == 0, (p.stdout + p.stderr).strip()
+
+
+def measure(scenario, out: Path, repeats: int = 2, long_trial: bool = True) -> dict:
+    """The figures of the module docstring as a dict."""
+    import dataclasses
+
+    import rerun  # noqa: F401 - imported before timing
+
+    from shared_control.recording import RecordSettings, TrialRecorder
+    from shared_control.trial import run_trial
+
+    out.mkdir(parents=True, exist_ok=True)
+    warm = dataclasses.replace(scenario, time_limit_s=1.2)
+    run_trial(warm)
+    run_trial(warm, recorder=TrialRecorder(out / "warmup.rrd", RecordSettings(images=False)))
+    plain, recorded, rows = [], [], []
+    path = out / f"{scenario.name}-noimages.rrd"
+    for _ in range(max(1, repeats)):
+        t = time.perf_counter()
+        r0 = run_trial(scenario)
+        plain.append(time.perf_counter() - t)
+        rec = TrialRecorder(path, RecordSettings(images=False))
+        t = time.perf_counter()
+        r1 = run_trial(scenario, recorder=rec)
+        recorded.append(time.perf_counter() - t)
+        rows.append((r0.ticks, r1.ticks, r0.metrics == r1.metrics))
+    res: dict = {"scenario": scenario.name, "ticks": rows[0][0], "sim_s": rows[0][0] * scenario.tick_s,
+                 "metrics_equal": all(r[2] for r in rows), "wall_plain_s": statistics.median(plain),
+                 "wall_recorded_s": statistics.median(recorded), "walls_plain_s": plain, "walls_recorded_s": recorded}
+    res["ratio"] = res["wall_recorded_s"] / res["wall_plain_s"]
+    res["ratio_ok"] = res["ratio"] <= MAX_RATIO
+    res["file_noimages_MB"] = path.stat().st_size / 1e6
+    res["verify_noimages"] = verify(path)[0]
+    ipath = out / f"{scenario.name}-default.rrd"
+    rec = TrialRecorder(ipath, RecordSettings())
+    t = time.perf_counter()
+    run_trial(scenario, recorder=rec)
+    res["wall_images_s"] = time.perf_counter() - t
+    res["images"] = rec.images
+    res["image_cost_s"] = res["wall_images_s"] - res["wall_recorded_s"]
+    res["image_cost_ms_each"] = 1e3 * res["image_cost_s"] / rec.images if rec.images else None
+    res["gl"] = rec.camera.gl_error or "ok"
+    res["file_default_MB"] = ipath.stat().st_size / 1e6
+    res["verify_default"] = verify(ipath)[0]
+    if long_trial:
+        long = dataclasses.replace(scenario, time_limit_s=30.0, insertion_depth_m=1.0)  # out of reach: runs to 30 s
+        lpath = out / f"{scenario.name}-30s-default.rrd"
+        t = time.perf_counter()
+        r = run_trial(long, recorder=TrialRecorder(lpath, RecordSettings()))
+        res["wall_30s_s"] = time.perf_counter() - t
+        res["sim_30s_s"] = r.ticks * scenario.tick_s
+        res["status_30s"] = r.status
+        res["file_30s_MB"] = lpath.stat().st_size / 1e6
+        res["file_30s_ok"] = res["file_30s_MB"] < MAX_MB_30S
+        res["verify_30s"] = verify(lpath)[0]
+    return res
+
+
+def main(args: argparse.Namespace) -> int:
+    os.environ.setdefault("MUJOCO_GL", "egl")  # before MuJoCo is first imported: headless camera images
+    from shared_control.errors import ScenarioError
+    from shared_control.scenario import load_scenario
+
+    if args.repeats < 1:
+        raise ScenarioError(f"--repeats {args.repeats}: expected a whole number >= 1")
+    sc = load_scenario(args.scenario)
+    out = Path(args.out)
+    res = measure(sc, out, args.repeats, not args.no_30s)
+    try:
+        res["load_average"] = list(os.getloadavg())
+    except OSError:  # pragma: no cover - not on every platform
+        pass
+    (out / "recording.json").write_text(json.dumps(res, indent=1))
+    if args.json:
+        print(json.dumps(res, indent=1))
+        return 0
+    print(f"bench recording: {sc.name}, {res['ticks']} ticks ({res['sim_s']:.2f} s simulated), median of {args.repeats}, "
+          f"wall clock, load average {', '.join(f'{x:.2f}' for x in res.get('load_average', []))}")
+    print(f"  without recording      {res['wall_plain_s']:7.2f} s")
+    print(f"  recorded, no images    {res['wall_recorded_s']:7.2f} s   ratio {res['ratio']:.3f} "
+          f"({'ok' if res['ratio_ok'] else 'FAIL'}: <= {MAX_RATIO})   metrics equal: {res['metrics_equal']}")
+    cost = res["image_cost_ms_each"]
+    print(f"  default (images)       {res['wall_images_s']:7.2f} s   {res['images']} images, "
+          f"{'-' if cost is None else f'{cost:.0f} ms'} each (GL: {res['gl']})")
+    print(f"  files: no images {res['file_noimages_MB']:.2f} MB, default {res['file_default_MB']:.2f} MB"
+          f" (rerun rrd verify: {'ok' if res['verify_noimages'] and res['verify_default'] else 'FAIL'})")
+    if "file_30s_MB" in res:
+        print(f"  30 s trial, default    {res['file_30s_MB']:.2f} MB ({'ok' if res['file_30s_ok'] else 'FAIL'}: < {MAX_MB_30S:g} MB; "
+              f"{res['sim_30s_s']:.1f} s simulated, {res['status_30s']}, {res['wall_30s_s']:.1f} s wall; "
+              f"verify {'ok' if res['verify_30s'] else 'FAIL'})")
+    return 0 if res["ratio_ok"] and res.get("file_30s_ok", True) else 1
