@@ -43,9 +43,13 @@ def _figure(rows: int, cols: int, w: float = 3.4, h: float = 3.0):
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(0.6 + w * cols, 0.7 + h * rows), layout="constrained")
+    # fixed margins in inches (a layout engine would draw every figure twice: half the time of a report)
+    width, height = 0.9 + w * cols, 0.9 + h * rows
+    fig = Figure(figsize=(width, height))
     FigureCanvasAgg(fig)
     axes = fig.subplots(rows, cols, squeeze=False)
+    fig.subplots_adjust(left=0.75 / width, right=1 - 0.15 / width, bottom=0.6 / height, top=1 - 0.6 / height,
+                        wspace=0.28, hspace=0.5)
     return fig, axes
 
 
