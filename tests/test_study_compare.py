@@ -1,0 +1,141 @@
+"""`shared-control compare` end to end: killed with SIGKILL or SIGINT mid-way and rerun, it completes with
+every trial once and the numbers of an uninterrupted run; bad arguments stop it before anything is written.
+
+The subprocess tests run ``python -m shared_control.cli compare`` from the repository root on the
+short test scenario (6 trials of 1 s, --jobs 1) and kill it once the store holds a trial.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from shared_control.cli import main as cli_main
+from shared_control.study import runner
+from shared_control.study.design import build_design
+from shared_control.study.store import ResultsStore
+
+ROOT = Path(__file__).resolve().parents[1]
+SHORT = Path(__file__).parent / "data" / "study" / "short.toml"
+ARGS = [str(SHORT), "--gains", "fixed,precision", "--operators", "careful_expert", "--trials", "3", "--jobs", "1"]
+
+
+def _key(records):
+    return [(r["trial_id"], r["status"], r["reason"], json.dumps(r["metrics"])) for r in records]
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """The same 6 trials, uninterrupted (in-process)."""
+    d = build_design(SHORT, gains=("fixed", "precision"), operators=["careful_expert"], trials=3)
+    with ResultsStore(tmp_path_factory.mktemp("ref") / "results.sqlite") as st:
+        runner.run_local(list(d.trials), st, jobs=2)
+        return st.records()
+
+
+def _stored(db: Path) -> int:
+    if not db.exists():
+        return 0
+    try:
+        conn = sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=5)
+        try:
+            return conn.execute("SELECT COUNT(*) FROM trials").fetchone()[0]
+        finally:
+            conn.close()
+    except sqlite3.Error:
+        return 0
+
+
+def _compare(out: Path, *extra: str, **kw) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "shared_control.cli", "compare", *ARGS, "--out", str(out), *extra],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+
+
+def _kill_after_first_trial(out: Path, sig: int) -> subprocess.CompletedProcess:
+    proc = _compare(out, "--quiet", "--no-report")
+    db = out / "results.sqlite"
+    deadline = time.monotonic() + 120
+    while _stored(db) < 1:
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < deadline, "no trial stored within 120 s"
+        time.sleep(0.05)
+    proc.send_signal(sig)
+    stdout, stderr = proc.communicate(timeout=60)
+    return subprocess.CompletedProcess(proc.args, proc.returncode, stdout, stderr)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT])
+def test_killed_study_resumes_to_the_uninterrupted_result(reference, tmp_path, sig):
+    out = tmp_path / "study"
+    killed = _kill_after_first_trial(out, sig)
+    n = _stored(out / "results.sqlite")
+    assert 1 <= n < 6, "the kill came too late to test a resume"
+    if sig == signal.SIGINT:  # a clean stop: the message says how to resume
+        assert killed.returncode == 130
+        assert f"interrupted: {n} of 6 trials are stored in {out / 'results.sqlite'}; run the same command again to " \
+               "resume" in killed.stderr
+    else:
+        assert killed.returncode == -signal.SIGKILL
+    rerun = _compare(out, "--export", "csv", "--no-report")
+    stdout, stderr = rerun.communicate(timeout=300)
+    assert rerun.returncode == 0, stderr
+    assert f"6 trials: {6 - n} run now, {n} stored before" in stdout
+    assert "compare study_short: 6/6 trials" in stderr  # the progress line
+    recs = ResultsStore.open(out / "results.sqlite").records()
+    assert len(recs) == 6 and len({r["trial_id"] for r in recs}) == 6
+    assert _key(recs) == _key(reference)
+    assert (out / "results.csv").read_text().count("\n") == 7
+
+
+def _fails(argv, capsys, message):
+    assert cli_main(["compare", *argv]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("shared-control: error: ") and message in err, err
+    assert err.count("\n") == 1  # one paragraph
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--operators"], "--operators: an empty list; give one or more operator profile files"),
+    (["--sweep", "perception.scales.handeye=0.1"], "--sweep perception.scales.handeye: no key 'handeye' in "
+                                                   "[perception.scales]; allowed in [perception.scales]: camera, matching,"),
+    (["--sweep", "world.clearance_m=0.001,-1"], "--sweep world.clearance_m = -1: "),
+    (["--gains", "fixed,best"], "--gains 'best': unknown; allowed: none, fixed, precision, thesis"),
+    (["--trials", "0"], "--trials 0: expected a whole number >= 1"),
+    (["--jobs", "0"], "--jobs 0: expected a whole number >= 1"),
+    (["--export", "xlsx"], "--export 'xlsx': unknown format; allowed: csv, parquet"),
+    (["--record", "sometimes"], "--record 'sometimes': unknown; allowed: none, failures, all"),
+])
+def test_bad_arguments_stop_before_anything_is_written(tmp_path, capsys, extra, message):
+    out = tmp_path / "study"
+    _fails([str(SHORT), "--operators", "stiff", "--out", str(out), *extra], capsys, message)
+    assert not out.exists()
+
+
+def test_a_bad_store_is_refused_before_any_trial(tmp_path, capsys):
+    out = tmp_path / "study"
+    out.mkdir()
+    (out / "results.sqlite").write_text("not a database, just text\n" * 40)
+    _fails([str(SHORT), "--operators", "stiff", "--out", str(out)], capsys, "not a shared-control results store")
+    assert sorted(p.name for p in out.iterdir()) == ["results.sqlite"]
+
+
+def test_summary_table(reference):
+    from shared_control.commands.compare import summary_table
+
+    recs = [dict(r) for r in reference]
+    recs[0] = {**recs[0], "status": "success", "metrics": {**recs[0]["metrics"], "task_time_s": 0.75}}
+    recs[2] = {**recs[2], "status": "error", "metrics": {}}
+    lines = summary_table(recs).splitlines()
+    assert lines[0].split() == ["operator", "gains", "n", "success", "task", "time", "[s]", "median", "[IQR]", "failed"]
+    fixed = next(ln for ln in lines if " fixed " in ln).split()
+    assert fixed[:4] == ["careful_expert", "fixed", "3", "33%"] and fixed[-2:] == ["0.75", "1"]
+    prec = next(ln for ln in lines if " precision " in ln).split()
+    assert prec == ["careful_expert", "precision", "3", "0%", "-", "0"]
