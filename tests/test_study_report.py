@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from shared_control.cli import main as cli_main
-from shared_control.errors import DataFileError
+from shared_control.errors import DataFileError, InputError
 from shared_control.study.report import write_report
 from shared_control.study.stats import analyze
 from shared_control.study.store import ResultsStore
@@ -84,6 +84,21 @@ def test_report_command_table_and_json(tmp_path, capsys):
     assert f"tables: {db.parent / 'summary.md'}, {db.parent / 'summary.json'}" in out
     assert cli_main(["report", str(db), "--no-plots", "--n-boot", "200", "--json", "--out", str(tmp_path / "o")]) == 0
     assert json.loads(capsys.readouterr().out)["stats"]["n_records"] == 18
+
+
+def test_a_study_without_fixed_gains_is_compared_with_its_first_mode(tmp_path):
+    db = tmp_path / "results.sqlite"
+    recs = make_store(db, seeds=2)
+    db2 = tmp_path / "b" / "results.sqlite"
+    with ResultsStore(db2) as store:
+        for r in recs:
+            if r["gains"] != "fixed":
+                store.add(r)
+    st = write_report(db2, n_boot=200, plots=False).stats
+    assert st.baseline == "none" and [c.gains for c in st.comparisons][:1] == ["precision"]
+    with pytest.raises(InputError, match="baseline: 'fixed' is not a gain mode of these records; choose one of none, "
+                                         "precision"):
+        write_report(db2, baseline="fixed", plots=False)
 
 
 def test_several_studies_need_a_choice(tmp_path):

@@ -18,8 +18,10 @@ COMMAND = "report"
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("db", metavar="DB", help="the study's results store (SQLite file)")
-    parser.add_argument("--out", metavar="DIR", help="folder for summary.md, summary.json, plots/ (default: DB's folder)")
-    parser.add_argument("--baseline", default="fixed", help="gain mode to compare against (default: %(default)s)")
+    parser.add_argument("--out", metavar="DIR",
+                        help="folder for summary.md, summary.json and plots/ (default: DB's folder)")
+    parser.add_argument("--baseline", help="gain mode to compare against (default: fixed, or the study's first mode "
+                        "of none, fixed, precision, thesis when it has no fixed gains)")
     parser.add_argument("--study", help="the study to report, when the store holds several")
     parser.add_argument("--n-boot", type=int, default=2000, help="bootstrap resamples per CI (default: %(default)s)")
     parser.add_argument("--seed", type=int, default=0, help="bootstrap seed (default: %(default)s)")

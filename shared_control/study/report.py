@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from shared_control.errors import DataFileError
-from shared_control.study.stats import StudyStats, analyze
+from shared_control.study.stats import StudyStats, analyze, gain_key
 
 #: Names of the figures :func:`~shared_control.study.plots.make_plots` writes (stale ones are removed).
 PLOT_PATTERNS = ("success.png", "dist_*.png", "uncertainty.png", "sweep_*.png")
@@ -61,7 +61,13 @@ def load_records(db_path: str | Path, study: str | None = None) -> list[dict]:
     return records
 
 
-def write_report(db_path: str | Path, out_dir: str | Path | None = None, *, baseline: str = "fixed",
+def default_baseline(records: list[dict]) -> str:
+    """``"fixed"`` when the records have it, else the first of their gain modes (none, fixed, precision, ...)."""
+    modes = sorted({str(r["gains"]) for r in records if r["status"] != "error"}, key=gain_key)
+    return "fixed" if "fixed" in modes or not modes else modes[0]
+
+
+def write_report(db_path: str | Path, out_dir: str | Path | None = None, *, baseline: str | None = None,
                  study: str | None = None, n_boot: int = 2000, seed: int = 0, plots: bool = True) -> Report:
     """Tables and figures of the study stored in ``db_path`` (module docstring).
 
@@ -69,7 +75,8 @@ def write_report(db_path: str | Path, out_dir: str | Path | None = None, *, base
     ----------
     db_path : the study's SQLite results store.
     out_dir : folder for ``summary.md``, ``summary.json`` and ``plots/`` (default: the database's folder).
-    baseline : gain mode the others are compared with.
+    baseline : gain mode the others are compared with (default: :func:`default_baseline`: fixed when present;
+        a study without fixed gains still gets its comparisons).
     study : the study to report when the store holds several.
     n_boot, seed : bootstrap resamples and seed (:func:`~shared_control.study.stats.analyze`).
     plots : ``False`` writes the tables only.
@@ -83,7 +90,8 @@ def write_report(db_path: str | Path, out_dir: str | Path | None = None, *, base
     """
     db_path = Path(db_path)
     records = load_records(db_path, study)
-    stats = analyze(records, baseline=baseline, n_boot=n_boot, seed=seed)
+    stats = analyze(records, baseline=default_baseline(records) if baseline is None else baseline, n_boot=n_boot,
+                    seed=seed)
     out = Path(out_dir) if out_dir is not None else db_path.parent
     out.mkdir(parents=True, exist_ok=True)
     plot_dir = out / "plots"
