@@ -35,6 +35,7 @@ Rules (stated once, applied everywhere)
 
 from __future__ import annotations
 
+import functools
 import math
 import zlib
 from collections.abc import Iterable, Mapping, Sequence
@@ -246,6 +247,7 @@ def _rng(seed: int, key: str) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence([seed, zlib.crc32(key.encode())]))
 
 
+@functools.lru_cache(maxsize=256)
 def expanded_alpha(n: int, confidence: float) -> float:
     """Tail probability of the expanded percentile interval (Hesterberg 2015, "What teachers should know
     about the bootstrap", sec. 5): ``Phi(-sqrt(n/(n-1)) t_{n-1, 1-alpha/2})`` with ``alpha = 1 - confidence``.
