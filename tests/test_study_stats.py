@@ -81,6 +81,17 @@ def test_signed_rank_p_equals_scipy_without_and_with_ties():
         assert signed_rank_exact_p(d) == pytest.approx(ss.wilcoxon(d).pvalue, rel=1e-12)
 
 
+@settings(max_examples=25, deadline=None)
+@given(st.lists(st.integers(-4, 4).filter(lambda v: v != 0), min_size=1, max_size=9))
+def test_signed_rank_with_ties_equals_scipy_property(d):
+    d = np.array(d, dtype=float) / 2
+    w, p, r = signed_rank(np.concatenate([d, [0.0]]))  # a zero is dropped first
+    ref = ss.wilcoxon(d)
+    assert p == pytest.approx(ref.pvalue, rel=1e-9, abs=1e-12)
+    assert w == pytest.approx(ref.statistic)
+    assert -1.0 <= r <= 1.0
+
+
 def test_paired_comparison_through_analyze_equals_scipy():
     rng = np.random.default_rng(7)
     base = rng.normal(5.0, 1.0, 14)
