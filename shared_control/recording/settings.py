@@ -8,8 +8,8 @@ Ellipsoid probabilities. A 3D Gaussian's constant-probability ellipsoid
 ``(x - mu)^T Sigma^-1 (x - mu) <= k^2`` holds probability ``P`` when ``k^2`` is the ``P`` quantile
 of chi-square with 3 degrees of freedom: ``k = 1.878`` for 68.27 %, ``2.795`` for 95 % (thesis
 digest, erratum 9.3: the thesis's "1 sigma or 68.27 %" holds in 1D only; a 3D 1-sigma ellipsoid
-holds 19.9 %). :func:`sigma_scale` computes ``k`` with ``scipy.stats.chi2``; the cone around the
-hole axis uses 2 degrees of freedom (the axis's two tilts).
+holds 19.9 %). :func:`sigma_scale` computes ``k`` from the chi-square quantile (never a table); the
+cone around the hole axis uses 2 degrees of freedom (the axis's two tilts).
 """
 
 from __future__ import annotations
@@ -24,15 +24,18 @@ def sigma_scale(probability: float, dof: int) -> float:
     """Scale ``k`` of the standard deviations at which a ``dof``-dimensional Gaussian's ellipsoid holds ``probability``.
 
     ``k = sqrt(chi2.ppf(probability, dof))`` (Mahalanobis radius); ``sigma_scale(0.95, 3) = 2.795``.
+    Chi-square with ``dof`` degrees of freedom is Gamma(``dof / 2``, scale 2), so its quantile is
+    ``2 gammaincinv(dof / 2, probability)`` (``scipy.special``; equal to ``scipy.stats.chi2.ppf``, which the
+    tests check, without the ~2 s import of ``scipy.stats``).
     """
-    from scipy.stats import chi2
+    from scipy.special import gammaincinv
 
     p = float(probability)
     if not 0.0 < p < 1.0:
         raise InputError(f"probability: expected a number in (0, 1), got {probability!r}")
     if int(dof) != dof or dof < 1:
         raise InputError(f"dof: expected a whole number >= 1, got {dof!r}")
-    return float(math.sqrt(chi2.ppf(p, int(dof))))
+    return float(math.sqrt(2.0 * gammaincinv(0.5 * int(dof), p)))
 
 
 def _rate(name: str, value: object, allow_zero: bool = False) -> float:

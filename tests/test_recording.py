@@ -1,0 +1,206 @@
+"""Trial recordings read back with rerun.chunk.RrdReader: entities, sample counts and time steps,
+ellipsoid scales, the logged metrics against the trial's JSON, `rerun rrd verify`, a killed trial's
+file, and a recording that changes nothing in the trial.
+
+Short trials only: the camera-approach test scenario cut to 2.5 s (6-DoF master, images at 2 Hz)
+and the INTERACT one (1-DoF joystick, 425 ms delay, TDPA) cut to 1.5 s without images. Rerun's
+strict mode is on, so a malformed log call fails instead of dropping data. Analytics stay off in
+the `rerun` CLI calls (`CI` set: rerun 0.41 disables its analytics pipeline on CI).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rerun as rr
+
+from shared_control.recording import RecordSettings, TrialRecorder, default_recording_id, load, repair, sigma_scale
+from shared_control.recording.blueprint import PANELS
+from shared_control.recording.series import SERIES
+from shared_control.scenario import load_scenario
+from shared_control.trial import run_trial
+
+DATA = Path(__file__).parent / "data" / "trial"
+RERUN = Path(sys.executable).with_name("rerun")
+
+rr.set_strict_mode(True)
+
+
+def _verify(path: Path) -> subprocess.CompletedProcess:
+    cmd = [str(RERUN)] if RERUN.exists() else [sys.executable, "-m", "rerun_cli"]
+    return subprocess.run([*cmd, "rrd", "verify", str(path)], capture_output=True, text=True, timeout=120,
+                          env={**os.environ, "CI": "1"})
+
+
+@pytest.fixture(scope="module")
+def approach(tmp_path_factory):
+    sc = dataclasses.replace(load_scenario(DATA / "approach.toml"), time_limit_s=2.5)
+    plain = run_trial(sc)
+    path = tmp_path_factory.mktemp("rec") / "approach.rrd"
+    settings = RecordSettings(images=True, image_rate_hz=2.0, signal_rate_hz=200.0, pose_rate_hz=50.0)
+    flushed = []
+    rec = TrialRecorder(path, settings, recording_id="trial-approach-1", on_flush=flushed.append)
+    res = run_trial(sc, recorder=rec)
+    return sc, plain, res, path, load(path), flushed, rec
+
+
+def test_recording_changes_nothing_in_the_trial(approach):
+    sc, plain, res, *_ = approach
+    assert res.metrics == plain.metrics
+    for k, a in plain.signals.arrays.items():
+        np.testing.assert_array_equal(res.signals.arrays[k][: res.ticks], a[: plain.ticks], err_msg=k)
+
+
+def test_file_passes_rerun_verify_and_names_the_trial(approach):
+    sc, _, res, path, R, flushed, _ = approach
+    p = _verify(path)
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert (R.application_id, R.recording_id) == ("shared-control", "trial-approach-1")
+    from shared_control.recording.readback import open_reader
+
+    assert [b.application_id for b in open_reader(path).blueprints()] == ["shared-control"]  # the default layout
+    assert R.properties["trial"]["recording_id"] == "trial-approach-1"
+    assert R.properties["trial"]["scenario_digest"] == res.scenario_digest
+    assert json.loads(R.properties["scenario"]["json"]) == res.scenario
+    assert R.properties["scenario"]["guidance.mode"] == "precision"
+    assert json.loads(R.properties["record"]["json"]) == json.loads(json.dumps(res.to_dict() | {"wall_time_s": 0.0})) | {
+        "wall_time_s": json.loads(R.properties["record"]["json"])["wall_time_s"]}
+    # one flush a simulated second, then the rest at the end
+    assert flushed == [1000, 2000, res.ticks]
+
+
+def test_logged_metrics_equal_the_trials_json(approach):
+    _, _, res, _, R, *_ = approach
+    assert R.metrics() == json.loads(json.dumps(res.to_dict()))["metrics"]
+    assert R.properties["result"]["status"] == res.status
+
+
+def test_entity_paths_sample_counts_and_time_steps(approach):
+    sc, _, res, _, R, _, rec = approach
+    n = res.ticks
+    expect = {s.entity for s in SERIES if s.sample not in ("passivity",)} | {
+        "world/camera", "world/hole_est", "world/hole_est/ellipsoid_p95", "world/hole_est/ellipsoid_p68",
+        "world/hole_est/cone_p95", "world/bodies/peg", "world/bodies/a1_l7", "world/bodies/a2_l7",
+        "world/forces/environment", "world/forces/guidance", "world/forces/wrist_ft", "world/forces/operator",
+        "master/handle", "master/forces/felt", "master/forces/feedback", "master/forces/guidance",
+        "master/forces/operator", "world/camera/image", "world/camera/image/ellipse_p95", "events"}
+    assert {f"/{e}" for e in expect} <= set(R.rows)
+    assert not any(e.startswith("/signals/passivity") for e in R.rows)  # no TDPA in this scenario
+    # the static scene: every geom-bearing body, the pinhole, the true hole
+    assert "/world/bodies/taskboard/boxes" in R.static and "/world/bodies/peg/boxes" in R.static
+    from shared_control.sim.world import World
+
+    m = World(sc.scene).model
+    board = [g for g in range(m.ngeom) if m.geom_bodyid[g] == m.body("taskboard").id]
+    assert len(R.static["/world/bodies/taskboard/boxes"]["Boxes3D:half_sizes"]) == len(board)
+    np.testing.assert_allclose(R.static["/world/bodies/taskboard/boxes"]["Boxes3D:half_sizes"], m.geom_size[board],
+                               rtol=1e-6)
+    assert "/world/camera/image" in R.static and "/world/hole_true" in R.static
+    # 200 Hz signals: every 5th tick from 0; 50 Hz poses: every 20th
+    t = R.times["/signals/forces/environment"]
+    assert len(t) == len(range(0, n, 5))
+    np.testing.assert_allclose(np.diff(t), 0.005, atol=1e-9)
+    tp = R.times["/world/bodies/peg"]
+    assert len(tp) == len(range(0, n, 20))
+    np.testing.assert_allclose(np.diff(tp), 0.02, atol=1e-9)
+    # the values are the trial's signals at those ticks
+    env = np.array(R.columns["/signals/forces/environment"]["Scalars:scalars"])
+    np.testing.assert_array_equal(env, res.signals["f_env"][::5])
+    # vision entities at the camera's frames only (12.5 Hz)
+    frames = np.flatnonzero(res.signals["vision"][:, 0] > 0.5)
+    np.testing.assert_allclose(R.times["/signals/vision/matching_score"], frames * sc.tick_s, atol=1e-9)
+    np.testing.assert_array_equal(np.array(R.columns["/signals/vision/matching_score"]["Scalars:scalars"])[:, 0],
+                                  res.signals["vision"][frames, 3])
+    # images at 2 Hz, JPEG, with the projected ellipse; or, without OpenGL, the overlays alone
+    n_img = len(range(0, n, 500))
+    assert R.rows["/world/camera/image/ellipse_p95"] == n_img
+    if rec.camera.gl_error is None:
+        assert R.rows["/world/camera/image"] == n_img == rec.images
+        assert set(R.columns["/world/camera/image"]["EncodedImage:media_type"][0]) == {"image/jpeg"}
+    # events: the end of the trial, on sim_time
+    text = [x for row in R.columns["/events"]["TextLog:text"] for x in row]
+    assert any(x.startswith("trial ended: timeout") for x in text)
+
+
+def test_ellipsoid_scales_are_chi_square_at_their_probability(approach):
+    sc, _, res, _, R, *_ = approach
+    k95 = sigma_scale(0.95, 3)
+    assert k95 == pytest.approx(2.795, abs=5e-4)
+    times = R.times["/world/hole_est/ellipsoid_p95"]
+    half = np.array([h[0] for h in R.columns["/world/hole_est/ellipsoid_p95"]["Ellipsoids3D:half_sizes"]])
+    half68 = np.array([h[0] for h in R.columns["/world/hole_est/ellipsoid_p68"]["Ellipsoids3D:half_sizes"]])
+    ticks = np.round(times / sc.tick_s).astype(int)
+    cov = res.signals["cov"][ticks, :3, :3]
+    sd = np.sqrt(np.linalg.eigvalsh(cov))
+    np.testing.assert_allclose(half, k95 * sd, rtol=1e-6)  # float32 on disk
+    np.testing.assert_allclose(half68, sigma_scale(0.6827, 3) * sd, rtol=1e-6)
+    # the estimate's pose in the world is the trial's held T_world_hole_est
+    tr = np.array([x[0] for x in R.columns["/world/hole_est"]["Transform3D:translation"]])
+    np.testing.assert_allclose(tr, res.signals["T_world_hole_est"][ticks, :3, 3], atol=1e-6)
+
+
+def test_one_dof_tdpa_recording_has_the_passivity_books(tmp_path):
+    sc = dataclasses.replace(load_scenario("interact"), time_limit_s=1.5)
+    path = tmp_path / "interact.rrd"
+    res = run_trial(sc, recorder=TrialRecorder(path, RecordSettings(images=False, signal_rate_hz=100.0)))
+    R = load(path)
+    assert _verify(path).returncode == 0
+    assert R.recording_id == default_recording_id(sc)
+    e = np.array(R.columns["/signals/passivity/energy"]["Scalars:scalars"])
+    np.testing.assert_array_equal(e, res.signals["energy"][::10, :4])
+    assert e[-1, 3] > 0.0  # the slave port has put energy into the network
+    # the joystick: one master coordinate; its handle moves along x of the master frame
+    assert len(R.columns["/signals/motion/master_position"]["Scalars:scalars"][0]) == 1
+    assert "/signals/motion/master_rotation" not in R.rows
+    assert R.metrics() == json.loads(json.dumps(res.to_dict()))["metrics"]
+
+
+CHILD = """
+import dataclasses, os, sys
+os.environ.setdefault("MUJOCO_GL", "egl")
+import rerun as rr
+rr.set_strict_mode(True)
+from shared_control.recording import RecordSettings, TrialRecorder
+from shared_control.scenario import load_scenario
+from shared_control.trial import run_trial
+sc = dataclasses.replace(load_scenario(sys.argv[2]), time_limit_s=20.0)
+rec = TrialRecorder(sys.argv[1], RecordSettings(images=False), on_flush=lambda k: print(k, flush=True))
+run_trial(sc, recorder=rec)
+print("finished", flush=True)
+"""
+
+
+def test_a_killed_trial_leaves_a_file_readable_to_its_last_flush(tmp_path):
+    path = tmp_path / "killed.rrd"
+    p = subprocess.Popen([sys.executable, "-c", CHILD, str(path), str(DATA / "wall.toml")], stdout=subprocess.PIPE,
+                         text=True, cwd=Path(__file__).parent.parent)
+    try:
+        first = p.stdout.readline().strip()
+        os.kill(p.pid, signal.SIGKILL)
+    finally:
+        p.wait(timeout=60)
+    assert first == "1000", first
+    assert p.returncode == -signal.SIGKILL
+    R = load(path)  # no footer: read eagerly
+    n = R.rows["/signals/forces/environment"]
+    assert n >= 200 and n % 200 == 0  # whole blocks of 1 s at 200 Hz, at least the first
+    np.testing.assert_allclose(R.times["/signals/forces/environment"], np.arange(n) * 0.005, atol=1e-9)
+    assert "metrics" not in R.properties and "scenario" in R.properties
+    assert _verify(path).returncode != 0  # no footer ...
+    repair(path)
+    assert _verify(path).returncode == 0  # ... until repaired, with the same data
+    assert load(path).rows["/signals/forces/environment"] == n
+
+
+def test_blueprint_panels_cover_every_series():
+    origins = {o for o, _ in PANELS}
+    for s in SERIES:
+        assert s.entity.rsplit("/", 1)[0] in origins, s.entity

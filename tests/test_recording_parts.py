@@ -1,0 +1,243 @@
+"""Recording parts without a trial: chi-square scales, ellipsoid and cone geometry, the projected
+outline, precision colours, settings and their refusals, the scene's poses against the world's,
+jam intervals against the metrics' rule, and merging recordings side by side."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rerun as rr
+from scipy.stats import chi2
+
+from shared_control.errors import InputError, InputTypeError
+from shared_control.metrics import jams
+from shared_control.recording import RecordSettings, TrialRecorder, load, merge_side_by_side, sigma_scale
+from shared_control.recording.camera import intrinsics
+from shared_control.recording.events import jam_intervals
+from shared_control.recording.uncertainty import (axis_cone, position_ellipsoids, precision_colors, precision_fraction,
+                                                  project_ellipsoid)
+from shared_control.uncertainty import se3
+
+rr.set_strict_mode(True)
+
+
+def _spd(rng, scale=1e-3):
+    A = rng.standard_normal((6, 6)) * scale
+    return A @ A.T + np.eye(6) * scale**2 * 0.1
+
+
+def _R_xyzw(q):
+    x, y, z, w = q
+    return se3.so3_exp(np.zeros(3)) if q is None else np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def test_chi_square_scales_are_the_erratum_values_and_scipy_stats():
+    # digest erratum 9.3: 95 % needs 2.795 sigma in 3D, 68.27 % needs 1.878; a 1-sigma ellipsoid holds 19.9 %
+    assert sigma_scale(0.95, 3) == pytest.approx(2.795, abs=5e-4)
+    assert sigma_scale(0.6827, 3) == pytest.approx(1.878, abs=5e-4)
+    assert chi2.cdf(1.0, 3) == pytest.approx(0.199, abs=5e-4)
+    for p in (0.5, 0.6827, 0.9, 0.95, 0.99):
+        for dof in (1, 2, 3):
+            assert sigma_scale(p, dof) == pytest.approx(math.sqrt(chi2.ppf(p, dof)), rel=1e-12)
+    with pytest.raises(InputError, match=r"probability: expected a number in \(0, 1\), got 1.0"):
+        sigma_scale(1.0, 3)
+
+
+def test_ellipsoid_axes_rebuild_the_position_covariance_and_hold_their_probability():
+    rng = np.random.default_rng(4)
+    C = np.stack([_spd(rng) for _ in range(5)])
+    k = sigma_scale(0.95, 3)
+    half, q = position_ellipsoids(C, k)
+    for i in range(5):
+        R = _R_xyzw(q[i])
+        np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
+        assert np.linalg.det(R) == pytest.approx(1.0)
+        np.testing.assert_allclose(R @ np.diag((half[i] / k) ** 2) @ R.T, C[i, :3, :3], rtol=1e-9, atol=1e-15)
+    # Monte Carlo: 20000 Gaussian draws, 95 % inside; binomial sd 0.0015, tolerance 4 sd
+    x = rng.multivariate_normal(np.zeros(3), C[0, :3, :3], size=20000)
+    R = _R_xyzw(q[0])
+    u = (x @ R) / half[0]
+    inside = (np.einsum("ij,ij->i", u, u) <= 1.0).mean()
+    assert abs(inside - 0.95) < 0.006
+    # not finite: NaN out
+    h, qq = position_ellipsoids(np.full((1, 6, 6), np.nan), k)
+    assert np.isnan(h).all() and np.isnan(qq).all()
+
+
+def test_axis_cone_follows_the_tilt_covariance():
+    # a tilt about the hole's x axis (phi_x) moves the axis along -y: the cone's wide direction is y
+    C = np.diag([1e-6, 1e-6, 1e-6, 0.02**2, 0.005**2, 1e-4])
+    k2 = sigma_scale(0.95, 2)
+    ang, roll = axis_cone(C[None], k2)
+    assert ang[0, 1] == pytest.approx(math.atan(k2 * 0.02))
+    assert ang[0, 0] == pytest.approx(math.atan(k2 * 0.005))
+    # the larger eigenvalue's vector (column 1) is along y: the smaller one (roll) along x
+    assert abs(math.cos(roll[0])) == pytest.approx(1.0)
+
+
+def test_projected_outline_is_tangent_to_the_projected_ellipsoid():
+    rng = np.random.default_rng(7)
+    K = intrinsics(320, 240, 45.0)
+    T_cw = se3.exp(np.array([0.01, -0.02, 0.0, 0.1, -0.05, 0.02]))
+    T_cw[:3, 3] += [0.0, 0.0, 0.6]  # the world origin 0.6 m in front
+    c = np.array([0.01, 0.02, 0.0])
+    L = rng.standard_normal((3, 3)) * 0.01
+    A = L @ L.T + 1e-5 * np.eye(3)
+    outline = project_ellipsoid(K, T_cw, c, A, n=400)
+    assert outline is not None
+    # surface points of the ellipsoid, projected: all inside the outline, the extremes on it
+    w, V = np.linalg.eigh(A)
+    d = rng.standard_normal((20000, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    pts = c + (d * np.sqrt(w)) @ V.T
+    pc = pts @ T_cw[:3, :3].T + T_cw[:3, 3]
+    uv = (pc @ K.T)[:, :2] / (pc @ K.T)[:, 2:3]
+    # the outline as a conic: fit its centre and shape from the returned points
+    u0 = outline[:-1].mean(axis=0)
+    S = np.cov((outline[:-1] - u0).T) * 2.0  # uniform in angle on an ellipse: cov = M M^T / 2
+    r = np.einsum("ij,jk,ik->i", uv - u0, np.linalg.inv(S), uv - u0)
+    assert r.max() < 1.0 + 2e-3
+    assert r.max() > 0.99
+    # behind the camera: no outline
+    T_back = T_cw.copy()
+    T_back[:3, 3] -= [0.0, 0.0, 1.2]
+    assert project_ellipsoid(K, T_back, c, A) is None
+
+
+def test_precision_fraction_and_colours():
+    t = np.array([2.5e-4, 2.5e-4, 1e-3])
+    C = np.zeros((3, 6, 6))
+    C[0, :3, :3] = np.diag([1e-12, 1e-12, 1e-12])     # far tighter than the tolerance
+    C[1, :3, :3] = np.diag([t[0] ** 2, 1e-14, 1e-14])  # at the tolerance along x
+    C[2, :3, :3] = np.diag([(100 * t[0]) ** 2, 0, 0])
+    s = precision_fraction(C, t)
+    assert s[0] == pytest.approx(1.0, abs=1e-4)
+    assert s[1] == pytest.approx(0.5, abs=1e-6)
+    assert s[2] == pytest.approx(1 / (1 + 1e4))
+    col = precision_colors(np.array([0.0, 0.5, 1.0, np.nan]))
+    assert col[0, 0] > 200 and col[0, 1] == 0            # red
+    assert col[1, 0] > 200 and col[1, 1] > 190           # yellow
+    assert col[2, 0] == 0 and col[2, 1] > 190            # green
+    assert tuple(col[3]) == (128, 128, 128, 255)
+
+
+def test_intrinsics_match_the_worlds_camera_matrix():
+    from shared_control.sim.params import Scene
+
+    cam = Scene().camera
+    np.testing.assert_allclose(intrinsics(cam.width_px, cam.height_px, cam.fovy_deg), cam.matrix, rtol=1e-12)
+
+
+def test_scene_poses_equal_the_worlds():
+    from shared_control.recording.scene import SceneModel
+    from shared_control.sim.world import World
+
+    w = World()
+    w.set_setpoint(w.T_world_peg_true() @ se3.exp(np.array([0.0, 0.0, 0.01, 0.0, 0.0, 0.0])))
+    w.step(200)
+    sm = SceneModel(w.model)
+    # after mj_step the world's xpos lag its qpos by the step's integration: pose the world at its qpos
+    import mujoco
+
+    mujoco.mj_forward(w.model, w.data)
+    xp, xq, Tc = sm.poses(np.stack([w.data.qpos.copy(), w.data.qpos.copy()]))
+    np.testing.assert_allclose(Tc[1], w.T_world_camera_true(), atol=1e-12)
+    peg = w.model.body("peg").id
+    j = sm.moving.index(peg)
+    np.testing.assert_allclose(xp[1, j], w.data.xpos[peg], atol=1e-12)
+    np.testing.assert_allclose(xq[1, j], w.data.xquat[peg][[1, 2, 3, 0]], atol=1e-12)
+    # the peg tip site of the world = the peg body's pose times its fixed offset
+    R = _R_xyzw(xq[1, j])
+    np.testing.assert_allclose(xp[1, j] + R @ w.model.site_pos[w.model.site("peg_tip").id], w.T_world_peg_true()[:3, 3],
+                               atol=1e-12)
+
+
+def test_jam_intervals_count_as_the_metrics_rule():
+    rng = np.random.default_rng(1)
+    dt, n = 0.001, 6000
+    depth = np.linspace(0, 0.01, n)
+    depth[1000:2500] = depth[1000]  # stuck 1.5 s
+    depth[4000:4600] = depth[4000]  # stuck 0.6 s
+    fmag = np.where((np.arange(n) >= 1000) & (np.arange(n) < 2500) | (np.arange(n) >= 4000) & (np.arange(n) < 4600),
+                    5.0, 0.5) + 0.1 * rng.random(n)
+    contact = (fmag > 1.0).astype(float)
+    iv = jam_intervals(depth, fmag, contact, dt, n)
+    count, total = jams(depth, fmag, contact, dt, n)
+    assert len(iv) == count == 2
+    assert sum(b - a for a, b in iv) * dt == pytest.approx(total)
+    assert iv[0] == (1000, 2500)
+
+
+@pytest.mark.parametrize(("kw", "err", "msg"), [
+    ({"images": "yes"}, InputTypeError, r"RecordSettings.images: expected True or False, got 'yes'"),
+    ({"signal_rate_hz": 0}, InputError, r"RecordSettings.signal_rate_hz: expected a finite rate > 0 Hz, got 0"),
+    ({"pose_rate_hz": float("nan")}, InputError, r"RecordSettings.pose_rate_hz: expected a finite rate > 0 Hz"),
+    ({"image_rate_hz": "2"}, InputTypeError, r"RecordSettings.image_rate_hz: expected a number \[Hz\], got '2'"),
+    ({"image_width_px": 2000}, InputError, r"RecordSettings.image_width_px: expected 16..640, got 2000"),
+    ({"jpeg_quality": 0}, InputError, r"RecordSettings.jpeg_quality: expected 1..100, got 0"),
+    ({"probabilities": (0.5, 1.5)}, InputError, r"RecordSettings.probabilities: expected numbers in \(0, 1\), got 1.5"),
+    ({"probabilities": ()}, InputError, r"expected at least one probability"),
+    ({"probabilities": (0.9, 0.9)}, InputError, r"expected distinct values"),
+])
+def test_bad_settings_are_refused_with_their_name(kw, err, msg):
+    with pytest.raises(err, match=msg):
+        RecordSettings(**kw)
+
+
+def test_settings_periods_are_whole_ticks():
+    s = RecordSettings(signal_rate_hz=250, pose_rate_hz=50, image_rate_hz=0.5)
+    assert s.periods(0.001) == {"signal": 4, "pose": 20, "image": 2000}
+    with pytest.raises(InputError, match=r"RecordSettings.signal_rate_hz: 300 Hz is not a whole number of 1 ms ticks"):
+        RecordSettings(signal_rate_hz=300).periods(0.001)
+    with pytest.raises(InputError, match=r"RecordSettings.pose_rate_hz: 2000 Hz is not a whole number"):
+        RecordSettings(pose_rate_hz=2000).periods(0.001)
+    assert RecordSettings().probabilities == (0.6827, 0.95)
+    with pytest.raises(InputTypeError, match=r"settings: expected a RecordSettings, got dict"):
+        TrialRecorder("x.rrd", {"images": False})
+
+
+def _tiny(path: Path, rid: str, value: float) -> Path:
+    rec = rr.RecordingStream("shared-control", recording_id=rid)
+    rec.save(path)
+    rec.send_property("trial", rr.AnyValues(gains=rid))
+    t = rr.TimeColumn("sim_time", duration=np.arange(5) * 0.01)
+    rec.send_columns("world/bodies/peg", indexes=[t], columns=rr.Transform3D.columns(translation=np.full((5, 3), value)))
+    rec.send_columns("signals/forces/environment", indexes=[t], columns=rr.Scalars.columns(scalars=np.full((5, 3), value)))
+    rec.flush()
+    rec.disconnect()
+    return path
+
+
+def test_merge_side_by_side_reroots_each_input(tmp_path):
+    a = _tiny(tmp_path / "a.rrd", "fixed-1", 1.0)
+    b = _tiny(tmp_path / "b.rrd", "precision-1", 2.0)
+    out = merge_side_by_side({"fixed": a, "precision": b}, tmp_path / "m" / "merged.rrd")
+    R = load(out)
+    assert {"/fixed/world/bodies/peg", "/precision/world/bodies/peg", "/fixed/signals/forces/environment",
+            "/precision/signals/forces/environment"} <= set(R.rows)
+    assert R.rows["/precision/world/bodies/peg"] == 5
+    np.testing.assert_allclose(R.times["/fixed/signals/forces/environment"], np.arange(5) * 0.01)
+    assert R.columns["/precision/signals/forces/environment"]["Scalars:scalars"][0] == [2.0, 2.0, 2.0]
+    assert R.static["/fixed/properties/trial"]["gains"] == ["fixed-1"]
+    assert R.properties["merged"]["labels"] == ["fixed", "precision"]
+    assert R.properties["merged"]["recording_ids"] == ["fixed-1", "precision-1"]
+
+
+def test_merge_refuses_bad_inputs(tmp_path):
+    a = _tiny(tmp_path / "a.rrd", "x", 1.0)
+    with pytest.raises(InputError, match=r"inputs: expected at least one recording, got \{\}"):
+        merge_side_by_side({}, tmp_path / "m.rrd")
+    with pytest.raises(InputError, match=r"inputs: label 'a/b' is not an entity path part"):
+        merge_side_by_side({"a/b": a}, tmp_path / "m.rrd")
+    with pytest.raises(InputError, match=r"inputs\['fixed'\]: recording not found: .*missing.rrd"):
+        merge_side_by_side({"fixed": tmp_path / "missing.rrd"}, tmp_path / "m.rrd")
+    with pytest.raises(InputError, match=r"out: .*a.rrd is one of the inputs"):
+        merge_side_by_side({"fixed": a}, a)
+    with pytest.raises(InputTypeError, match=r"inputs: expected a dict \{label: path\}, got list"):
+        merge_side_by_side([a], tmp_path / "m.rrd")
