@@ -49,24 +49,27 @@ def test_figures_of_a_study_with_a_sweep(tmp_path):
     recs = study_records()
     st = analyze(recs, metrics=["task_time_s", "hand_rms_N"], n_boot=200)
     paths = make_plots(recs, st, tmp_path / "plots")
-    assert [p.name for p in paths] == ["success.png", "dist_task_time_s.png", "dist_hand_rms_N.png",
+    assert [p.name for p in paths] == ["success.png", "differences.png", "dist_task_time_s.png", "dist_hand_rms_N.png",
                                        "uncertainty.png", "sweep_success.png", "sweep_task_time_s.png",
                                        "sweep_hand_rms_N.png"]
     for p in paths:
         assert p.read_bytes()[:8] == PNG_SIGNATURE
     n_ok = sum(r["status"] == "success" for r in recs)
     assert png_title(paths[0]) == "Success rate by gain mode (Wilson 95 % CI); n = 40 trials"
-    assert png_title(paths[1]) == f"task_time_s (successful trials) by gain mode; n = {n_ok} trials; lines join one seed"
-    assert png_title(paths[3]).startswith("Against the estimate's uncertainty (est_sd_translation_mean_m")
-    assert png_title(paths[6]) == "hand_rms_N against the sweep (mean, bootstrap 95 % band); n = 40 trials"
+    assert png_title(paths[1]) == ("Paired differences d = gains - fixed: mean and 95 % CI (filled: Holm p < 0.05); "
+                                   "pairs: 20 precision-fixed")
+    assert png_title(paths[2]) == (f"task_time_s (successful trials) by gain mode; n = {n_ok} trials; lines join one "
+                                   "seed")
+    assert png_title(paths[4]).startswith("Against the estimate's uncertainty (est_sd_translation_mean_m")
+    assert png_title(paths[7]) == "hand_rms_N against the sweep (mean, bootstrap 95 % band); n = 40 trials"
 
 
 def test_without_a_sweep_and_without_the_uncertainty_metric(tmp_path):
     recs = study_records(sweep=False, uncertainty=False)
     st = analyze(recs, metrics=["hidden_mean_N"], n_boot=200)
     paths = make_plots(recs, st, tmp_path)
-    assert [p.name for p in paths] == ["success.png", "dist_hidden_mean_N.png", "uncertainty.png"]
-    assert png_title(paths[2]) == ("Against the estimate's error (est_err_translation_mean_m): these records have "
+    assert [p.name for p in paths] == ["success.png", "differences.png", "dist_hidden_mean_N.png", "uncertainty.png"]
+    assert png_title(paths[3]) == ("Against the estimate's error (est_err_translation_mean_m): these records have "
                                    "no est_sd_translation_mean_m")
 
 
@@ -75,7 +78,7 @@ def test_error_trials_are_left_out_and_no_records_give_no_figures(tmp_path):
     recs.append(dict(recs[0], trial_id="broken", seed=99, status="error", metrics={}))
     st = analyze(recs, metrics=["hand_rms_N"], n_boot=200)
     paths = make_plots(recs, st, tmp_path)
-    assert png_title(paths[1]) == "hand_rms_N by gain mode; n = 12 trials; lines join one seed"
+    assert png_title(paths[2]) == "hand_rms_N by gain mode; n = 12 trials; lines join one seed"
     assert make_plots([], st, tmp_path / "none") == []
 
 

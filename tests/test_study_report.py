@@ -43,7 +43,8 @@ def test_report_writes_tables_and_plots_next_to_the_database(tmp_path):
     make_store(db, error_trial=True)
     rep = write_report(db, n_boot=300)
     assert rep.markdown_path == db.parent / "summary.md" and rep.json_path == db.parent / "summary.json"
-    assert [p.name for p in rep.plot_paths] == ["success.png", "dist_task_time_s.png", "dist_hidden_mean_N.png",
+    assert [p.name for p in rep.plot_paths] == ["success.png", "differences.png", "dist_task_time_s.png",
+                                                "dist_hidden_mean_N.png",
                                                 "dist_f_env_peak_N.png", "uncertainty.png"]
     assert all(p.parent == db.parent / "plots" and p.stat().st_size > 5000 for p in rep.plot_paths)
     data = json.loads(rep.json_path.read_text())

@@ -245,6 +245,20 @@ def test_sweep_values_of_any_toml_type():
     assert st_.to_dict()["comparisons"][2]["sweep"] == {"camera.x": [0.5, 3.0]}
 
 
+def test_pooled_bootstrap_resamples_within_each_operator():
+    # operator a: every d = 1, operator b: every d = 3. Drawn within each operator, every resample's mean
+    # is 2; drawn from the pooled pairs it would spread between 1 and 3.
+    recs = []
+    for op, dv in (("a", 1.0), ("b", 3.0)):
+        for i in range(6):
+            recs += [rec("fixed", i, {"hand_rms_N": float(i)}, operator=op),
+                     rec("precision", i, {"hand_rms_N": float(i) + dv}, operator=op)]
+    d = analyze(recs, n_boot=500).comparison("precision", "all").diff("hand_rms_N")
+    assert (d.n, d.mean, d.mean_lo, d.mean_hi) == (12, 2.0, 2.0, 2.0)
+    c = analyze(recs, n_boot=500).condition("precision", "all").summary("hand_rms_N")
+    assert c.mean_lo < c.mean < c.mean_hi
+
+
 def test_an_unpaired_record_is_reported_not_paired():
     recs = [r for r in _study(np.random.default_rng(2))
             if not (r["gains"] == "fixed" and r["operator"] == "novice" and r["seed"] == 3 and r["sweep"]
@@ -285,9 +299,11 @@ def test_bad_input_messages():
     good = paired_records([1.0, 2.0], [1.0, 3.0])
     with pytest.raises(InputError, match=r"records\[0\] \(trial 'x'\): missing key\(s\) gains, operator"):
         analyze([{"trial_id": "x", "sweep": {}, "seed": 0, "status": "success", "metrics": {}}])
-    with pytest.raises(InputError, match="share gains 'fixed', operator 'op', sweep {} and seed 0: pairing is ambiguous"):
+    with pytest.raises(InputError, match="share gains 'fixed', operator 'op', sweep {} and seed 0: pairing is "
+                                         "ambiguous"):
         analyze(good + [dict(good[0], trial_id="dup")])
-    with pytest.raises(InputError, match="metrics: 'nope' is not a numeric metric of these records; available: hand_rms_N"):
+    with pytest.raises(InputError, match="metrics: 'nope' is not a numeric metric of these records; available: "
+                                         "hand_rms_N"):
         analyze(good, metrics=["nope"])
     with pytest.raises(InputError, match="baseline: 'thesis' is not a gain mode of these records; choose one of fixed, "
                                          "precision"):

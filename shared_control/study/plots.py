@@ -3,6 +3,9 @@
 :func:`make_plots` writes, into ``out_dir``:
 
 * ``success.png``: success rate per gain mode and operator (Wilson CI bars), a panel per sweep value;
+* ``differences.png`` (when there are comparisons): a forest plot, per key metric, of the mean paired
+  difference against the baseline with its CI, a row per (operator, sweep value) cell, pooled first; filled
+  markers where Holm's adjusted p is below ``1 - confidence``;
 * ``dist_<metric>.png`` per key metric analysed (:data:`shared_control.study.stats.KEY_METRICS`): the
   distribution per gain mode (box and points), a panel per (sweep value, operator), with a grey line
   joining the points of one seed across neighbouring gain modes (the paired design);
@@ -211,6 +214,55 @@ def _sweep_plot(metric: str, stats: StudyStats, sweeps: list[tuple], path: Path,
                           f"n = {n_total} trials")
 
 
+def _differences_plot(stats: StudyStats, path: Path, out: list[Path]) -> bool:
+    """Forest plot: per key metric, the mean paired difference (gains - baseline) and its CI per cell."""
+    metrics = [SUCCESS] + [m for m in KEY_METRICS if m in stats.metrics]
+    cells = list(dict.fromkeys((c.sweep, c.operator) for c in stats.comparisons))
+    others = list(dict.fromkeys(c.gains for c in stats.comparisons))
+    if not cells:
+        return False
+    cells.sort(key=lambda k: ([c.sweep for c in stats.comparisons].index(k[0]), k[1] != POOLED))
+    cols = min(4, len(metrics))
+    rows = -(-len(metrics) // cols)
+    fig, axes = _figure(rows, cols, w=3.0, h=0.9 + 0.32 * len(cells) * max(1, len(others)) ** 0.5)
+    names = [(f"{op}, {_sweep_label(sw, stats.sweep_keys)}" if sw else op) for sw, op in cells]
+    step = 0.7 / max(1, len(others))
+    n_pairs = dict.fromkeys(others, 0)
+    for k, m in enumerate(metrics):
+        ax = axes[k // cols][k % cols]
+        ax.axvline(0.0, color="0.5", lw=0.8)
+        for j, g in enumerate(others):
+            for i, (sw, op) in enumerate(cells):
+                try:
+                    d = stats.comparison(g, op, sw).diff(m)
+                except InputError:
+                    continue
+                if d.mean is None:
+                    continue
+                if k == 0 and op != POOLED:
+                    n_pairs[g] += d.n
+                y = i + (j - (len(others) - 1) / 2) * step
+                sig = d.p_holm is not None and d.p_holm < 1 - stats.confidence
+                col = colour(g, stats.gains)
+                if d.mean_lo is not None:
+                    ax.plot([d.mean_lo, d.mean_hi], [y, y], color=col, lw=1.5)
+                ax.plot([d.mean], [y], "o", ms=5, color=col, mfc=col if sig else "white",
+                        label=g if i == 0 else None)
+        ax.set_yticks(range(len(cells)), names if k % cols == 0 else [""] * len(cells), fontsize=7)
+        ax.set_ylim(len(cells) - 0.5, -0.5)
+        ax.set_xlabel(f"d {'success rate' if m == SUCCESS else label(m)}", fontsize=8)
+        ax.set_title(m + (" (both succeeded)" if m == "task_time_s" else ""), fontsize=8)
+    for k in range(len(metrics), rows * cols):
+        axes[k // cols][k % cols].set_visible(False)
+    fig.subplots_adjust(left=min(0.45, (0.25 + 0.055 * max(len(n) for n in names)) / fig.get_figwidth()))
+    axes[0][0].legend(title="gains", fontsize=7)
+    alpha = f"{1 - stats.confidence:.2g}"
+    _save(fig, path, out, f"Paired differences d = gains - {stats.baseline}: mean and {100 * stats.confidence:g} % "
+                          f"CI (filled: Holm p < {alpha}); pairs: "
+                          + ", ".join(f"{n} {g}-{stats.baseline}" for g, n in n_pairs.items()))
+    return True
+
+
 def make_plots(records: Iterable[Mapping[str, Any]], stats: StudyStats, out_dir: str | Path) -> list[Path]:
     """Write the study's figures (module docstring) into ``out_dir`` (created) and return their paths.
 
@@ -225,6 +277,7 @@ def make_plots(records: Iterable[Mapping[str, Any]], stats: StudyStats, out_dir:
     if not recs:
         return out
     _success_plot(stats, sweeps, out_dir / "success.png", out)
+    _differences_plot(stats, out_dir / "differences.png", out)
     keys = [m for m in KEY_METRICS if m in stats.metrics]
     for m in keys:
         _distribution_plot(m, recs, stats, sweeps, out_dir / f"dist_{m}.png", out)

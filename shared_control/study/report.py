@@ -21,7 +21,7 @@ from shared_control.errors import DataFileError
 from shared_control.study.stats import StudyStats, analyze, gain_key
 
 #: Names of the figures :func:`~shared_control.study.plots.make_plots` writes (stale ones are removed).
-PLOT_PATTERNS = ("success.png", "dist_*.png", "uncertainty.png", "sweep_*.png")
+PLOT_PATTERNS = ("success.png", "differences.png", "dist_*.png", "uncertainty.png", "sweep_*.png")
 
 
 @dataclass(frozen=True)

@@ -30,7 +30,8 @@ Rules (stated once, applied everywhere)
       p = 1/2) of the discordant pairs; the effect is the paired difference of success rates.
     * Holm's step-down correction (Holm 1979) across the metrics (success included) of each comparison.
     * Comparisons per (operator, sweep values) and, with more than one operator, pooled over operators
-      per sweep value (pairs still matched within an operator; ``operator = "all"``).
+      per sweep value (pairs still matched within an operator; ``operator = "all"``); the pooled bootstrap
+      resamples within each operator (stratified), the pooled tests pool the pairs.
 """
 
 from __future__ import annotations
@@ -260,19 +261,27 @@ def expanded_alpha(n: int, confidence: float) -> float:
     return float(norm.sf(math.sqrt(n / (n - 1)) * t.ppf(0.5 + confidence / 2, n - 1)))
 
 
-def bootstrap_ci(x: np.ndarray, stat: str, n_boot: int, confidence: float, rng: np.random.Generator
-                 ) -> tuple[float | None, float | None]:
+def bootstrap_ci(x: np.ndarray, stat: str, n_boot: int, confidence: float, rng: np.random.Generator,
+                 strata: Sequence[str] | None = None) -> tuple[float | None, float | None]:
     """Expanded percentile bootstrap CI of ``mean`` or ``median`` of ``x`` (n,), ``None`` for n < :data:`MIN_BOOT`.
 
     ``n_boot`` resamples of ``x`` with replacement (one (n_boot, n) index draw), the statistic per resample,
     and its empirical quantiles at ``a`` and ``1 - a``, ``a`` = :func:`expanded_alpha` ``(n, confidence)``.
+    ``strata`` (n,) labels (the operators of a pooled cell): each resample draws within each label as many
+    values as it has (a stratified bootstrap: the operators are fixed by the design, not sampled); one label
+    gives the plain draw.
     Coverage of the mean at 95 % measured over 1000 data sets: normal data 0.93 (n = 5), 0.95 (n = 10, 20,
     30); exponential (skewness 2) data 0.87 (n = 5), 0.90 (n = 10), 0.92 (n = 20), 0.93 (n = 30).
     """
     n = len(x)
     if n < MIN_BOOT:
         return None, None
-    res = x[rng.integers(0, n, size=(n_boot, n))]
+    labels = np.zeros(n, dtype=np.int64) if strata is None else np.unique(np.asarray(strata), return_inverse=True)[1]
+    parts = []
+    for s in range(int(labels.max()) + 1):
+        where = np.flatnonzero(labels == s)
+        parts.append(where[rng.integers(0, len(where), size=(n_boot, len(where)))])
+    res = x[np.concatenate(parts, axis=1)]
     b = res.mean(axis=1) if stat == "mean" else np.median(res, axis=1)
     a = expanded_alpha(n, confidence)
     lo, hi = np.quantile(b, [a, 1 - a])
@@ -405,11 +414,12 @@ def _metric_names(records: list[dict[str, Any]], metrics: Sequence[str] | None) 
 def _summary(metric: str, recs: list[dict[str, Any]], key: str, n_boot: int, conf: float, seed: int) -> Summary:
     vals = [metric_value(r, metric) for r in recs]
     x = np.array([v for v in vals if v is not None])
+    ops = [r["operator"] for r, v in zip(recs, vals) if v is not None]
     n = len(x)
     if n == 0:
         return Summary(metric, 0, len(vals), None, None, None, None, None, None, None)
     q25, med, q75 = (float(q) for q in np.quantile(x, [0.25, 0.5, 0.75]))
-    lo, hi = bootstrap_ci(x, "mean", n_boot, conf, _rng(seed, f"summary|{key}|{metric}"))
+    lo, hi = bootstrap_ci(x, "mean", n_boot, conf, _rng(seed, f"summary|{key}|{metric}"), ops)
     return Summary(metric, n, len(vals) - n, float(x.mean()), float(x.std(ddof=1)) if n > 1 else None,
                    med, q25, q75, lo, hi)
 
@@ -426,7 +436,9 @@ def _condition(gains: str, operator: str, sweep: tuple, recs: list[dict[str, Any
 
 def _paired(metric: str, pairs: list[tuple[dict, dict]], key: str, n_boot: int, conf: float, seed: int) -> dict:
     both = [(metric_value(b, metric), metric_value(o, metric)) for b, o in pairs]
-    xy = np.array([v for v in both if v[0] is not None and v[1] is not None], dtype=float).reshape(-1, 2)
+    ok = [v[0] is not None and v[1] is not None for v in both]
+    xy = np.array([v for v, k in zip(both, ok) if k], dtype=float).reshape(-1, 2)
+    ops = [b["operator"] for (b, _), k in zip(pairs, ok) if k]
     d = xy[:, 1] - xy[:, 0]
     n = len(d)
     rng_key = f"paired|{key}|{metric}"
@@ -437,14 +449,15 @@ def _paired(metric: str, pairs: list[tuple[dict, dict]], key: str, n_boot: int, 
                           median_lo=None, median_hi=None, test="mcnemar" if metric == SUCCESS else "wilcoxon",
                           statistic=None, p=None, rank_biserial=None, cohen_dz=None)
     out |= dict(base_mean=float(xy[:, 0].mean()), other_mean=float(xy[:, 1].mean()), mean=float(d.mean()))
-    out["mean_lo"], out["mean_hi"] = bootstrap_ci(d, "mean", n_boot, conf, _rng(seed, rng_key + "|mean"))
+    out["mean_lo"], out["mean_hi"] = bootstrap_ci(d, "mean", n_boot, conf, _rng(seed, rng_key + "|mean"), ops)
     if metric == SUCCESS:
         p = mcnemar_exact(out["n_neg"], out["n_pos"]) if n >= MIN_PAIRS else None
         return out | dict(median=None, median_lo=None, median_hi=None, test="mcnemar",
                           statistic=float(min(out["n_pos"], out["n_neg"])) if p is not None else None, p=p,
                           rank_biserial=None, cohen_dz=None)
     out["median"] = float(np.median(d))
-    out["median_lo"], out["median_hi"] = bootstrap_ci(d, "median", n_boot, conf, _rng(seed, rng_key + "|median"))
+    out["median_lo"], out["median_hi"] = bootstrap_ci(d, "median", n_boot, conf, _rng(seed, rng_key + "|median"),
+                                                        ops)
     w, p, rb = signed_rank(d)
     sd = float(d.std(ddof=1)) if n > 1 else 0.0
     return out | dict(test="wilcoxon", statistic=w, p=p, rank_biserial=rb,
