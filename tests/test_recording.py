@@ -204,3 +204,24 @@ def test_blueprint_panels_cover_every_series():
     origins = {o for o, _ in PANELS}
     for s in SERIES:
         assert s.entity.rsplit("/", 1)[0] in origins, s.entity
+
+
+def test_run_command_records_by_default_and_names_the_file_in_its_record(tmp_path, capsys):
+    from shared_control import cli
+
+    sc = tmp_path / "short.toml"
+    sc.write_text((DATA / "approach.toml").read_text().replace("time_limit_s = 3.5", "time_limit_s = 1.2"))
+    out = tmp_path / "runs"
+    assert cli.main(["run", str(sc), "--out", str(out), "--quiet", "--no-images", "--seed", "2"]) == 0
+    rrd = out / "short-precision-2.rrd"
+    assert f"recording: {rrd}" in capsys.readouterr().out
+    rec = json.loads(next(out.glob("*.json")).read_text())
+    assert rec["recording"] == str(rrd)
+    R = load(rrd)
+    assert R.metrics() == rec["metrics"]
+    assert R.properties["settings"]["images"] is False
+    assert cli.main(["run", str(sc), "--out", str(tmp_path / "none"), "--quiet", "--record", "none"]) == 0
+    assert not list((tmp_path / "none").glob("*.rrd"))
+    assert cli.main(["run", str(sc), "--out", str(tmp_path / "bad"), "--quiet", "--record", "x.txt"]) == 2
+    assert "--record x.txt: expected 'none' or a path ending in .rrd" in capsys.readouterr().err
+    assert not (tmp_path / "bad").exists()
