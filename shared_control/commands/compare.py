@@ -163,7 +163,7 @@ def run_prepared(p: Prepared, *, quiet: bool = False, cluster: str | None = None
     from shared_control.study.runner import Progress, run_dask, run_local
     from shared_control.study.store import ResultsStore, code_version
 
-    plan = RecordPlan(p.record, str(p.out / "recordings")) if p.record != "none" else None
+    plan = RecordPlan(p.record, str((p.out / "recordings").resolve())) if p.record != "none" else None
     specs = list(p.design.trials)
     progress = Progress(len(specs), 0, label or f"compare {p.design.scenario_name}", enabled=not quiet)
     old = signal.getsignal(signal.SIGTERM)

@@ -5,7 +5,10 @@ when the trial did not succeed; ``all``: every file is kept and, once the study 
 (operator, sweep values, seed) with more than one gain mode gets a side-by-side recording of its
 modes (``recordings/side_by_side/<operator>-seed<N>[-<sweep>].rrd``, entities re-rooted under
 ``/<gain mode>``; :func:`shared_control.recording.merge_side_by_side`).
-File names: ``<scenario>-<gains>-<operator>-seed<N>[-<sweep point>]-<trial id[:8]>.rrd``.
+A trial that ends without a result (a worker exception, a worker that died or was killed at the
+wall timeout) keeps what it streamed up to its last flushed block, completed by
+``recording.repair`` where possible. File names:
+``<scenario>-<gains>-<operator>-seed<N>[-<sweep point>]-<trial id[:8]>.rrd``.
 """
 
 from __future__ import annotations
@@ -48,6 +51,8 @@ def check_mode(mode: str) -> str:
 
 
 def _slug(v: Any) -> str:
+    if isinstance(v, (list, tuple)):
+        return "_".join(_slug(x) for x in v)
     s = str(v).replace(" ", "")
     return "".join(c if c.isalnum() or c in "._-" else "_" for c in s)
 
@@ -76,8 +81,26 @@ class RecordPlan:
 
         final = self.path(spec)
         final.parent.mkdir(parents=True, exist_ok=True)
+        for stale in final.parent.glob(final.name + ".part*"):  # left by an interrupted run of this trial
+            stale.unlink(missing_ok=True)
         tmp = final.with_suffix(f".rrd.part{os.getpid()}")
         return TrialRecorder(tmp, self.settings if self.settings is not None else RecordSettings())
+
+    def salvage(self, spec, pid: int) -> str | None:
+        """Keep what a trial that stopped without a result (an exception, a dead or killed worker ``pid``)
+        streamed: its file moved into place and, if it can be, completed (``recording.repair``)."""
+        final = self.path(spec)
+        tmp = final.with_suffix(f".rrd.part{pid}")
+        if not tmp.exists():
+            return None
+        os.replace(tmp, final)
+        try:
+            from shared_control.recording import repair
+
+            repair(final)
+        except Exception:  # noqa: BLE001 - a file cut inside a block stays as it is (readable to its last block)
+            pass
+        return str(final)
 
     def finish(self, spec, status: str) -> str | None:
         """Keep the trial's file (rename into place) or delete it; the kept path or ``None``."""

@@ -64,8 +64,8 @@ def _scalar(v: Any) -> Any:
 def execute(spec: TrialSpec, record: Any = None) -> dict[str, Any]:
     """Run one trial and return its result fields for the store; never raises.
 
-    ``record``: an optional :class:`shared_control.study.recordings.RecordPlan`-like object with
-    ``recorder(spec)`` and ``finish(spec, status)`` (``None``: no recording).
+    ``record``: an optional :class:`shared_control.study.recordings.RecordPlan` (``recorder(spec)``,
+    ``finish(spec, status)``, ``salvage(spec, pid)``); ``None``: no recording.
     """
     t0 = time.perf_counter()
     try:
@@ -80,7 +80,10 @@ def execute(spec: TrialSpec, record: Any = None) -> dict[str, Any]:
     except Exception as exc:  # recorded with its reason; the study goes on
         tb = traceback.extract_tb(exc.__traceback__)
         where = f" at {Path(tb[-1].filename).name}:{tb[-1].lineno}" if tb else ""
-        return error_result(spec, f"worker exception: {type(exc).__name__}: {exc}{where}", time.perf_counter() - t0)
+        out = error_result(spec, f"worker exception: {type(exc).__name__}: {exc}{where}", time.perf_counter() - t0)
+        if record is not None:
+            out["recording"] = record.salvage(spec, os.getpid())
+        return out
 
 
 def error_result(spec: TrialSpec, reason: str, wall_time_s: float) -> dict[str, Any]:
@@ -309,7 +312,10 @@ def run_local(specs: list[TrialSpec], store, *, jobs: int | None = None, timeout
                               f"wall timeout: the trial ran longer than {timeout_s:g} s (--timeout); worker killed")
                     w.kill()
                     workers[i] = _Worker(ctx)
-                    finish(spec, error_result(spec, reason, elapsed))
+                    result = error_result(spec, reason, elapsed)
+                    if record is not None:
+                        result["recording"] = record.salvage(spec, w.proc.pid)
+                    finish(spec, result)
     except KeyboardInterrupt:
         summary.interrupted = True
     finally:
