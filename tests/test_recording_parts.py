@@ -241,3 +241,11 @@ def test_merge_refuses_bad_inputs(tmp_path):
         merge_side_by_side({"fixed": a}, a)
     with pytest.raises(InputTypeError, match=r"inputs: expected a dict \{label: path\}, got list"):
         merge_side_by_side([a], tmp_path / "m.rrd")
+
+
+def test_free_directions_do_not_colour_the_ellipsoid():
+    # depth (z) unguided: its tolerance is inf, so a loose depth alone leaves full precision
+    C = np.zeros((1, 6, 6))
+    C[0, :3, :3] = np.diag([1e-14, 1e-14, 0.01**2])
+    assert precision_fraction(C, np.array([2.5e-4, 2.5e-4, np.inf]))[0] == pytest.approx(1.0, abs=1e-6)
+    assert precision_fraction(C, np.array([2.5e-4, 2.5e-4, 1e-3]))[0] < 0.01

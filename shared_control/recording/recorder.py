@@ -153,8 +153,12 @@ class TrialRecorder:
         rec.send_property("scenario", _values({**_flatten(d), "json": json.dumps(d)}))
         rec.send_property("settings", _values(st.to_dict()))
         self.tick_s, self.n = loop.tick_s, loop.signals.n
-        self.ctx = series.Context(force_scale=float(sc.coupling.force_scale), one_dof=loop.one_dof,
-                                  tolerance=np.asarray(sc.guidance.tolerance[:3], dtype=float), tdpa=bool(loop.tdpa))
+        tol = np.asarray(sc.guidance.tolerance[:3], dtype=float)
+        guided = np.asarray(sc.guidance.stiffness[:3], dtype=float) > 0.0
+        if guided.any():  # free directions (no guidance stiffness) do not count, as the gains marginalise them
+            tol = np.where(guided, tol, np.inf)
+        self.ctx = series.Context(force_scale=float(sc.coupling.force_scale), one_dof=loop.one_dof, tolerance=tol,
+                                  tdpa=bool(loop.tdpa))
         self.scene = SceneModel(loop.world.model)
         self.scene.log_static(rec)
         self.camera = CameraView(self.scene, sc.scene.camera, st.image_width_px, st.images, st.jpeg_quality)

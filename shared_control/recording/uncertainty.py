@@ -16,7 +16,8 @@ Colour (thesis 4.3, digest section 8: "colour and size follow the precision"): t
 tolerance units of the worst direction, ``s = 1 / (1 + lambda_max(W Sigma_p W))``, ``W = diag(1 / t)``
 with ``t`` the guidance tolerance (as in :mod:`shared_control.guidance.gains`): ``s -> 1`` (green)
 when the estimate is far tighter than the tolerance, ``1/2`` (yellow) at the tolerance, ``-> 0``
-(red) when it is much looser.
+(red) when it is much looser. A direction the guidance leaves free (zero nominal stiffness, by default
+the axis) gets ``t = inf`` from the recorder: it does not count, as the gains marginalise it.
 
 Image of an ellipsoid (Hartley & Zisserman 2004, 8.3, the dual quadric): with ``A = k^2 Sigma_w``
 and centre ``c`` (world), ``Q* = [[A - c c^T, -c], [-c^T, -1]]``; under ``P = K [R | t]`` the
