@@ -42,6 +42,10 @@ def _ci(lo: float | None, hi: float | None) -> str:
     return "-" if lo is None else f"[{_g(lo)}, {_g(hi)}]"
 
 
+def _with_ci(v: float | None, lo: float | None, hi: float | None) -> str:
+    return _g(v) if lo is None else f"{_g(v)} {_ci(lo, hi)}"
+
+
 def _sweep_text(sweep: tuple, keys: tuple[str, ...]) -> str:
     if len(keys) == 1:
         return ", ".join(str(v) for _, v in sweep)
@@ -148,8 +152,7 @@ def stats_text(st: StudyStats) -> str:
             for m in ["success"] + keys:
                 d = cmp.diff(m)
                 rows.append([SHORT[m], str(d.n), _g(d.base_mean), _g(d.other_mean),
-                             f"{_g(d.mean)} {_ci(d.mean_lo, d.mean_hi)}",
-                             "-" if d.median is None else f"{_g(d.median)} {_ci(d.median_lo, d.median_hi)}",
+                             _with_ci(d.mean, d.mean_lo, d.mean_hi), _with_ci(d.median, d.median_lo, d.median_hi),
                              _g(d.p, 3), _g(d.p_holm, 3), _g(d.rank_biserial, 2), _g(d.cohen_dz, 2)])
             out += [""] + _table([f"{cmp.gains} - {cmp.baseline} ({cmp.n_pairs} pairs)", "n", st.baseline, cmp.gains,
                                   "mean d [CI]", "median d [CI]", "p", "p Holm", "r_rb", "d_z"], rows, 1)
