@@ -161,17 +161,23 @@ def test_holm_rejects_what_the_step_down_procedure_rejects(p, alpha):
     assert all(a >= q for a, q in zip(adj, p)) and all(a <= 1 for a in adj)
 
 
-def test_holm_applied_across_the_metrics_of_each_comparison():
+def test_holm_applied_across_the_metrics_of_each_comparison_in_two_families():
     rng = np.random.default_rng(1)
     recs = []
     for i in range(12):
-        b = rng.normal(size=3)
-        recs += [rec("fixed", i, {"task_time_s": 10 + b[0], "hand_rms_N": 1 + b[1], "f_env_peak_N": 5 + b[2]}),
+        b = rng.normal(size=4)
+        recs += [rec("fixed", i, {"task_time_s": 10 + b[0], "hand_rms_N": 1 + b[1], "f_env_peak_N": 5 + b[2],
+                                  "gain_scale_mean": 1.0, "nees_mean": 6 + b[3]}),
                  rec("precision", i, {"task_time_s": 9 + b[0] + 0.3 * rng.normal(), "hand_rms_N": 1 + b[1]
-                                      + rng.normal(), "f_env_peak_N": 5 + b[2] + 0.1 * rng.normal()})]
+                                      + rng.normal(), "f_env_peak_N": 5 + b[2] + 0.1 * rng.normal(),
+                                      "gain_scale_mean": 0.6 + 0.01 * i, "nees_mean": 6 + b[3] + rng.normal()})]
     cmp = analyze(recs, n_boot=500).comparison("precision", "op")
-    assert [d.metric for d in cmp.diffs] == ["success", "task_time_s", "f_env_peak_N", "hand_rms_N"]
-    assert [d.p_holm for d in cmp.diffs] == pytest.approx(holm([d.p for d in cmp.diffs]))
+    assert [d.metric for d in cmp.diffs] == ["success", "task_time_s", "f_env_peak_N", "hand_rms_N",
+                                             "gain_scale_mean", "nees_mean"]
+    assert [d.family for d in cmp.diffs] == ["key"] * 4 + ["other"] * 2
+    assert [d.p_holm for d in cmp.diffs[:4]] == pytest.approx(holm([d.p for d in cmp.diffs[:4]]))
+    assert [d.p_holm for d in cmp.diffs[4:]] == pytest.approx(holm([d.p for d in cmp.diffs[4:]]))
+    assert cmp.diffs[4].p == pytest.approx(2 / 2 ** 12)  # every pair lower: exact p = 2 / 2^12
 
 
 # ------------------------------------------------------------------------------------------ bootstrap

@@ -28,7 +28,10 @@ Rules (stated once, applied everywhere)
       ``d_z = mean(d) / sd(d)`` (``None`` when sd = 0).
     * Success is compared with the exact McNemar test: a two-sided binomial test (``scipy.stats.binomtest``,
       p = 1/2) of the discordant pairs; the effect is the paired difference of success rates.
-    * Holm's step-down correction (Holm 1979) across the metrics (success included) of each comparison.
+    * Holm's step-down correction (Holm 1979) across the metrics of each comparison, in two families: the
+      primary one, success and the :data:`KEY_METRICS` analysed (the outcomes the study is about), and the
+      secondary one, every other metric (diagnostics such as ``gain_scale_mean``, which differs between
+      gain modes by construction and would otherwise dilute the primary outcomes' correction).
     * Comparisons per (operator, sweep values) and, with more than one operator, pooled over operators
       per sweep value (pairs still matched within an operator; ``operator = "all"``); the pooled bootstrap
       resamples within each operator (stratified), the pooled tests pool the pairs.
@@ -117,7 +120,8 @@ class PairedDiff:
 
     ``n_pos``/``n_neg``/``n_zero`` count pairs with ``d > 0``/``< 0``/``= 0`` (for success: the discordant
     pairs won by ``gains`` / by the baseline, and the concordant ones). ``test`` is ``"wilcoxon"`` or
-    ``"mcnemar"``; ``p_holm`` the Holm-adjusted p within the comparison.
+    ``"mcnemar"``; ``p_holm`` the Holm-adjusted p within the comparison's ``family`` (``"key"``: success and
+    the key metrics; ``"other"``: the rest).
     """
 
     metric: str
@@ -140,6 +144,7 @@ class PairedDiff:
     p_holm: float | None
     rank_biserial: float | None
     cohen_dz: float | None
+    family: str
 
 
 @dataclass(frozen=True)
@@ -210,6 +215,11 @@ class StudyStats:
 
 
 # ---------------------------------------------------------------------------------------------- numerics
+def family(metric: str) -> str:
+    """The Holm family of a metric: ``"key"`` (success and :data:`KEY_METRICS`) or ``"other"``."""
+    return "key" if metric == SUCCESS or metric in KEY_METRICS else "other"
+
+
 def holm(pvalues: Sequence[float | None]) -> list[float | None]:
     """Holm's step-down adjusted p-values (Holm 1979); ``None`` entries stay ``None`` and do not count.
 
@@ -472,8 +482,12 @@ def _comparison(gains: str, baseline: str, operator: str, sweep: tuple, base: li
     unpaired = tuple(sorted(str(r["trial_id"]) for r in base + other if id(r) not in paired_ids))
     key = f"{gains}|{baseline}|{operator}|{sweep!r}"
     raw = [_paired(m, pairs, key, n_boot, conf, seed) for m in (SUCCESS, *metrics)]
-    for r, ph in zip(raw, holm([r["p"] for r in raw])):
-        r["p_holm"] = ph
+    for r in raw:
+        r["family"] = family(r["metric"])
+    for fam in ("key", "other"):
+        members = [r for r in raw if r["family"] == fam]
+        for r, ph in zip(members, holm([r["p"] for r in members])):
+            r["p_holm"] = ph
     return Comparison(gains, baseline, operator, sweep, len(pairs), unpaired, tuple(PairedDiff(**r) for r in raw))
 
 

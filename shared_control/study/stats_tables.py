@@ -9,6 +9,8 @@ from __future__ import annotations
 import dataclasses
 from typing import TYPE_CHECKING, Any
 
+from shared_control.study.stats import family
+
 if TYPE_CHECKING:
     from shared_control.study.stats import Comparison, Condition, StudyStats
 
@@ -74,7 +76,8 @@ def stats_dict(st: StudyStats) -> dict[str, Any]:
                   "paired_test": "Wilcoxon signed-rank on non-zero differences (exact, ties included); success: "
                                  "exact McNemar",
                   "effect_sizes": "rank_biserial (matched pairs, Kerby 2014), cohen_dz = mean(d)/sd(d)",
-                  "multiplicity": "Holm across the metrics of each comparison", "difference": "gains - baseline"}
+                  "multiplicity": "Holm across the metrics of each comparison, in two families: "
+                                  "key (success and the key metrics) and other", "difference": "gains - baseline"}
     return _plain(d)
 
 
@@ -135,10 +138,13 @@ def stats_text(st: StudyStats) -> str:
     """The terminal table: per (sweep value, operator) block, the key metrics per gain mode (mean ± sd (n))
     and their paired differences against the baseline."""
     keys = [m for m in st.metrics if m in SHORT]
+    n_key = 1 + sum(family(m) == "key" for m in st.metrics)
+    n_other = len(st.metrics) + 1 - n_key
     out = ["Study statistics"] + _header(st)
     out += ["Per gain mode: success k/n rate [CI], metrics mean ± sd (n defined). Paired: means over the n "
             f"pairs, d = gains - {st.baseline}, mean and median of d [CI]; p Wilcoxon signed-rank (success: exact "
-            f"McNemar), Holm over the {len(st.metrics) + 1} metrics; r_rb rank-biserial, d_z Cohen's."]
+            f"McNemar), Holm over the {n_key} key metrics (the other {n_other} form a second family); r_rb "
+            "rank-biserial, d_z Cohen's."]
     for sweep, op in _cells(st):
         conds = [c for c in st.conditions if (c.sweep, c.operator) == (sweep, op)]
         rows = [["success"] + [_success_cell(c) for c in conds]]
@@ -194,7 +200,8 @@ def stats_markdown(st: StudyStats) -> str:
         out += ["## Paired differences", "",
                 f"d = x(gains) - x({st.baseline}) over pairs of equal operator, sweep values and seed. p: Wilcoxon "
                 f"signed-rank on the non-zero differences (success: exact McNemar on the discordant pairs); "
-                f"p Holm: Holm across the metrics of the comparison; r_rb: matched-pairs rank-biserial; "
+                f"p Holm: Holm across the metrics of the comparison within the family (key: success and the key "
+                f"metrics; other: the rest); r_rb: matched-pairs rank-biserial; "
                 f"d_z: mean(d)/sd(d). +/-/0: pairs with d > 0, < 0, = 0.", ""]
         for cmp in st.comparisons:
             out += [f"### {_cmp_title(st, cmp)}", ""]
@@ -202,8 +209,8 @@ def stats_markdown(st: StudyStats) -> str:
                 out += [f"Unpaired trials (not in any pair): {', '.join(cmp.unpaired)}", ""]
             rows = [[label(d.metric), str(d.n), str(d.n_missing), _g(d.base_mean), _g(d.other_mean), _g(d.mean),
                      _ci(d.mean_lo, d.mean_hi), _g(d.median), _ci(d.median_lo, d.median_hi),
-                     f"{d.n_pos}/{d.n_neg}/{d.n_zero}", d.test, _g(d.p, 3), _g(d.p_holm, 3), _g(d.rank_biserial, 3),
-                     _g(d.cohen_dz, 3)] for d in cmp.diffs]
+                     f"{d.n_pos}/{d.n_neg}/{d.n_zero}", d.test, _g(d.p, 3), d.family, _g(d.p_holm, 3),
+                     _g(d.rank_biserial, 3), _g(d.cohen_dz, 3)] for d in cmp.diffs]
             out += _md_table(["metric", "n", "undefined", st.baseline, cmp.gains, "mean d", "CI", "median d", "CI",
-                              "+/-/0", "test", "p", "p Holm", "r_rb", "d_z"], rows)
+                              "+/-/0", "test", "p", "family", "p Holm", "r_rb", "d_z"], rows)
     return "\n".join(out)
