@@ -1,4 +1,5 @@
-"""study.stats: summaries and tests against scipy, Holm by hand, pairing, undefined values, bad input."""
+"""study.stats and study.inference: summaries and tests against scipy, Holm by hand, bootstrap coverage,
+pairing, undefined values, bad input."""
 
 from __future__ import annotations
 
@@ -12,8 +13,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from shared_control.errors import InputError
-from shared_control.study.stats import (analyze, holm, mcnemar_exact, signed_rank, signed_rank_exact_p,
-                                        wilson_interval)
+from shared_control.study.inference import holm, mcnemar_exact, signed_rank, signed_rank_exact_p, wilson_interval
+from shared_control.study.stats import analyze
 
 
 def rec(gains, seed, metrics, *, operator="op", sweep=None, status=None):
