@@ -319,5 +319,8 @@ def test_bad_input_messages():
         analyze(good, n_boot=10)
     with pytest.raises(InputError, match=r"confidence: expected a number in \(0, 1\), got 95"):
         analyze(good, confidence=95)
+    with pytest.raises(InputError, match=r"records\[0\] \(trial 'x'\): operator name 'all' is reserved for the cells "
+                                         "pooled over operators"):
+        analyze([dict(good[0], operator="all", trial_id="x")])
     only = analyze(good[2:], n_boot=500)  # precision only: the baseline is absent
     assert only.comparisons == () and "no paired comparisons" in only.notes[-1]

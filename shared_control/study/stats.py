@@ -254,6 +254,9 @@ def prepare_records(records: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]
                              f"a record has {', '.join(_RECORD_KEYS)}")
         if not isinstance(rec["metrics"], Mapping) or not isinstance(rec["sweep"], Mapping):
             raise InputTypeError(f"records[{i}] (trial {rec['trial_id']!r}): 'metrics' and 'sweep' must be dicts")
+        if str(rec["operator"]) == POOLED:
+            raise InputError(f"records[{i}] (trial {rec['trial_id']!r}): operator name {POOLED!r} is reserved for the "
+                             "cells pooled over operators; rename the profile")
         sweep = tuple(sorted((str(k), _freeze(v)) for k, v in rec["sweep"].items()))
         out.append({**rec, "sweep": sweep, "seed": int(rec["seed"]), "gains": str(rec["gains"]),
                     "operator": str(rec["operator"])})
