@@ -57,7 +57,12 @@ def _figure(rows: int, cols: int, w: float = 3.4, h: float = 3.0):
 
 
 def _save(fig, path: Path, out: list[Path], title: str) -> None:
-    fig.suptitle(title)
+    import textwrap
+
+    width, height = fig.get_size_inches()
+    lines = textwrap.wrap(title, width=max(30, int(width * 11)))  # ~11 characters an inch at 11 pt
+    fig.suptitle("\n".join(lines), fontsize=11)
+    fig.subplots_adjust(top=1 - (0.35 + 0.2 * len(lines)) / height)
     fig.savefig(path, dpi=110, metadata={"Title": title, "Software": "shared-control"})
     out.append(path)
 
@@ -224,7 +229,7 @@ def _differences_plot(stats: StudyStats, path: Path, out: list[Path]) -> bool:
     cells.sort(key=lambda k: ([c.sweep for c in stats.comparisons].index(k[0]), k[1] != POOLED))
     cols = min(4, len(metrics))
     rows = -(-len(metrics) // cols)
-    fig, axes = _figure(rows, cols, w=3.0, h=0.9 + 0.32 * len(cells) * max(1, len(others)) ** 0.5)
+    fig, axes = _figure(rows, cols, w=3.0, h=max(2.4, 0.9 + 0.32 * len(cells) * max(1, len(others)) ** 0.5))
     names = [(f"{op}, {_sweep_label(sw, stats.sweep_keys)}" if sw else op) for sw, op in cells]
     step = 0.7 / max(1, len(others))
     n_pairs = dict.fromkeys(others, 0)
