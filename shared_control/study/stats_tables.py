@@ -134,6 +134,25 @@ def _block_title(st: StudyStats, sweep: tuple, op: str) -> str:
     return f"== {who}{where} =="
 
 
+def _headline(st: StudyStats) -> list[str]:
+    """One line per comparison of the pooled cells (or of the one operator): the key metrics whose
+    Holm-adjusted p is below ``1 - confidence``, with the mean difference and its CI."""
+    top = "all" if len(st.operators) > 1 else (st.operators[0] if st.operators else None)
+    cmps = [c for c in st.comparisons if c.operator == top]
+    if not cmps:
+        return []
+    alpha = 1 - st.confidence
+    out = ["", f"Headline (key metrics with Holm p < {alpha:.2g}; {'all operators' if top == 'all' else top}):"]
+    for c in cmps:
+        where = "".join(f", {k.rsplit('.', 1)[-1]}={v}" for k, v in c.sweep)
+        hits = [d for d in c.diffs if d.family == "key" and d.p_holm is not None and d.p_holm < alpha]
+        found = "; ".join(f"{SHORT.get(d.metric, d.metric)} {_with_ci(d.mean, d.mean_lo, d.mean_hi)} "
+                          f"(p Holm {_g(d.p_holm, 2)})" for d in hits)
+        out.append(f"  {c.gains} - {c.baseline}{where} ({c.n_pairs} pairs): "
+                   + (found if hits else "no key metric differs"))
+    return out
+
+
 def stats_text(st: StudyStats) -> str:
     """The terminal table: per (sweep value, operator) block, the key metrics per gain mode (mean ± sd (n))
     and their paired differences against the baseline."""
@@ -145,6 +164,7 @@ def stats_text(st: StudyStats) -> str:
             f"pairs, d = gains - {st.baseline}, mean and median of d [CI]; p Wilcoxon signed-rank (success: exact "
             f"McNemar), Holm over the {n_key} key metrics (the other {n_other} form a second family); r_rb "
             "rank-biserial, d_z Cohen's."]
+    out += _headline(st)
     for sweep, op in _cells(st):
         conds = [c for c in st.conditions if (c.sweep, c.operator) == (sweep, op)]
         rows = [["success"] + [_success_cell(c) for c in conds]]
