@@ -297,6 +297,7 @@ def test_text_markdown_and_json_hold_the_figures():
     assert "\nprecision - fixed (12 pairs)   n   fixed  precision  " in text
     # every pair 1 s slower: exact p = 2 / 2^12, Holm over success, task time, hand rms: 3 x 0.000488
     assert "\n  precision - fixed, hand_eye=0.5 (12 pairs): task time [s] 1 [1, 1] (p Holm 0.0015)\n" in text
+    assert "\n- precision - fixed, hand_eye=0.5 (12 pairs): task time [s] 1 [1, 1] (p Holm 0.0015)\n" in md
     assert "### hand_rms_N [N]" in md and "### precision - fixed, operator all, 0.5 (12 pairs)" in md
     d = json.loads(json.dumps(st_.to_dict(), allow_nan=False))
     assert d["comparisons"][0]["sweep"] == {"perception.scales.hand_eye": 0.5}

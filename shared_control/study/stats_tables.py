@@ -201,6 +201,9 @@ def _cmp_title(st: StudyStats, cmp: Comparison) -> str:
 def stats_markdown(st: StudyStats) -> str:
     """Markdown: success rates, every metric per condition, every paired difference per comparison."""
     out = ["# Study statistics", ""] + [f"- {x}" for x in _header(st)] + [""]
+    head = _headline(st)
+    if head:
+        out += ["## Headline", "", head[1], ""] + [f"- {x.strip()}" for x in head[2:]] + [""]
     pre = _prefix_head(st)
     out += ["## Success rate", ""]
     out += _md_table(pre + ["gains", "n", "successes", "rate", "CI"], [
