@@ -33,6 +33,7 @@ import signal
 import statistics
 import sys
 import threading
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -64,11 +65,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quiet", action="store_true", help="no progress line")
 
 
+@dataclass(frozen=True)
 class Prepared:
-    """Everything checked before a trial runs: the design, the store path, the options."""
+    """Everything checked before a trial runs: the design, the study folder and store, the options."""
 
-    def __init__(self, **kw: Any) -> None:
-        self.__dict__.update(kw)
+    design: Any          # shared_control.study.design.StudyDesign
+    out: Path
+    db: Path
+    formats: tuple[str, ...]
+    record: str
+    timeout: float
+    jobs: int
 
 
 def prepare(args: argparse.Namespace) -> Prepared:
@@ -202,11 +209,16 @@ def main(args: argparse.Namespace) -> int:
               f"stored in {p.db}; run the same command again to resume", file=sys.stderr)
         return 130
     merged = merge_all(plan, d.trials) if plan is not None and plan.mode == "all" else []
+    from shared_control.study.store import ResultsStore
+
+    with ResultsStore.open(p.db) as st:
+        others = len(set(st.statuses()) - {t.trial_id for t in d.trials})
     exported = [str(x) for x in export(p.db, p.formats)] if p.formats else []
     text, report_paths = ("", []) if args.no_report else _report(p.db)
     rec_dir = p.out / "recordings"
     rec_files = sorted(str(x) for x in rec_dir.glob("*.rrd")) if rec_dir.is_dir() else []
     info = {"study": d.study, "scenario": d.scenario_name, "trials": summary.total, "ran": summary.ran,
+            "other_trials_in_store": others,
             "stored_before": summary.stored_before, "failures": summary.failures, "wall_s": summary.wall_s,
             "warm_up_s": summary.warm_up_s, "database": str(p.db), "exports": exported, "report": report_paths,
             "recordings": rec_files, "side_by_side": [str(x) for x in merged]}
@@ -215,6 +227,9 @@ def main(args: argparse.Namespace) -> int:
         return 0
     print(f"\n{summary.total} trials: {summary.ran} run now, {summary.stored_before} stored before; "
           f"{summary.failures} failed or errored now; wall {summary.wall_s:.1f} s (warm-up {summary.warm_up_s:.1f} s)")
+    if others:
+        print(f"note: {p.db} also holds {others} trials of another design (other options or an edited scenario); "
+              "the report covers them too (one folder per study keeps them apart)")
     if text:
         print("\n" + text)
     print(f"\nresults: {p.db}")
