@@ -263,14 +263,10 @@ def run_local(specs: list[TrialSpec], store, *, jobs: int | None = None, timeout
         progress.total, progress.stored = len(specs), have
     if not todo:
         return summary
-    if warm:
-        summary.warm_up_s = warm_up(todo)
-    if progress is not None:
-        progress.t0 = time.perf_counter()
     n = max(1, min(jobs or os.cpu_count() or 1, len(todo)))
     ctx = _context()
     queue = deque(todo)
-    workers = [_Worker(ctx) for _ in range(n)]
+    workers: list[_Worker] = []
 
     def finish(spec: TrialSpec, result: dict) -> None:
         store.add(store_row(spec, result, code_version))
@@ -282,10 +278,22 @@ def run_local(specs: list[TrialSpec], store, *, jobs: int | None = None, timeout
             on_result(spec, result)
 
     try:
+        if warm:
+            summary.warm_up_s = warm_up(todo)
+        if progress is not None:
+            progress.t0 = time.perf_counter()
+        workers.extend(_Worker(ctx) for _ in range(n))  # forked from the warmed process
         while True:
-            for w in workers:
+            for i, w in enumerate(workers):
                 if w.spec is None and queue:
-                    w.give(queue.popleft(), record)
+                    spec = queue.popleft()
+                    try:
+                        w.give(spec, record)
+                    except OSError:  # the idle worker is gone: a fresh one takes the trial next round
+                        queue.appendleft(spec)
+                        w.spec = None
+                        w.kill()
+                        workers[i] = _Worker(ctx)
             busy = [w for w in workers if w.spec is not None]
             if not busy:
                 break
