@@ -10,7 +10,7 @@ import pytest
 
 from shared_control.errors import DataFileError
 from shared_control.study.export import parse_formats, write_csv, write_parquet
-from shared_control.study.store import FORMAT, SCHEMA_V1, SCHEMA_VERSION, ResultsStore
+from shared_control.study.store import FORMAT, SCHEMA_V1, SCHEMA_V2, SCHEMA_VERSION, ResultsStore
 
 
 def _row(i: int, **kw) -> dict:
@@ -81,7 +81,7 @@ def test_migration_from_schema_1(tmp_path):
     db.parent.mkdir()
     _v1_store(db)
     with ResultsStore.open(db) as st:
-        assert st.meta["schema_version"] == "2" and "migrated_utc" in st.meta
+        assert st.meta["schema_version"] == "3" and "migrated_utc" in st.meta
         recs = st.records()
         rows = st.rows()
         st.add(_row(5))  # a migrated store takes new trials
@@ -90,7 +90,26 @@ def test_migration_from_schema_1(tmp_path):
         ("a1", "old_study", "fixed", "success", {"task_time_s": 9.5}),
         ("a2", "old_study", "precision", "timeout", {"task_time_s": None})]
     assert rows[0]["code_version"] == "unknown (schema 1)" and rows[0]["parameters"] is None
-    assert ResultsStore.open(db).meta["schema_version"] == "2"  # opens again without migrating
+    assert rows[0]["cpu_time_s"] is None  # and on to schema 3
+    assert ResultsStore.open(db).meta["schema_version"] == "3"  # opens again without migrating
+
+
+def test_migration_from_schema_2(tmp_path):
+    db = tmp_path / "results.sqlite"
+    conn = sqlite3.connect(db)
+    conn.executescript(SCHEMA_V2)
+    conn.executemany("INSERT INTO meta VALUES (?, ?)", [("format", FORMAT), ("schema_version", "2")])
+    conn.execute("INSERT INTO trials (trial_id, ordinal, study, scenario, scenario_digest, gains, operator, sweep, seed, "
+                 "status, reason, metrics, code_version, wall_time_s, ticks, finished_utc) VALUES "
+                 "('b1', 0, 's', 'sc', 'd', 'fixed', 'stiff', '{}', 3, 'success', 'ok', '{\"x\": 1}', 'v', 2.0, 9, 't')")
+    conn.commit()
+    conn.close()
+    with ResultsStore.open(db) as st:
+        assert st.meta["schema_version"] == str(SCHEMA_VERSION) == "3"
+        (row,) = st.rows()
+        assert row["trial_id"] == "b1" and row["metrics"] == {"x": 1} and row["cpu_time_s"] is None
+        st.add(_row(1, cpu_time_s=0.25))
+        assert st.rows()[1]["cpu_time_s"] == 0.25
 
 
 def test_failed_migration_leaves_the_file_unchanged(tmp_path, monkeypatch):
@@ -104,7 +123,7 @@ def test_failed_migration_leaves_the_file_unchanged(tmp_path, monkeypatch):
         conn.execute("ALTER TABLE no_such_table ADD COLUMN x")  # fails half-way
 
     monkeypatch.setitem(store_mod.MIGRATIONS, 1, broken)
-    with pytest.raises(DataFileError, match="migrating the results store to schema 2 failed .*the file is unchanged"):
+    with pytest.raises(DataFileError, match="migrating the results store to schema 3 failed .*the file is unchanged"):
         ResultsStore.open(db)
     conn = sqlite3.connect(db)
     cols = [r[1] for r in conn.execute("PRAGMA table_info(trials)")]
@@ -131,9 +150,9 @@ def test_a_file_that_is_not_a_store_is_refused_untouched(tmp_path, make, message
 
 
 @pytest.mark.parametrize("version, message", [
-    ("3", r"results-store schema version 3 was written by a newer shared-control; this shared-control reads schema "
-          r"versions 1 to 2 \(upgrade shared-control to read it\)"),
-    ("banana", r"unknown results-store schema version 'banana'; this shared-control reads schema versions 1 to 2"),
+    ("4", r"results-store schema version 4 was written by a newer shared-control; this shared-control reads schema "
+          r"versions 1 to 3 \(upgrade shared-control to read it\)"),
+    ("banana", r"unknown results-store schema version 'banana'; this shared-control reads schema versions 1 to 3"),
 ])
 def test_newer_or_unknown_schema_is_refused(tmp_path, version, message):
     p = tmp_path / "results.sqlite"

@@ -3,8 +3,9 @@
 The study (default: lab_6dof, gains none, fixed, precision, operator careful_expert, 4 seeds = 12
 trials) runs twice into two fresh stores under --out (jobs1.sqlite, jobsN.sqlite), after one
 warm-up in this process so neither run pays numba's compile (both fork their workers from the
-warmed parent). Reported: each run's wall time, the speed-up (target >= 1.7x with 2 jobs on 2
-cores), the load average before and after (other processes on the machine slow the parallel run
+warmed parent). Reported: each run's wall time, the sum of its trials' wall and CPU times (CPU
+time barely moves with the machine's load; wall time stretches), the speed-up (target >= 1.7x
+with 2 jobs on 2 cores), the load average before and after (other processes on the machine slow the parallel run
 most), and whether the two stores hold the same trials with identical statuses and metrics
 (compared as their stored JSON text, so NaN equals NaN and 0.1 must be bit for bit 0.1).
 """
@@ -66,9 +67,10 @@ def main(args: argparse.Namespace) -> int:
             s = run_local(specs, store, jobs=jobs, warm=False)
             wall = time.perf_counter() - t
             records[jobs] = store.records()
+            cpu = sum(r["cpu_time_s"] or 0.0 for r in store.rows())
         runs[jobs] = {"wall_s": wall, "trials": s.ran, "failures": s.failures, "load_before": load0,
                       "load_after": os.getloadavg()[0], "db": str(db),
-                      "trial_wall_sum_s": sum(r["wall_time_s"] for r in records[jobs])}
+                      "trial_wall_sum_s": sum(r["wall_time_s"] for r in records[jobs]), "trial_cpu_sum_s": cpu}
     same, why = _same(records[1], records[args.jobs])
     speedup = runs[1]["wall_s"] / runs[args.jobs]["wall_s"]
     res = {"scenario": design.scenario_name, "trials": len(specs), "warm_up_s": warm_s, "cpu_count": os.cpu_count(),
@@ -81,7 +83,8 @@ def main(args: argparse.Namespace) -> int:
           f"{', '.join(Path(o).stem for o in design.operators)} x {len(design.seeds)} seeds), {os.cpu_count()} cores, "
           f"warm-up {warm_s:.1f} s")
     for jobs, r in runs.items():
-        print(f"  --jobs {jobs}: {r['wall_s']:7.1f} s wall ({r['trial_wall_sum_s']:.1f} s of trials), "
+        print(f"  --jobs {jobs}: {r['wall_s']:7.1f} s wall ({r['trial_wall_sum_s']:.1f} s wall, {r['trial_cpu_sum_s']:.1f} s "
+              f"CPU in the trials), "
               f"load average {r['load_before']:.2f} -> {r['load_after']:.2f}")
     print(f"  speed-up {speedup:.2f}x with {args.jobs} jobs (target >= 1.7x on 2 cores, quiet machine)")
     print(f"  results: {'identical' if same else 'DIFFERENT'} ({why})")

@@ -1,14 +1,14 @@
 """Export a results store as a table: CSV (stdlib csv) or Parquet (pyarrow), one row per trial.
 
 Columns: ``trial_id, study, scenario, scenario_digest, gains, operator, seed``, one ``sweep.<key>``
-column per swept key, ``status, reason, wall_time_s, ticks, code_version, finished_utc``, then
+column per swept key, ``status, reason, wall_time_s, cpu_time_s, ticks, code_version, finished_utc``, then
 one column per metric (the union over the trials, in the order they first appear; a trial without
 that metric, e.g. an ``error``, has an empty cell / null). Metric names are the keys of
 :func:`shared_control.metrics.compute_metrics`. A vector sweep value is written as its JSON text.
 
 Parquet column types: booleans for true/false metrics, int64 for whole-number ones, float64
 otherwise (NaN kept); the others are strings except ``seed`` and ``ticks`` (int64) and
-``wall_time_s`` (float64). Files go next to the database by default: ``results.csv``,
+``wall_time_s``, ``cpu_time_s`` (float64). Files go next to the database by default: ``results.csv``,
 ``results.parquet``.
 """
 
@@ -24,7 +24,7 @@ from shared_control.errors import InputError
 
 FORMATS = ("csv", "parquet")
 _FIRST = ("trial_id", "study", "scenario", "scenario_digest", "gains", "operator", "seed")
-_AFTER = ("status", "reason", "wall_time_s", "ticks", "code_version", "finished_utc")
+_AFTER = ("status", "reason", "wall_time_s", "cpu_time_s", "ticks", "code_version", "finished_utc")
 
 
 def parse_formats(text: str) -> tuple[str, ...]:
@@ -114,7 +114,7 @@ def write_parquet(rows: list[dict[str, Any]], path: str | Path) -> Path:
         vals = [d[c] for d in flat]
         if c in ("seed", "ticks"):
             t = pa.int64()
-        elif c == "wall_time_s":
+        elif c in ("wall_time_s", "cpu_time_s"):
             t = pa.float64()
         elif c in _FIRST or c in _AFTER:
             t = pa.string()

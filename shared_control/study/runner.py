@@ -67,7 +67,7 @@ def execute(spec: TrialSpec, record: Any = None) -> dict[str, Any]:
     ``record``: an optional :class:`shared_control.study.recordings.RecordPlan` (``recorder(spec)``,
     ``finish(spec, status)``, ``salvage(spec, pid)``); ``None``: no recording.
     """
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     try:
         recorder = record.recorder(spec) if record is not None else None
         res = _run_trial(spec.scenario, recorder)
@@ -76,6 +76,7 @@ def execute(spec: TrialSpec, record: Any = None) -> dict[str, Any]:
                "calibration": res.calibration, "wall_time_s": float(res.wall_time_s), "ticks": int(res.ticks)}
         if record is not None:
             out["recording"] = record.finish(spec, res.status)
+        out["cpu_time_s"] = time.process_time() - c0  # this process, its threads included (e.g. the recorder's)
         return out
     except Exception as exc:  # recorded with its reason; the study goes on
         tb = traceback.extract_tb(exc.__traceback__)
@@ -96,7 +97,7 @@ def error_result(spec: TrialSpec, reason: str, wall_time_s: float) -> dict[str, 
 def store_row(spec: TrialSpec, result: dict[str, Any], code_version: str) -> dict[str, Any]:
     """The store row of a trial's result."""
     row = {k: result.get(k) for k in ("status", "reason", "metrics", "scenario_digest", "parameters", "operator_draw",
-                                      "calibration", "wall_time_s", "ticks")}
+                                      "calibration", "wall_time_s", "ticks", "cpu_time_s")}
     row.update(trial_id=spec.trial_id, ordinal=spec.ordinal, study=spec.study, scenario=spec.scenario_name,
                gains=spec.gains, operator=spec.operator, sweep=spec.sweep_dict, seed=spec.seed,
                code_version=code_version)

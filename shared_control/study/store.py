@@ -1,6 +1,6 @@
 """The results store of a study: one SQLite file, one row per finished trial, written at once.
 
-Layout (schema version :data:`SCHEMA_VERSION` = 2)::
+Layout (schema version :data:`SCHEMA_VERSION` = 3)::
 
     meta   (key TEXT PRIMARY KEY, value TEXT)    format = "shared-control results store",
                                                  schema_version, created_utc
@@ -14,12 +14,14 @@ Layout (schema version :data:`SCHEMA_VERSION` = 2)::
             parameters (JSON),                   the resolved scenario (TrialResult.scenario)
             operator_draw (JSON),                the operator drawn from the profile
             calibration (JSON),                  the calibration errors drawn for the trial
-            code_version, wall_time_s REAL, ticks INTEGER, finished_utc)
+            code_version, wall_time_s REAL, ticks INTEGER, finished_utc,
+            cpu_time_s REAL)                     CPU time of the worker process during the trial
 
-Schema version 1 (the first layout, :data:`SCHEMA_V1`) lacked ``ordinal``, ``study``,
-``parameters``, ``operator_draw``, ``calibration``, ``code_version`` and ``ticks``;
-:meth:`ResultsStore.open` migrates it in one transaction (``study`` = the store's folder name,
-``code_version`` = "unknown (schema 1)", the rest NULL): a failed migration leaves the file as it was.
+Older schemas migrate in one transaction when the store is opened (:data:`MIGRATIONS`; a failed
+migration leaves the file as it was): version 1 (the first layout, :data:`SCHEMA_V1`) lacked
+``ordinal``, ``study``, ``parameters``, ``operator_draw``, ``calibration``, ``code_version`` and
+``ticks`` (``study`` becomes the store's folder name, ``code_version`` "unknown (schema 1)", the
+rest NULL); version 2 (:data:`SCHEMA_V2`) lacked ``cpu_time_s`` (NULL).
 
 Durability: WAL journal, ``synchronous = FULL``, one transaction per trial, written by the one
 process that runs the study (workers only compute). A study killed at any moment loses only the
@@ -40,11 +42,11 @@ from typing import Any
 from shared_control.errors import DataFileError
 
 FORMAT = "shared-control results store"
-SCHEMA_VERSION = 2
-#: Columns of one trial row (schema 2), in order.
+SCHEMA_VERSION = 3
+#: Columns of one trial row (schema 3), in order.
 COLUMNS = ("trial_id", "ordinal", "study", "scenario", "scenario_digest", "gains", "operator", "sweep", "seed",
            "status", "reason", "metrics", "parameters", "operator_draw", "calibration", "code_version",
-           "wall_time_s", "ticks", "finished_utc")
+           "wall_time_s", "ticks", "finished_utc", "cpu_time_s")
 _JSON_COLUMNS = ("sweep", "metrics", "parameters", "operator_draw", "calibration")
 #: A trial's status: the trial's own outcome, or "error" (a worker exception, a worker that died, a wall timeout).
 STATUSES = ("success", "timeout", "gave_up", "failed", "error")
@@ -68,6 +70,8 @@ CREATE TABLE trials (
 CREATE INDEX trials_condition ON trials (study, gains, operator, seed);
 """
 
+SCHEMA_V3 = SCHEMA_V2.replace("finished_utc TEXT NOT NULL);", "finished_utc TEXT NOT NULL, cpu_time_s REAL);")
+
 
 def _migrate_1_to_2(conn: sqlite3.Connection, path: Path) -> None:
     for col, decl in (("ordinal", "INTEGER"), ("study", "TEXT NOT NULL DEFAULT ''"), ("parameters", "TEXT"),
@@ -78,8 +82,12 @@ def _migrate_1_to_2(conn: sqlite3.Connection, path: Path) -> None:
     conn.execute("CREATE INDEX trials_condition ON trials (study, gains, operator, seed)")
 
 
+def _migrate_2_to_3(conn: sqlite3.Connection, path: Path) -> None:
+    conn.execute("ALTER TABLE trials ADD COLUMN cpu_time_s REAL")
+
+
 #: ``from_version -> migration`` (each moves the schema up by one inside the caller's transaction).
-MIGRATIONS = {1: _migrate_1_to_2}
+MIGRATIONS = {1: _migrate_1_to_2, 2: _migrate_2_to_3}
 
 
 def code_version() -> str:
@@ -154,7 +162,7 @@ class ResultsStore:
                 conn.execute("PRAGMA journal_mode = WAL")
                 created = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
                 conn.executescript(  # one transaction: the tables and the meta rows, or nothing
-                    "BEGIN IMMEDIATE;" + SCHEMA_V2 + f"INSERT INTO meta (key, value) VALUES ('format', '{FORMAT}'), "
+                    "BEGIN IMMEDIATE;" + SCHEMA_V3 + f"INSERT INTO meta (key, value) VALUES ('format', '{FORMAT}'), "
                     f"('schema_version', '{SCHEMA_VERSION}'), ('created_utc', '{created}'); COMMIT;")
             else:
                 self._check_and_migrate(conn, tables)
