@@ -73,8 +73,8 @@ def test_file_passes_rerun_verify_and_names_the_trial(approach):
     assert R.properties["scenario"]["guidance.mode"] == "precision"
     assert json.loads(R.properties["record"]["json"]) == json.loads(json.dumps(res.to_dict() | {"wall_time_s": 0.0})) | {
         "wall_time_s": json.loads(R.properties["record"]["json"])["wall_time_s"]}
-    # one flush a simulated second, then the rest at the end
-    assert flushed == [1000, 2000, res.ticks]
+    # one flush every two simulated seconds (the default block), then the rest at the end
+    assert flushed == [2000, res.ticks]
 
 
 def test_logged_metrics_equal_the_trials_json(approach):
@@ -87,15 +87,15 @@ def test_entity_paths_sample_counts_and_time_steps(approach):
     sc, _, res, _, R, _, rec = approach
     n = res.ticks
     expect = {s.entity for s in SERIES if s.sample not in ("passivity",)} | {
-        "world/camera", "world/hole_est", "world/hole_est/ellipsoid_p95", "world/hole_est/ellipsoid_p68",
-        "world/hole_est/cone_p95", "world/bodies/peg", "world/bodies/a1_l7", "world/bodies/a2_l7",
-        "world/forces/environment", "world/forces/guidance", "world/forces/wrist_ft", "world/forces/operator",
-        "master/handle", "master/forces/felt", "master/forces/feedback", "master/forces/guidance",
-        "master/forces/operator", "world/camera/image", "world/camera/image/ellipse_p95", "events"}
+        "world/camera", "world/hole_est", "world/hole_est/ellipsoids", "world/hole_est/cone",
+        "world/moving/a1_base/capsules", "world/moving/a2_base/capsules", "world/moving/a2_base/boxes",
+        "world/forces", "master/handle", "master/forces", "world/camera/image", "world/camera/image/ellipses",
+        "events"}
     assert {f"/{e}" for e in expect} <= set(R.rows)
     assert not any(e.startswith("/signals/passivity") for e in R.rows)  # no TDPA in this scenario
     # the static scene: every geom-bearing body, the pinhole, the true hole
-    assert "/world/bodies/taskboard/boxes" in R.static and "/world/bodies/peg/boxes" in R.static
+    assert "/world/bodies/taskboard/boxes" in R.static and "/world/moving/a2_base/boxes" in R.static
+    assert R.static["/world/moving/a2_base/boxes"]["Boxes3D:labels"] == ["peg"]
     from shared_control.sim.world import World
 
     m = World(sc.scene).model
@@ -105,23 +105,36 @@ def test_entity_paths_sample_counts_and_time_steps(approach):
                                rtol=1e-6)
     assert "/world/camera/image" in R.static and "/world/hole_true" in R.static
     # 200 Hz signals: every 5th tick from 0; 50 Hz poses: every 20th
-    t = R.times["/signals/forces/environment"]
+    t = R.times["/signals/forces/slave"]
     assert len(t) == len(range(0, n, 5))
     np.testing.assert_allclose(np.diff(t), 0.005, atol=1e-9)
-    tp = R.times["/world/bodies/peg"]
+    tp = R.times["/world/moving/a2_base/boxes"]
     assert len(tp) == len(range(0, n, 20))
     np.testing.assert_allclose(np.diff(tp), 0.02, atol=1e-9)
+    # the peg box's centre: half its length behind the tip along the tip's z (the recorded qpos lead p_peg
+    # and R_peg by one tick: 0.1 mm is many ticks' motion here)
+    centre = np.array([c[0] for c in R.columns["/world/moving/a2_base/boxes"]["Boxes3D:centers"]])
+    tip = res.signals["p_peg"][::20] - 0.5 * sc.scene.taskboard.peg_length_m * res.signals["R_peg"][::20, :, 2]
+    np.testing.assert_allclose(centre, tip, atol=1e-4)
     # the values are the trial's signals at those ticks
-    env = np.array(R.columns["/signals/forces/environment"]["Scalars:scalars"])
-    np.testing.assert_array_equal(env, res.signals["f_env"][::5])
+    env = np.array(R.columns["/signals/forces/slave"]["Scalars:scalars"])
+    np.testing.assert_array_equal(env[:, :3], res.signals["f_env"][::5])
+    np.testing.assert_array_equal(env[:, 3:6], res.signals["f_ft"][::5])
+    assert R.static["/signals/forces/slave"]["SeriesLines:names"][:4] == [
+        "environment x [N]", "environment y [N]", "environment z [N]", "wrist F/T x [N]"]
+    # the arrows at the peg: four per pose row, from the tip, 4 mm per newton
+    vec = R.columns["/world/forces"]["Arrows3D:vectors"]
+    assert all(len(v) == 4 for v in vec)
+    np.testing.assert_allclose(np.array(vec)[:, 0], 0.004 * res.signals["f_env"][::20], rtol=1e-6, atol=1e-9)
     # vision entities at the camera's frames only (12.5 Hz)
     frames = np.flatnonzero(res.signals["vision"][:, 0] > 0.5)
-    np.testing.assert_allclose(R.times["/signals/vision/matching_score"], frames * sc.tick_s, atol=1e-9)
-    np.testing.assert_array_equal(np.array(R.columns["/signals/vision/matching_score"]["Scalars:scalars"])[:, 0],
+    np.testing.assert_allclose(R.times["/signals/vision/frames"], frames * sc.tick_s, atol=1e-9)
+    np.testing.assert_array_equal(np.array(R.columns["/signals/vision/frames"]["Scalars:scalars"])[:, 0],
                                   res.signals["vision"][frames, 3])
     # images at 2 Hz, JPEG, with the projected ellipse; or, without OpenGL, the overlays alone
     n_img = len(range(0, n, 500))
-    assert R.rows["/world/camera/image/ellipse_p95"] == n_img
+    assert R.rows["/world/camera/image/ellipses"] == n_img
+    assert all(len(x) == 2 for x in R.columns["/world/camera/image/ellipses"]["LineStrips2D:strips"])
     if rec.camera.gl_error is None:
         assert R.rows["/world/camera/image"] == n_img == rec.images
         assert set(R.columns["/world/camera/image"]["EncodedImage:media_type"][0]) == {"image/jpeg"}
@@ -134,9 +147,9 @@ def test_ellipsoid_scales_are_chi_square_at_their_probability(approach):
     sc, _, res, _, R, *_ = approach
     k95 = sigma_scale(0.95, 3)
     assert k95 == pytest.approx(2.795, abs=5e-4)
-    times = R.times["/world/hole_est/ellipsoid_p95"]
-    half = np.array([h[0] for h in R.columns["/world/hole_est/ellipsoid_p95"]["Ellipsoids3D:half_sizes"]])
-    half68 = np.array([h[0] for h in R.columns["/world/hole_est/ellipsoid_p68"]["Ellipsoids3D:half_sizes"]])
+    times = R.times["/world/hole_est/ellipsoids"]
+    halves = np.array(R.columns["/world/hole_est/ellipsoids"]["Ellipsoids3D:half_sizes"])  # (rows, 2, 3)
+    half68, half = halves[:, 0], halves[:, 1]  # probabilities in increasing order: 68.27 %, 95 %
     ticks = np.round(times / sc.tick_s).astype(int)
     cov = res.signals["cov"][ticks, :3, :3]
     sd = np.sqrt(np.linalg.eigvalsh(cov))
@@ -155,11 +168,12 @@ def test_one_dof_tdpa_recording_has_the_passivity_books(tmp_path):
     assert _verify(path).returncode == 0
     assert R.recording_id == default_recording_id(sc)
     e = np.array(R.columns["/signals/passivity/energy"]["Scalars:scalars"])
-    np.testing.assert_array_equal(e, res.signals["energy"][::10, :4])
+    np.testing.assert_array_equal(e, res.signals["energy"][::10])
     assert e[-1, 3] > 0.0  # the slave port has put energy into the network
     # the joystick: one master coordinate; its handle moves along x of the master frame
-    assert len(R.columns["/signals/motion/master_position"]["Scalars:scalars"][0]) == 1
-    assert "/signals/motion/master_rotation" not in R.rows
+    assert R.static["/signals/motion/master"]["SeriesLines:names"] == ["master position x [m]",
+                                                                       "master velocity x [m/s]"]
+    assert len(R.columns["/signals/motion/master"]["Scalars:scalars"][0]) == 2
     assert R.metrics() == json.loads(json.dumps(res.to_dict()))["metrics"]
 
 
@@ -172,7 +186,7 @@ from shared_control.recording import RecordSettings, TrialRecorder
 from shared_control.scenario import load_scenario
 from shared_control.trial import run_trial
 sc = dataclasses.replace(load_scenario(sys.argv[2]), time_limit_s=20.0)
-rec = TrialRecorder(sys.argv[1], RecordSettings(images=False), on_flush=lambda k: print(k, flush=True))
+rec = TrialRecorder(sys.argv[1], RecordSettings(images=False, block_s=1), on_flush=lambda k: print(k, flush=True))
 run_trial(sc, recorder=rec)
 print("finished", flush=True)
 """
@@ -190,14 +204,14 @@ def test_a_killed_trial_leaves_a_file_readable_to_its_last_flush(tmp_path):
     assert first == "1000", first
     assert p.returncode == -signal.SIGKILL
     R = load(path)  # no footer: read eagerly
-    n = R.rows["/signals/forces/environment"]
+    n = R.rows["/signals/forces/slave"]
     assert n >= 200 and n % 200 == 0  # whole blocks of 1 s at 200 Hz, at least the first
-    np.testing.assert_allclose(R.times["/signals/forces/environment"], np.arange(n) * 0.005, atol=1e-9)
+    np.testing.assert_allclose(R.times["/signals/forces/slave"], np.arange(n) * 0.005, atol=1e-9)
     assert "metrics" not in R.properties and "scenario" in R.properties
     assert _verify(path).returncode != 0  # no footer ...
     repair(path)
     assert _verify(path).returncode == 0  # ... until repaired, with the same data
-    assert load(path).rows["/signals/forces/environment"] == n
+    assert load(path).rows["/signals/forces/slave"] == n
 
 
 def test_blueprint_panels_cover_every_series():

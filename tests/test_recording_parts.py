@@ -146,16 +146,27 @@ def test_scene_poses_equal_the_worlds():
     import mujoco
 
     mujoco.mj_forward(w.model, w.data)
-    xp, xq, Tc = sm.poses(np.stack([w.data.qpos.copy(), w.data.qpos.copy()]))
+    groups, Tc = sm.poses(np.stack([w.data.qpos.copy(), w.data.qpos.copy()]))
     np.testing.assert_allclose(Tc[1], w.T_world_camera_true(), atol=1e-12)
-    peg = w.model.body("peg").id
-    j = sm.moving.index(peg)
-    np.testing.assert_allclose(xp[1, j], w.data.xpos[peg], atol=1e-12)
-    np.testing.assert_allclose(xq[1, j], w.data.xquat[peg][[1, 2, 3, 0]], atol=1e-12)
-    # the peg tip site of the world = the peg body's pose times its fixed offset
-    R = _R_xyzw(xq[1, j])
-    np.testing.assert_allclose(xp[1, j] + R @ w.model.site_pos[w.model.site("peg_tip").id], w.T_world_peg_true()[:3, 3],
-                               atol=1e-12)
+    # every moving geom once, in a group of its chain and kind, at MuJoCo's world pose
+    seen = [g for gs in sm.groups.values() for g in gs]
+    moving = [g for g in range(w.model.ngeom) if w.model.body_weldid[w.model.geom_bodyid[g]] != 0]
+    assert sorted(seen) == moving
+    peg = w.model.geom("peg").id
+    ent = "world/moving/a2_base/boxes"
+    j = sm.groups[ent].index(peg)
+    p, q = groups[ent]
+    np.testing.assert_allclose(p[1, j], w.data.geom_xpos[peg], atol=1e-12)
+    np.testing.assert_allclose(_R_xyzw(q[1, j]), w.data.geom_xmat[peg].reshape(3, 3), atol=1e-12)
+    # the peg tip = the peg box's centre + half its length along its z
+    tip = p[1, j] + _R_xyzw(q[1, j])[:, 2] * w.model.geom_size[peg, 2]
+    np.testing.assert_allclose(tip, w.T_world_peg_true()[:3, 3], atol=1e-12)
+    # capsules are placed from their start: centre - half length along z
+    ent = "world/moving/a2_base/capsules"
+    g = sm.groups[ent][0]
+    p, q = groups[ent]
+    half = w.model.geom_size[g, 1] * w.data.geom_xmat[g].reshape(3, 3)[:, 2]
+    np.testing.assert_allclose(p[1, 0], w.data.geom_xpos[g] - half, atol=1e-12)
 
 
 def test_jam_intervals_count_as_the_metrics_rule():
@@ -183,6 +194,8 @@ def test_jam_intervals_count_as_the_metrics_rule():
     ({"jpeg_quality": 0}, InputError, r"RecordSettings.jpeg_quality: expected 1..100, got 0"),
     ({"probabilities": (0.5, 1.5)}, InputError, r"RecordSettings.probabilities: expected numbers in \(0, 1\), got 1.5"),
     ({"probabilities": ()}, InputError, r"expected at least one probability"),
+    ({"block_s": 0}, InputError, r"RecordSettings.block_s: expected 1..3600, got 0"),
+    ({"block_s": 1.5}, InputTypeError, r"RecordSettings.block_s: expected a whole number, got 1.5"),
     ({"probabilities": (0.9, 0.9)}, InputError, r"expected distinct values"),
 ])
 def test_bad_settings_are_refused_with_their_name(kw, err, msg):
@@ -249,3 +262,21 @@ def test_free_directions_do_not_colour_the_ellipsoid():
     C[0, :3, :3] = np.diag([1e-14, 1e-14, 0.01**2])
     assert precision_fraction(C, np.array([2.5e-4, 2.5e-4, np.inf]))[0] == pytest.approx(1.0, abs=1e-6)
     assert precision_fraction(C, np.array([2.5e-4, 2.5e-4, 1e-3]))[0] < 0.01
+
+
+def test_fast_quaternions_match_se3():
+    from hypothesis import given
+    from hypothesis import strategies as st
+
+    from shared_control.recording.scene import quat_xyzw, rotvec_xyzw
+
+    @given(st.lists(st.floats(-3.1, 3.1), min_size=3, max_size=3))
+    def check(r):
+        r = np.array(r)
+        R = se3.so3_exp(r)
+        q = quat_xyzw(R)
+        np.testing.assert_allclose(_R_xyzw(q), R, atol=1e-7)
+        np.testing.assert_allclose(_R_xyzw(rotvec_xyzw(r)), R, atol=1e-12)
+
+    check()
+    np.testing.assert_allclose(rotvec_xyzw(np.zeros(3)), [0.0, 0.0, 0.0, 1.0])

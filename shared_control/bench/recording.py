@@ -3,7 +3,9 @@
 In one process, after a short warm-up (compiled kernels loaded, rerun imported): the default
 scenario's trial (scenarios/lab_6dof.toml unless --scenario) run by ``run_trial`` without a
 recorder and with one that records everything but images (``RecordSettings(images=False)``),
-alternately, --repeats times each; the ratio of the median wall times must stay at or below 1.15.
+alternately (the order flipped each round), --repeats times each; the ratio of the median wall
+times must stay at or below 1.15 (the CPU-time ratio, this process's threads included, is reported
+too: less sensitive to other processes on a shared machine).
 Then once with the default settings (camera images on; the rendering's cost is reported, not
 bounded), and the file size of a 30 s trial with the default settings (the scenario with its
 insertion depth set beyond reach, so the trial runs to its 30 s limit; must stay below 20 MB).
@@ -30,7 +32,7 @@ MAX_MB_30S = 20.0
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", default="lab_6dof", help="scenario file or name (default: %(default)s)")
-    parser.add_argument("--repeats", type=int, default=2, help="trials timed with and without recording (default: %(default)s)")
+    parser.add_argument("--repeats", type=int, default=3, help="trials timed with and without recording (default: %(default)s)")
     parser.add_argument("--no-30s", action="store_true", help="skip the 30 s file-size trial")
     parser.add_argument("--json", action="store_true", help="print the results as JSON")
     parser.add_argument("--out", default="logs/bench/recording", help="folder for the files and recording.json (default: %(default)s)")
@@ -58,20 +60,20 @@ def measure(scenario, out: Path, repeats: int = 2, long_trial: bool = True) -> d
     warm = dataclasses.replace(scenario, time_limit_s=1.2)
     run_trial(warm)
     run_trial(warm, recorder=TrialRecorder(out / "warmup.rrd", RecordSettings(images=False)))
-    plain, recorded, rows = [], [], []
+    plain, recorded, cpu0, cpu1, rows = [], [], [], [], []
     path = out / f"{scenario.name}-noimages.rrd"
-    for _ in range(max(1, repeats)):
-        t = time.perf_counter()
-        r0 = run_trial(scenario)
-        plain.append(time.perf_counter() - t)
-        rec = TrialRecorder(path, RecordSettings(images=False))
-        t = time.perf_counter()
-        r1 = run_trial(scenario, recorder=rec)
-        recorded.append(time.perf_counter() - t)
-        rows.append((r0.ticks, r1.ticks, r0.metrics == r1.metrics))
+    for i in range(max(1, repeats)):
+        for with_rec in ((False, True) if i % 2 == 0 else (True, False)):  # alternate the order (drifting load)
+            rec = TrialRecorder(path, RecordSettings(images=False)) if with_rec else None
+            t, c = time.perf_counter(), time.process_time()
+            r = run_trial(scenario, recorder=rec)
+            (recorded if with_rec else plain).append(time.perf_counter() - t)
+            (cpu1 if with_rec else cpu0).append(time.process_time() - c)
+            rows.append((r.ticks, json.dumps(r.metrics, sort_keys=True)))
     res: dict = {"scenario": scenario.name, "ticks": rows[0][0], "sim_s": rows[0][0] * scenario.tick_s,
-                 "metrics_equal": all(r[2] for r in rows), "wall_plain_s": statistics.median(plain),
-                 "wall_recorded_s": statistics.median(recorded), "walls_plain_s": plain, "walls_recorded_s": recorded}
+                 "metrics_equal": len({m for _, m in rows}) == 1, "wall_plain_s": statistics.median(plain),
+                 "wall_recorded_s": statistics.median(recorded), "walls_plain_s": plain, "walls_recorded_s": recorded,
+                 "cpu_ratio": statistics.median(cpu1) / statistics.median(cpu0)}
     res["ratio"] = res["wall_recorded_s"] / res["wall_plain_s"]
     res["ratio_ok"] = res["ratio"] <= MAX_RATIO
     res["file_noimages_MB"] = path.stat().st_size / 1e6
@@ -123,7 +125,8 @@ def main(args: argparse.Namespace) -> int:
           f"wall clock, load average {', '.join(f'{x:.2f}' for x in res.get('load_average', []))}")
     print(f"  without recording      {res['wall_plain_s']:7.2f} s")
     print(f"  recorded, no images    {res['wall_recorded_s']:7.2f} s   ratio {res['ratio']:.3f} "
-          f"({'ok' if res['ratio_ok'] else 'FAIL'}: <= {MAX_RATIO})   metrics equal: {res['metrics_equal']}")
+          f"({'ok' if res['ratio_ok'] else 'FAIL'}: <= {MAX_RATIO}; CPU time ratio {res['cpu_ratio']:.3f})   "
+          f"metrics equal: {res['metrics_equal']}")
     cost = res["image_cost_ms_each"]
     print(f"  default (images)       {res['wall_images_s']:7.2f} s   {res['images']} images, "
           f"{'-' if cost is None else f'{cost:.0f} ms'} each (GL: {res['gl']})")

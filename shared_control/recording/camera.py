@@ -2,7 +2,7 @@
 
 Entities: ``/world/camera`` (the optical frame's pose, :mod:`~shared_control.recording.scene`),
 ``/world/camera/image`` (``Pinhole``, static; ``EncodedImage`` JPEG at the image ticks),
-``/world/camera/image/ellipse_p<P>`` (the outline of the position ellipsoid at probability ``P``,
+``/world/camera/image/ellipses`` (the outlines of the position ellipsoids, one per probability,
 :func:`~shared_control.recording.uncertainty.project_ellipsoid`), ``.../hole_true`` (the true
 hole's entry rim) and ``.../hole_est`` (the estimated entry point).
 
@@ -127,8 +127,7 @@ class CameraView:
         h = hole_half_side_m
         rim_h = np.array([[h, h, 0, 1], [-h, h, 0, 1], [-h, -h, 0, 1], [h, -h, 0, 1], [h, h, 0, 1]], dtype=float)
         rim_w = (T_world_hole_true @ rim_h.T).T
-        rims, est_pts = [], []
-        ell: dict[float, list] = {p: [] for p in scales}
+        rims, est_pts, ell = [], [], []
         from shared_control.recording.uncertainty import precision_fraction
 
         color = precision_colors(precision_fraction(cov, tolerance))
@@ -139,22 +138,20 @@ class CameraView:
             if np.isfinite(He).all() and np.isfinite(cov[i]).all():
                 est_pts.append(_project(self.K, T_cw, He[None, :3, 3]))
                 R = He[:3, :3]
-                for p, k in scales.items():
-                    A = k * k * (R @ cov[i, :3, :3] @ R.T)
-                    pts = project_ellipsoid(self.K, T_cw, He[:3, 3], A)
-                    ell[p].append(np.zeros((0, 2)) if pts is None else pts)
+                for k in scales.values():
+                    pts = project_ellipsoid(self.K, T_cw, He[:3, 3], k * k * (R @ cov[i, :3, :3] @ R.T))
+                    ell.append(np.zeros((0, 2)) if pts is None else pts)
             else:
                 est_pts.append(np.zeros((0, 2)))
-                for p in scales:
-                    ell[p].append(np.zeros((0, 2)))
+                ell.extend(np.zeros((0, 2)) for _ in scales)
         rec.send_columns("world/camera/image/hole_true", indexes=[tcol],
                          columns=rr.LineStrips2D.columns(strips=rims, colors=[(60, 220, 60, 255)] * n))
         rec.send_columns("world/camera/image/hole_est", indexes=[tcol],
                          columns=rr.Points2D.columns(positions=np.concatenate(est_pts)).partition(
                              [len(p) for p in est_pts]))
-        for p, strips in ell.items():
-            rec.send_columns(f"world/camera/image/ellipse_p{round(100 * p):d}", indexes=[tcol],
-                             columns=rr.LineStrips2D.columns(strips=strips, colors=color))
+        m = len(scales)  # one outline per probability (increasing), the estimate's precision colour
+        rec.send_columns("world/camera/image/ellipses", indexes=[tcol], columns=rr.LineStrips2D.columns(
+            strips=ell, colors=np.repeat(color, m, axis=0)).partition([m] * n))
         return len(blobs)
 
 

@@ -16,15 +16,16 @@ Contents (entity paths; time line ``sim_time``, the trial's time, tick 0 = 0 s):
 - ``/world/bodies/<body>/<primitive>``: the MuJoCo geoms (static), the moving bodies' poses at the
   pose rate (:mod:`~shared_control.recording.scene`); ``/world/camera``: the camera's optical frame;
 - ``/world/hole_true`` (static) and ``/world/hole_est`` (the estimate in the world) with
-  ``ellipsoid_p<P>`` (position, chi-square 3 dof) and ``cone_p<P>`` (axis, 2 dof) children coloured by
-  precision (:mod:`~shared_control.recording.uncertainty`);
-- ``/world/forces/<name>``: arrows at the peg tip (world, :data:`PEG_ARROW_M_PER_N`):
-  ``environment`` (taskboard sensor), ``wrist_ft`` (the measured contact force fed back),
-  ``guidance`` (the guidance force computed at the remote site) and ``operator`` (the hand's force
-  divided by the force scale, task axes);
-- ``/master/handle`` (pose) and ``/master/forces/<name>`` (master base frame, whose axes are the
-  task axes, :data:`MASTER_ARROW_M_PER_N`): ``felt`` (the motor's force on the hand), ``feedback``
-  and ``guidance`` (its two parts), ``operator`` (the hand's force on the handle);
+  ``ellipsoids`` (the position ellipsoids, one instance per probability in increasing order, chi-square
+  3 dof) and ``cone`` (the axis at the largest probability, 2 dof), coloured by precision
+  (:mod:`~shared_control.recording.uncertainty`);
+- ``/world/forces``: four arrows at the peg tip (world, :data:`PEG_ARROW_M_PER_N`), in this order
+  and labelled so: ``environment`` (taskboard sensor), ``wrist_ft`` (the measured contact force fed
+  back), ``guidance`` (the guidance force computed at the remote site) and ``operator`` (the hand's
+  force divided by the force scale, task axes);
+- ``/master/handle`` (pose) and ``/master/forces`` (four arrows in the master base frame, whose axes
+  are the task axes, :data:`MASTER_ARROW_M_PER_N`): ``felt`` (the motor's force on the hand),
+  ``feedback`` and ``guidance`` (its two parts), ``operator`` (the hand's force on the handle);
 - ``/world/camera/image``: pinhole, images, overlays (:mod:`~shared_control.recording.camera`);
 - ``/signals/...`` time series (:mod:`~shared_control.recording.series`), ``/events`` text log
   (:mod:`~shared_control.recording.events`).
@@ -174,9 +175,12 @@ class TrialRecorder:
         self._gl_noted = False
         rec.flush()
         n = loop.signals.n
+        every = int(round(st.block_s / loop.tick_s))
 
         def on_progress(frac: float) -> None:
-            self.block(loop, int(round(frac * n)))
+            k = int(round(frac * n))
+            if k % every == 0:
+                self.block(loop, k)
             if progress is not None:
                 progress(frac)
 
@@ -193,12 +197,14 @@ class TrialRecorder:
         rec.log("world/hole_true", rr.Transform3D(translation=T[:3, 3], quaternion=xyzw(se3.rotation_to_quaternion(T[:3, :3]))),
                 rr.TransformAxes3D(axis_length=0.03), static=True)
         rec.log("world/hole_est", rr.TransformAxes3D(axis_length=0.04), static=True)
-        for p in self.settings.probabilities:
-            rec.log(f"world/hole_est/ellipsoid_p{round(100 * p):d}",
-                    rr.Ellipsoids3D.from_fields(fill_mode="majorwireframe", labels=[f"position {100 * p:g} %"]),
-                    static=True)
-            rec.log(f"world/hole_est/cone_p{round(100 * p):d}",
-                    rr.LineStrips3D(unit_cone_strips(), radii=0.0004, labels=[f"axis {100 * p:g} %"]), static=True)
+        probs = self.settings.probabilities
+        rec.log("world/hole_est/ellipsoids", rr.Ellipsoids3D.from_fields(
+            fill_mode="majorwireframe", labels=[f"position {100 * p:g} %" for p in probs]), static=True)
+        rec.log("world/hole_est/cone", rr.LineStrips3D(unit_cone_strips(), radii=0.0004,
+                                                       labels=[f"axis {100 * probs[-1]:g} %"]), static=True)
+        for entity, arrows in (("world/forces", _PEG_ARROWS), ("master/forces", _MASTER_ARROWS)):
+            rec.log(entity, rr.Arrows3D.from_fields(labels=[a[0] for a in arrows], colors=[a[1] for a in arrows],
+                                                    show_labels=False), static=True)
         rec.log("master", rr.TransformAxes3D(axis_length=0.05), static=True)
         rec.log("master/handle", rr.Boxes3D(half_sizes=[0.008, 0.008, 0.03], colors=[(90, 90, 100)], fill_mode="solid"),
                 static=True)
@@ -215,15 +221,15 @@ class TrialRecorder:
         rec, A, dt, P = self._rec, loop.signals.arrays, self.tick_s, self._periods
         loop.fill_rows(k0, k1)
         vis = k0 + np.flatnonzero(A["vision"][k0:k1, 0] > 0.5)
-        series.send_block(rec, A, {"signal": _rows(k0, k1, P["signal"]), "vision": vis}, dt, self.ctx)
         pr = _rows(k0, k1, P["pose"])
+        series.send_block(rec, A, {"signal": _rows(k0, k1, P["signal"]), "pose": pr, "vision": vis}, dt, self.ctx)
         if len(pr):
-            T_wc = self.scene.send_poses(rec, pr * dt, A["qpos"][pr])
+            self.scene.send_poses(rec, pr * dt, A["qpos"][pr])
             self._send_estimate(rec, A, pr, dt)
             self._send_forces(rec, A, pr, dt)
         ir = _rows(k0, k1, P["image"])
         if len(ir):
-            T_wc = self.scene.poses(A["qpos"][ir])[2]
+            T_wc = self.scene.poses(A["qpos"][ir])[1]
             self.images += self.camera.send(rec, ir * dt, A["qpos"][ir], T_wc, A["T_world_hole_est"][ir], A["cov"][ir],
                                             self.T_world_hole_true, self.hole_half_side, self.scales3,
                                             self.ctx.tolerance)
@@ -245,9 +251,8 @@ class TrialRecorder:
     def _send_estimate(self, rec, A: dict, pr: np.ndarray, dt: float) -> None:
         import rerun as rr
 
-        from shared_control.recording.scene import xyzw
+        from shared_control.recording.scene import quat_xyzw
         from shared_control.recording.uncertainty import axis_cone, position_ellipsoids, precision_colors, precision_fraction
-        from shared_control.uncertainty import se3
 
         H, C = A["T_world_hole_est"][pr], A["cov"][pr]
         ok = np.isfinite(H).all(axis=(1, 2)) & np.isfinite(C).all(axis=(1, 2))
@@ -255,52 +260,44 @@ class TrialRecorder:
             return
         r, H, C = pr[ok], H[ok], C[ok]
         t = rr.TimeColumn("sim_time", duration=r * dt)
-        rec.send_columns("world/hole_est", indexes=[t], columns=rr.Transform3D.columns(
-            translation=H[:, :3, 3], quaternion=xyzw(se3.rotation_to_quaternion(H[:, :3, :3]))))
+        rec.send_columns("world/hole_est", indexes=[t], columns=rr.Transform3D.columns(translation=H[:, :3, 3],
+                                                                                          quaternion=quat_xyzw(H[:, :3, :3])))
         colors = precision_colors(precision_fraction(C, self.ctx.tolerance))
-        for p in self.settings.probabilities:
-            half, q = position_ellipsoids(C, self.scales3[p])
-            rec.send_columns(f"world/hole_est/ellipsoid_p{round(100 * p):d}", indexes=[t],
-                             columns=rr.Ellipsoids3D.columns(half_sizes=half, quaternions=q, colors=colors))
-            ang, roll = axis_cone(C, self.scales2[p])
-            L = CONE_LENGTH_M
-            scale = np.stack([L * np.tan(ang[:, 0]), L * np.tan(ang[:, 1]), np.full(len(r), L)], axis=1)
-            qz = np.stack([np.zeros(len(r)), np.zeros(len(r)), np.sin(roll / 2), np.cos(roll / 2)], axis=1)
-            rec.send_columns(f"world/hole_est/cone_p{round(100 * p):d}", indexes=[t],
-                             columns=[*rr.Transform3D.columns(scale=scale, quaternion=qz),
-                                      *rr.LineStrips3D.columns(colors=colors)])
+        probs, n = self.settings.probabilities, len(r)
+        half, quat = position_ellipsoids(C, np.array([self.scales3[p] for p in probs]))  # one per probability
+        half, quat = half.reshape(-1, 3), np.repeat(quat, len(probs), axis=0)
+        rec.send_columns("world/hole_est/ellipsoids", indexes=[t], columns=rr.Ellipsoids3D.columns(
+            half_sizes=half, quaternions=quat, colors=np.repeat(colors, len(probs), axis=0)).partition([len(probs)] * n))
+        ang, roll = axis_cone(C, self.scales2[probs[-1]])
+        L = CONE_LENGTH_M
+        scale = np.stack([L * np.tan(ang[:, 0]), L * np.tan(ang[:, 1]), np.full(n, L)], axis=1)
+        qz = np.stack([np.zeros(n), np.zeros(n), np.sin(roll / 2), np.cos(roll / 2)], axis=1)
+        rec.send_columns("world/hole_est/cone", indexes=[t], columns=[*rr.Transform3D.columns(scale=scale, quaternion=qz),
+                                                                      *rr.LineStrips3D.columns(colors=colors)])
 
     def _send_forces(self, rec, A: dict, pr: np.ndarray, dt: float) -> None:
         import rerun as rr
 
+        from shared_control.recording.scene import rotvec_xyzw
+
         t = rr.TimeColumn("sim_time", duration=pr * dt)
         n = len(pr)
-        origin = A["p_peg"][pr]
         sf = self.ctx.force_scale
         f_hand = A["f_hand"][pr].copy()
         p_m = A["p_master"][pr].copy()
         if self.ctx.one_dof:  # the joystick: its coordinate and force along its axis (task frame)
-            ax = A["axis"][pr]
-            f_hand = f_hand[:, :1] * ax
+            f_hand = f_hand[:, :1] * A["axis"][pr]
             p_m[:, 1:] = 0.0
         op_slave = f_hand / sf if sf > 0 else np.zeros_like(f_hand)
-        peg = {"environment": A["f_env"][pr], "wrist_ft": A["f_ft"][pr], "guidance": A["f_guid_slave"][pr, :3],
-               "operator": op_slave}
-        for name, col in _PEG_ARROWS:
-            rec.send_columns(f"world/forces/{name}", indexes=[t], columns=rr.Arrows3D.columns(
-                vectors=PEG_ARROW_M_PER_N * peg[name], origins=origin, colors=np.tile((*col, 255), (n, 1))))
-        if self.ctx.one_dof:
-            quat = np.tile([0.0, 0.0, 0.0, 1.0], (n, 1))
-        else:
-            from shared_control.recording.scene import xyzw
-            from shared_control.uncertainty import se3
-
-            quat = xyzw(se3.rotation_to_quaternion(se3.so3_exp(A["r_master"][pr])))
-        rec.send_columns("master/handle", indexes=[t], columns=rr.Transform3D.columns(translation=p_m, quaternion=quat))
-        mas = {"felt": A["f_felt"][pr], "feedback": A["f_fb"][pr], "guidance": A["f_guid"][pr], "operator": f_hand}
-        for name, col in _MASTER_ARROWS:
-            rec.send_columns(f"master/forces/{name}", indexes=[t], columns=rr.Arrows3D.columns(
-                vectors=MASTER_ARROW_M_PER_N * mas[name], origins=p_m, colors=np.tile((*col, 255), (n, 1))))
+        peg = (A["f_env"][pr], A["f_ft"][pr], A["f_guid_slave"][pr, :3], op_slave)
+        mas = (A["f_felt"][pr], A["f_fb"][pr], A["f_guid"][pr], f_hand)
+        for entity, vecs, origin, k in (("world/forces", peg, A["p_peg"][pr], PEG_ARROW_M_PER_N),
+                                        ("master/forces", mas, p_m, MASTER_ARROW_M_PER_N)):
+            v = k * np.stack(vecs, axis=1).reshape(4 * n, 3)  # row i: its four arrows
+            o = np.repeat(origin, 4, axis=0)
+            rec.send_columns(entity, indexes=[t], columns=rr.Arrows3D.columns(vectors=v, origins=o).partition([4] * n))
+        q = np.tile([0.0, 0.0, 0.0, 1.0], (n, 1)) if self.ctx.one_dof else rotvec_xyzw(A["r_master"][pr])
+        rec.send_columns("master/handle", indexes=[t], columns=rr.Transform3D.columns(translation=p_m, quaternion=q))
 
     # ------------------------------------------------------------------ finish
     def finish(self, loop, result) -> None:

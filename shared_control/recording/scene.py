@@ -1,14 +1,18 @@
-"""The remote site as Rerun primitives: the MuJoCo model's geoms once, the bodies' poses as columns.
+"""The remote site as Rerun primitives: the MuJoCo model's geoms once, the moving ones' poses as columns.
 
 Every geom of the model becomes a primitive of its type (box -> ``Boxes3D``, capsule ->
 ``Capsules3D``, cylinder -> ``Cylinders3D``, sphere and ellipsoid -> ``Ellipsoids3D``, plane ->
-a thin box), with MuJoCo's colour, grouped per body and type under ``/world/bodies/<body>/<type>``
-and placed in the body's frame (MuJoCo's ``geom_pos``, ``geom_quat``). Bodies welded to the world
-(the deck, the arm bases, the taskboard) get a static transform; the moving ones (the links of both
-arms, the peg, the camera mount) a ``Transform3D`` column of their world pose, computed from the
-recorded joint positions on a private ``MjData`` (``mj_kinematics``: the scene is fully posed by
-``qpos``, the peg being rigid on arm 2's flange and the board fixed). MuJoCo quaternions are
-``[w, x, y, z]``, Rerun's ``[x, y, z, w]``: :func:`xyzw` converts.
+a thin box), with MuJoCo's colour. Geoms of bodies welded to the world (the deck, the arm bases, the
+taskboard) are logged once in their body's frame (``geom_pos``, ``geom_quat``) with the body's static
+transform; the moving ones (both arms' links, the peg, the camera mount) per chain and type, their
+world poses per pose row computed from the recorded joint positions on a private ``MjData``
+(``mj_kinematics``: the scene is fully posed by ``qpos``, the peg being rigid on arm 2's flange and
+the board fixed). MuJoCo quaternions are ``[w, x, y, z]``, Rerun's ``[x, y, z, w]``: :func:`xyzw`
+converts.
+
+Timing: the loop's ``qpos`` row of tick ``k`` is after the step's integration, while MuJoCo's
+positions read during the tick (the peg tip ``p_peg``) are those of the step's start, so the bodies
+drawn lead the tip signals by one tick (0.02 mm at 20 mm/s).
 """
 
 from __future__ import annotations
@@ -22,6 +26,8 @@ Array = NDArray[np.float64]
 RX180 = np.diag([1.0, -1.0, -1.0])
 #: Half-thickness [m] of the box that stands in for a plane geom.
 PLANE_HALF_THICKNESS_M = 0.0005
+#: Largest change [m, quaternion units] of a body's pose over a block for which it is not sent again.
+STILL = 1e-9
 
 
 def xyzw(q_wxyz: Array) -> Array:
@@ -30,19 +36,68 @@ def xyzw(q_wxyz: Array) -> Array:
     return q[..., [1, 2, 3, 0]]
 
 
+_RX180_Q = np.array([0.0, 1.0, 0.0, 0.0])  # [w, x, y, z] of RX180
+
+
+def quat_xyzw(R: Array) -> Array:
+    """Unit quaternions ``[x, y, z, w]`` (..., 4) of rotation matrices (..., 3, 3), vectorised and cheap.
+
+    ``|q_i| = sqrt(max(0, 1 +- R00 +- R11 +- R22)) / 2`` with the signs of the vector part from the
+    skew part of ``R`` (float32 display precision; a rotation of exactly 180 deg may flip an axis's sign,
+    which draws the same frame).
+    """
+    R = np.asarray(R, dtype=float)
+    m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
+    w = 0.5 * np.sqrt(np.maximum(0.0, 1.0 + m00 + m11 + m22))
+    x = np.copysign(0.5 * np.sqrt(np.maximum(0.0, 1.0 + m00 - m11 - m22)), R[..., 2, 1] - R[..., 1, 2])
+    y = np.copysign(0.5 * np.sqrt(np.maximum(0.0, 1.0 - m00 + m11 - m22)), R[..., 0, 2] - R[..., 2, 0])
+    z = np.copysign(0.5 * np.sqrt(np.maximum(0.0, 1.0 - m00 - m11 + m22)), R[..., 1, 0] - R[..., 0, 1])
+    q = np.stack([x, y, z, w], axis=-1)
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def rotvec_xyzw(r: Array) -> Array:
+    """Unit quaternions ``[x, y, z, w]`` (..., 4) of rotation vectors ``r = theta u`` (..., 3) [rad]."""
+    r = np.asarray(r, dtype=float)
+    th = np.linalg.norm(r, axis=-1, keepdims=True)
+    s = np.where(th > 1e-12, np.sin(0.5 * th) / np.where(th > 1e-12, th, 1.0), 0.5)
+    return np.concatenate([s * r, np.cos(0.5 * th)], axis=-1)
+
+
+def quat_to_R(q: Array) -> Array:
+    """Rotation matrices (..., 3, 3) of unit quaternions ``[w, x, y, z]`` (..., 4)."""
+    w, x, y, z = np.moveaxis(np.asarray(q, dtype=float), -1, 0)
+    return np.stack([np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+                     np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+                     np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1)], -2)
+
+
+def quat_mul(a: Array, b: Array) -> Array:
+    """Hamilton products ``a b`` of quaternions ``[w, x, y, z]`` (..., 4) (broadcast)."""
+    w1, x1, y1, z1 = np.moveaxis(a, -1, 0)
+    w2, x2, y2, z2 = np.moveaxis(b, -1, 0)
+    return np.stack([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2], axis=-1)
+
+
 def _rgba(c: Array) -> Array:
     return np.round(np.clip(c, 0.0, 1.0) * 255).astype(np.uint8)
 
 
-def _quat_mul(a: Array, b: Array) -> Array:
-    w1, x1, y1, z1 = a
-    w2, x2, y2, z2 = b
-    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+_KINDS = {int(mujoco.mjtGeom.mjGEOM_BOX): "boxes", int(mujoco.mjtGeom.mjGEOM_PLANE): "boxes",
+          int(mujoco.mjtGeom.mjGEOM_CAPSULE): "capsules", int(mujoco.mjtGeom.mjGEOM_CYLINDER): "cylinders",
+          int(mujoco.mjtGeom.mjGEOM_SPHERE): "ellipsoids", int(mujoco.mjtGeom.mjGEOM_ELLIPSOID): "ellipsoids"}
 
 
 class SceneModel:
-    """The model's bodies and geoms as Rerun primitives; the bodies' poses from joint positions.
+    """The model's geoms as Rerun primitives; the moving ones posed from joint positions.
+
+    Fixed geoms (bodies welded to the world) are logged once under ``/world/bodies/<body>/<kind>`` in
+    their body's frame with a static transform. Moving geoms are grouped per chain (the arm's base
+    body) and kind under ``/world/moving/<chain>/<kind>`` (e.g. ``/world/moving/a2_base/capsules``:
+    arm 2's capsule links), with static sizes, colours and labels (the body names) and, per pose row,
+    their world poses (MuJoCo's ``geom_xpos``, ``geom_xmat``) as per-instance positions and
+    quaternions: one ``send_columns`` per group and block instead of one per body.
 
     Parameters
     ----------
@@ -55,59 +110,72 @@ class SceneModel:
         self.data = mujoco.MjData(model)  # private: posed from recorded qpos, never stepped
         m = model
         self.body_names = [m.body(b).name or f"body{b}" for b in range(m.nbody)]
-        with_geoms = sorted({int(b) for b in m.geom_bodyid})
-        self.moving = [b for b in with_geoms if m.body_weldid[b] != 0]
-        self.fixed = [b for b in with_geoms if m.body_weldid[b] == 0]
+        geoms = [g for g in range(m.ngeom) if int(m.geom_type[g]) in _KINDS]  # meshes, height fields: none here
+        self.fixed = sorted({int(m.geom_bodyid[g]) for g in geoms if m.body_weldid[m.geom_bodyid[g]] == 0})
+        self.groups: dict[str, list[int]] = {}  # entity -> moving geoms
+        for g in geoms:
+            b = int(m.geom_bodyid[g])
+            if m.body_weldid[b] != 0:
+                root = self.body_names[int(m.body_rootid[b])]
+                self.groups.setdefault(f"world/moving/{root}/{_KINDS[int(m.geom_type[g])]}", []).append(g)
+        self._fixed_geoms = [g for g in geoms if m.body_weldid[m.geom_bodyid[g]] == 0]
         self.cam_id = m.camera("camera").id
+        self._ids = np.array([g for gs in self.groups.values() for g in gs], dtype=np.int64)
+        self._bodies = m.geom_bodyid[self._ids].astype(np.int64)
+        self._mount = int(m.cam_bodyid[self.cam_id])
+        self._last_sent: dict = {}
         mujoco.mj_kinematics(m, self.data)
 
     def entity(self, body: int) -> str:
         return f"world/bodies/{self.body_names[body]}"
 
     # ---------------------------------------------------------------- static geometry
+    def _archetype(self, kind: str, ids: list[int], pos: Array | None, quat_xyzw: Array | None, labels=None):
+        """The primitives of geoms ``ids`` (sizes, colours; poses if given)."""
+        import rerun as rr
+
+        m = self.model
+        size, colors = m.geom_size[ids], _rgba(m.geom_rgba[ids])
+        if kind == "boxes":
+            half = size.copy()
+            half[m.geom_type[ids] == int(mujoco.mjtGeom.mjGEOM_PLANE), 2] = PLANE_HALF_THICKNESS_M
+            return rr.Boxes3D(half_sizes=half, centers=pos, quaternions=quat_xyzw, colors=colors, fill_mode="solid",
+                              labels=labels, show_labels=False if labels else None)
+        if kind == "ellipsoids":
+            half = np.where(m.geom_type[ids, None] == int(mujoco.mjtGeom.mjGEOM_SPHERE), size[:, :1], size)
+            return rr.Ellipsoids3D(half_sizes=half, centers=pos, quaternions=quat_xyzw, colors=colors,
+                                   fill_mode="solid", labels=labels, show_labels=False if labels else None)
+        if kind == "capsules":  # MuJoCo: centred on pos along local z; Rerun: from its translation along +z
+            return rr.Capsules3D(lengths=2 * size[:, 1], radii=size[:, 0], translations=pos, quaternions=quat_xyzw,
+                                 colors=colors, fill_mode="solid", labels=labels, show_labels=False if labels else None)
+        return rr.Cylinders3D(lengths=2 * size[:, 1], radii=size[:, 0], centers=pos, quaternions=quat_xyzw,
+                              colors=colors, fill_mode="solid", labels=labels, show_labels=False if labels else None)
+
     def log_static(self, rec) -> None:
         """Log every geom (static, once) and the fixed bodies' transforms."""
         import rerun as rr
 
-        m, G = self.model, mujoco.mjtGeom
-        for b in sorted(set(self.moving) | set(self.fixed)):
-            gs = [g for g in range(m.ngeom) if m.geom_bodyid[g] == b]
-            groups: dict[str, list[int]] = {}
-            for g in gs:
-                t = int(m.geom_type[g])
-                kind = {int(G.mjGEOM_BOX): "boxes", int(G.mjGEOM_PLANE): "boxes", int(G.mjGEOM_CAPSULE): "capsules",
-                        int(G.mjGEOM_CYLINDER): "cylinders", int(G.mjGEOM_SPHERE): "ellipsoids",
-                        int(G.mjGEOM_ELLIPSOID): "ellipsoids"}.get(t)
-                if kind is not None:  # meshes, height fields, lines: none in this model
-                    groups.setdefault(kind, []).append(g)
-            base = self.entity(b)
-            for kind, ids in groups.items():
-                pos = m.geom_pos[ids]
-                quat = m.geom_quat[ids]
-                size = m.geom_size[ids]
-                colors = _rgba(m.geom_rgba[ids])
-                if kind == "boxes":
-                    half = size.copy()
-                    plane = m.geom_type[ids] == int(G.mjGEOM_PLANE)
-                    half[plane, 2] = PLANE_HALF_THICKNESS_M
-                    arch = rr.Boxes3D(half_sizes=half, centers=pos, quaternions=xyzw(quat), colors=colors,
-                                      fill_mode="solid")
-                elif kind == "ellipsoids":
-                    half = np.where(m.geom_type[ids, None] == int(G.mjGEOM_SPHERE), size[:, :1], size)
-                    arch = rr.Ellipsoids3D(half_sizes=half, centers=pos, quaternions=xyzw(quat), colors=colors,
-                                           fill_mode="solid")
-                elif kind == "capsules":  # MuJoCo: centred on pos along local z; Rerun: from the origin along +z
-                    R = np.array([self._quat_R(q) for q in quat])
-                    start = pos - R[:, :, 2] * size[:, 1:2]
-                    arch = rr.Capsules3D(lengths=2 * size[:, 1], radii=size[:, 0], translations=start,
-                                         quaternions=xyzw(quat), colors=colors, fill_mode="solid")
-                else:
-                    arch = rr.Cylinders3D(lengths=2 * size[:, 1], radii=size[:, 0], centers=pos,
-                                          quaternions=xyzw(quat), colors=colors, fill_mode="solid")
-                rec.log(f"{base}/{kind}", arch, static=True)
-        d = self.data
+        m, d = self.model, self.data
         for b in self.fixed:
+            by_kind: dict[str, list[int]] = {}
+            for g in self._fixed_geoms:
+                if m.geom_bodyid[g] == b:
+                    by_kind.setdefault(_KINDS[int(m.geom_type[g])], []).append(g)
+            for kind, ids in by_kind.items():
+                pos, quat = self._local_start(kind, ids, m.geom_pos[ids], m.geom_quat[ids])
+                rec.log(f"{self.entity(b)}/{kind}", self._archetype(kind, ids, pos, xyzw(quat)), static=True)
             rec.log(self.entity(b), rr.Transform3D(translation=d.xpos[b], quaternion=xyzw(d.xquat[b])), static=True)
+        for entity, ids in self.groups.items():
+            kind = entity.rsplit("/", 1)[1]
+            labels = [self.body_names[int(m.geom_bodyid[g])] for g in ids]
+            rec.log(entity, self._archetype(kind, ids, None, None, labels), static=True)
+
+    def _local_start(self, kind: str, ids: list[int], pos: Array, quat_wxyz: Array) -> tuple[Array, Array]:
+        """Capsules start at one end in Rerun: ``pos - z half_length``; other kinds as they are."""
+        if kind != "capsules":
+            return pos, quat_wxyz
+        R = np.array([self._quat_R(q) for q in quat_wxyz])
+        return pos - R[:, :, 2] * self.model.geom_size[ids, 1:2], quat_wxyz
 
     @staticmethod
     def _quat_R(q: Array) -> Array:
@@ -116,26 +184,45 @@ class SceneModel:
         return R.reshape(3, 3)
 
     # ---------------------------------------------------------------- poses from joint positions
-    def poses(self, qpos: Array) -> tuple[Array, Array, Array]:
-        """World poses of the moving bodies and the camera for each row of ``qpos`` (N, nq).
+    def poses(self, qpos: Array) -> tuple[dict[str, tuple[Array, Array]], Array]:
+        """World poses of the moving geoms and the camera for each row of ``qpos`` (N, nq).
 
-        Returns ``xpos`` (N, B, 3), ``xquat`` (N, B, 4) ``[x, y, z, w]`` for the bodies of
-        :attr:`moving`, and ``T_world_camera`` (N, 4, 4) (the optical frame: z forward, y down).
+        Returns ``{entity: (positions (N, G, 3), quaternions [x, y, z, w] (N, G, 4))}`` per group of
+        :attr:`groups` (capsules: their start point, as Rerun places them) and ``T_world_camera``
+        (N, 4, 4), the optical frame (z forward, y down).
         """
         m, d = self.model, self.data
         qpos = np.asarray(qpos, dtype=float)
-        n, B = len(qpos), len(self.moving)
-        xp, xq, Tc = np.empty((n, B, 3)), np.empty((n, B, 4)), np.tile(np.eye(4), (n, 1, 1))
-        idx = np.asarray(self.moving, dtype=int)
+        n = len(qpos)
+        ids, bodies, mount = self._ids, self._bodies, self._mount
+        G = len(ids)
+        xp, bq = np.empty((n, G, 3)), np.empty((n, G, 4))
+        cq, cp = np.empty((n, 4)), np.empty((n, 3))
+        kin = mujoco.mj_kinematics
         for i in range(n):
             d.qpos[:] = qpos[i]
-            mujoco.mj_kinematics(m, d)
-            mujoco.mj_camlight(m, d)
-            xp[i] = d.xpos[idx]
-            xq[i] = d.xquat[idx]
-            Tc[i, :3, :3] = d.cam_xmat[self.cam_id].reshape(3, 3) @ RX180
-            Tc[i, :3, 3] = d.cam_xpos[self.cam_id]
-        return xp, xyzw(xq), Tc
+            kin(m, d)
+            xp[i] = d.geom_xpos[ids]
+            bq[i] = d.xquat[bodies]
+            cq[i] = d.xquat[mount]
+            cp[i] = d.xpos[mount]
+        xq_wxyz = quat_mul(bq, m.geom_quat[ids][None])  # body orientation times the geom's in its body
+        # the camera: its mount's pose times the camera's in the mount (MuJoCo's frame, -z forward), then Rx(180)
+        qc = quat_mul(quat_mul(cq, m.cam_quat[self.cam_id][None]), _RX180_Q[None])
+        Tc = np.tile(np.eye(4), (n, 1, 1))
+        Tc[:, :3, :3] = quat_to_R(qc)
+        Tc[:, :3, 3] = cp + np.einsum("nij,j->ni", quat_to_R(cq), m.cam_pos[self.cam_id])
+        xq = xyzw(xq_wxyz)
+        Rz = quat_to_R(xq_wxyz)[..., :, 2]  # the geoms' z axes (capsules start half a length back)
+        out, j = {}, 0
+        for entity, gs in self.groups.items():
+            k = len(gs)
+            p = xp[:, j:j + k]
+            if entity.endswith("/capsules"):
+                p = p - Rz[:, j:j + k] * m.geom_size[gs, 1][None, :, None]
+            out[entity] = (p, xq[:, j:j + k])
+            j += k
+        return out, Tc
 
     def pose_data(self, qpos: Array) -> mujoco.MjData:
         """The private ``MjData`` posed at ``qpos`` (nq,) (kinematics and camera), e.g. for rendering."""
@@ -145,17 +232,32 @@ class SceneModel:
         return self.data
 
     def send_poses(self, rec, times: Array, qpos: Array) -> Array:
-        """Send the moving bodies' and the camera's poses at ``times`` [s]; returns ``T_world_camera`` (N, 4, 4)."""
+        """Send the moving geoms' and the camera's poses at ``times`` [s]; returns ``T_world_camera`` (N, 4, 4).
+
+        A group whose poses have not changed (by more than :data:`STILL`) since the last ones sent is
+        skipped for the block (the viewer keeps its latest poses): the camera arm once it holds.
+        """
         import rerun as rr
 
-        xp, xq, Tc = self.poses(qpos)
+        groups, Tc = self.poses(qpos)
         tcol = rr.TimeColumn("sim_time", duration=times)
-        for j, b in enumerate(self.moving):
-            rec.send_columns(self.entity(b), indexes=[tcol],
-                             columns=rr.Transform3D.columns(translation=xp[:, j], quaternion=xq[:, j]))
-        from shared_control.uncertainty import se3
-
-        qc = xyzw(se3.rotation_to_quaternion(Tc[:, :3, :3]))
-        rec.send_columns("world/camera", indexes=[tcol], columns=rr.Transform3D.columns(translation=Tc[:, :3, 3],
-                                                                                          quaternion=qc))
+        last = self._last_sent
+        n = len(times)
+        for entity, (p, q) in groups.items():
+            flat = np.concatenate([p.reshape(n, -1), q.reshape(n, -1)], axis=1)
+            if entity in last and np.abs(flat - last[entity]).max() <= STILL:
+                continue
+            last[entity] = flat[-1]
+            k = p.shape[1]
+            kind = entity.rsplit("/", 1)[1]
+            arch = {"boxes": rr.Boxes3D, "ellipsoids": rr.Ellipsoids3D, "capsules": rr.Capsules3D,
+                    "cylinders": rr.Cylinders3D}[kind]
+            pos_field = "translations" if kind == "capsules" else "centers"
+            cols = arch.columns(**{pos_field: p.reshape(-1, 3), "quaternions": q.reshape(-1, 4)}).partition([k] * n)
+            rec.send_columns(entity, indexes=[tcol], columns=cols)
+        cam = Tc[:, :3, :].reshape(n, 12)
+        if "camera" not in last or np.abs(cam - last["camera"]).max() > STILL:
+            last["camera"] = cam[-1]
+            rec.send_columns("world/camera", indexes=[tcol], columns=rr.Transform3D.columns(
+                translation=Tc[:, :3, 3], quaternion=quat_xyzw(Tc[:, :3, :3])))
         return Tc

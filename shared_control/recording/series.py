@@ -1,16 +1,19 @@
 """The time-series entities of a trial recording: which signal goes where, under which names.
 
-Each :data:`SERIES` entry is ``(entity, unit, names, values)``: ``values(A, rows, ctx)`` returns
-the ``(len(rows), len(names))`` array from the trial's signal arrays ``A``
-(:data:`shared_control.trial_loop.SIGNALS`) at the tick indices ``rows``. Entities sit under
-``/signals/<panel>/``, one panel per time-series view of the default blueprint
-(:mod:`~shared_control.recording.blueprint`). All are sent with ``send_columns`` (one call per
-entity and block) on the ``sim_time`` timeline (trial time, tick 0 = 0 s).
+Each :data:`SERIES` entry is one entity under ``/signals/<panel>/`` (one panel per time-series view
+of the default blueprint, :mod:`~shared_control.recording.blueprint`) holding several series, each
+``Part(label, unit, values, width)``: ``values(A, rows, ctx)`` returns ``(len(rows), width)`` from
+the trial's signal arrays ``A`` (:data:`shared_control.trial_loop.SIGNALS`) at the tick indices
+``rows``. A few wide entities instead of one per signal: a ``send_columns`` call costs about the
+same whatever its width, and there is one call per entity and block (no Rerun call per tick). The
+series are named ``<label> <axis> [unit]`` in the legend. Time line ``sim_time`` (trial time).
 
-Sampling: the ``signal`` entries at every ``signal``-period tick; the ``estimate`` entries at the
-same ticks once the estimator has produced its first output (the held covariance is finite); the
-``vision`` entries at the camera frames only (``vision[:, 0] == 1``); the ``passivity`` entries only
-when the scenario's coupling runs TDPA.
+Sampling: ``signal`` entities at every ``signal``-period tick; ``estimate`` at the pose rate (the
+estimator's output, held between its 100 Hz updates, changes slowly) once the estimator has
+produced its first output (the held covariance is finite); ``vision`` at the
+camera frames only (``vision[:, 0] == 1``, drawn as points); ``passivity`` only when the coupling
+runs TDPA. Master signals of a 1-DoF joystick keep their first column (the joystick coordinate);
+its orientation part is absent.
 """
 
 from __future__ import annotations
@@ -30,7 +33,7 @@ SIX = ("x", "y", "z", "rx", "ry", "rz")
 
 @dataclass(frozen=True)
 class Context:
-    """Per-trial constants the values need: force scale, 1-DoF or 6-DoF, guidance tolerance."""
+    """Per-trial constants the values need: force scale, 1-DoF or 6-DoF, guidance tolerance, TDPA."""
 
     force_scale: float
     one_dof: bool
@@ -39,34 +42,61 @@ class Context:
 
 
 @dataclass(frozen=True)
+class Part:
+    """One signal of an entity: legend ``label`` per axis, ``unit``, the values' function."""
+
+    label: str
+    unit: str
+    axes: tuple[str, ...]
+    values: Callable[[dict, Array, Context], Array]
+    master: bool = False    # a master signal: the 1-DoF joystick keeps its first column only
+    six_dof: bool = False   # only with a 6-DoF master
+
+
+@dataclass(frozen=True)
 class Series:
     entity: str
-    unit: str
-    names: tuple[str, ...]
-    values: Callable[[dict, Array, Context], Array]
-    sample: str = "signal"  # "signal", "estimate", "vision", "passivity", "six_dof"
-    points: bool = False    # drawn as points (sparse events) instead of lines
-    master: bool = False    # a master signal: the 1-DoF joystick has its first column only
+    parts: tuple[Part, ...]
+    sample: str = "signal"  # "signal", "estimate", "vision", "passivity"
+    points: bool = False    # drawn as points (sparse samples) instead of lines
+
+    def active(self, ctx: Context) -> list[Part]:
+        return [p for p in self.parts if not (p.six_dof and ctx.one_dof)]
+
+    def names(self, ctx: Context) -> list[str]:
+        out = []
+        for p in self.active(ctx):
+            axes = p.axes[:1] if (p.master and ctx.one_dof) else p.axes
+            out += [f"{p.label} {a} [{p.unit}]".replace("  ", " ") for a in axes]
+        return out
+
+    def values(self, A: dict, rows: Array, ctx: Context) -> Array:
+        cols = []
+        for p in self.active(ctx):
+            v = p.values(A, rows, ctx)
+            cols.append(v[:, :1] if (p.master and ctx.one_dof) else v)
+        return np.concatenate(cols, axis=1)
 
 
 def _col(key: str, sl: slice | None = None) -> Callable:
     def f(A: dict, rows: Array, ctx: Context) -> Array:
-        a = A[key][rows]
-        a = a.reshape(len(rows), -1)
+        a = A[key][rows].reshape(len(rows), -1)
         return a if sl is None else a[:, sl]
     return f
 
 
 def _hidden(A: dict, rows: Array, ctx: Context) -> Array:
     fe = A["f_env"][rows]
-    h = hidden_force(fe, A["f_felt"][rows], A["contact"][rows], ctx.force_scale)
-    return np.stack([h, ctx.force_scale * np.linalg.norm(fe, axis=1)], axis=1)
+    return hidden_force(fe, A["f_felt"][rows], A["contact"][rows], ctx.force_scale)[:, None]
+
+
+def _scaled_env(A: dict, rows: Array, ctx: Context) -> Array:
+    return ctx.force_scale * np.linalg.norm(A["f_env"][rows], axis=1)[:, None]
 
 
 def _sd(sl: slice) -> Callable:
     def f(A: dict, rows: Array, ctx: Context) -> Array:
-        C = A["cov"][rows]
-        return np.sqrt(np.maximum(np.diagonal(C, axis1=1, axis2=2)[:, sl], 0.0))
+        return np.sqrt(np.maximum(np.diagonal(A["cov"][rows], axis1=1, axis2=2)[:, sl], 0.0))
     return f
 
 
@@ -76,75 +106,78 @@ def _precision(A: dict, rows: Array, ctx: Context) -> Array:
     return precision_fraction(A["cov"][rows], ctx.tolerance)[:, None]
 
 
-def _norms(A: dict, rows: Array, ctx: Context) -> Array:
-    e = A["est_err"][rows]
-    return np.stack([np.linalg.norm(e[:, :3], axis=1), np.linalg.norm(e[:, 3:], axis=1)], axis=1)
+def _norm(sl: slice) -> Callable:
+    def f(A: dict, rows: Array, ctx: Context) -> Array:
+        return np.linalg.norm(A["est_err"][rows][:, sl], axis=1)[:, None]
+    return f
 
 
 SERIES: tuple[Series, ...] = (
-    Series("signals/motion/peg_position", "m", XYZ, _col("p_peg")),
-    Series("signals/motion/insertion_depth", "m", ("depth",), _col("depth_m")),
-    Series("signals/motion/master_position", "m", XYZ, _col("p_master"), master=True),
-    Series("signals/motion/master_velocity", "m/s", XYZ, _col("v_master"), master=True),
-    Series("signals/motion/master_rotation", "rad", ("log R x", "log R y", "log R z"), _col("r_master"), "six_dof"),
-    Series("signals/forces/environment", "N", XYZ, _col("f_env")),
-    Series("signals/forces/wrist_ft", "N", XYZ, _col("f_ft")),
-    Series("signals/forces/guidance_at_peg", "N", XYZ, _col("f_guid_slave", slice(0, 3))),
-    Series("signals/forces/felt", "N", XYZ, _col("f_felt")),
-    Series("signals/forces/feedback", "N", XYZ, _col("f_fb")),
-    Series("signals/forces/guidance", "N", XYZ, _col("f_guid")),
-    Series("signals/forces/hand", "N", XYZ, _col("f_hand"), master=True),
-    Series("signals/hidden/hidden_force", "N", ("hidden h", "|F_e| = s_f |F_env|"), _hidden),
-    Series("signals/hidden/contact", "1", ("contact",), _col("contact")),
-    Series("signals/guidance/gain_scale", "1", SIX, _col("gain_scale")),
-    Series("signals/guidance/gain_translation", "N/m", XYZ, _col("gain_diag", slice(0, 3))),
-    Series("signals/guidance/gain_rotation", "Nm/rad", XYZ, _col("gain_diag", slice(3, 6))),
-    Series("signals/guidance/slave_stiffness_translation", "N/m", XYZ, _col("stiffness", slice(0, 3))),
-    Series("signals/estimate/sd_translation", "m", XYZ, _sd(slice(0, 3)), "estimate"),
-    Series("signals/estimate/sd_rotation", "rad", XYZ, _sd(slice(3, 6)), "estimate"),
-    Series("signals/estimate/precision_fraction", "1", ("1 / (1 + lambda_max(W Sigma_p W))",), _precision, "estimate"),
-    Series("signals/estimate/error", "m, rad", ("|e translation| m", "|e rotation| rad"), _norms, "estimate"),
-    Series("signals/estimate/nees", "1", ("NEES",), _col("nees"), "estimate"),
-    Series("signals/estimate/valid", "1", ("valid",), _col("est_valid")),
-    Series("signals/vision/matching_score", "1", ("score",), _col("vision", slice(3, 4)), "vision", True),
-    Series("signals/vision/found", "1", ("found",), _col("vision", slice(1, 2)), "vision", True),
-    Series("signals/vision/dropped", "1", ("dropped",), _col("vision", slice(2, 3)), "vision", True),
-    Series("signals/passivity/energy", "J",
-           ("master in", "master out", "master dissipated", "slave in"), _col("energy", slice(0, 4)), "passivity"),
-    Series("signals/passivity/active", "1", ("TDPA active",), _col("energy", slice(4, 5)), "passivity"),
+    Series("signals/motion/peg", (Part("peg tip", "m", XYZ, _col("p_peg")),
+                                  Part("insertion depth", "m", ("",), _col("depth_m")))),
+    Series("signals/motion/master", (Part("master position", "m", XYZ, _col("p_master"), master=True),
+                                     Part("master velocity", "m/s", XYZ, _col("v_master"), master=True),
+                                     Part("master log R", "rad", XYZ, _col("r_master"), six_dof=True))),
+    Series("signals/forces/slave", (Part("environment", "N", XYZ, _col("f_env")),
+                                    Part("wrist F/T", "N", XYZ, _col("f_ft")),
+                                    Part("guidance at peg", "N", XYZ, _col("f_guid_slave", slice(0, 3))))),
+    Series("signals/forces/master", (Part("felt", "N", XYZ, _col("f_felt")),
+                                     Part("feedback", "N", XYZ, _col("f_fb")),
+                                     Part("guidance", "N", XYZ, _col("f_guid")),
+                                     Part("hand", "N", XYZ, _col("f_hand"), master=True))),
+    Series("signals/hidden/force", (Part("hidden h", "N", ("",), _hidden),
+                                    Part("|F_e| = s_f |F_env|", "N", ("",), _scaled_env),
+                                    Part("contact", "0/1", ("",), _col("contact")))),
+    Series("signals/guidance/gains", (Part("gain scale", "1", SIX, _col("gain_scale")),
+                                      Part("gain", "N/m", XYZ, _col("gain_diag", slice(0, 3))),
+                                      Part("gain", "Nm/rad", ("rx", "ry", "rz"), _col("gain_diag", slice(3, 6))),
+                                      Part("slave stiffness", "N/m", XYZ, _col("stiffness", slice(0, 3))))),
+    Series("signals/estimate/uncertainty", (Part("sd", "m", XYZ, _sd(slice(0, 3))),
+                                            Part("sd", "rad", ("rx", "ry", "rz"), _sd(slice(3, 6))),
+                                            Part("precision 1/(1+lambda_max(W Sigma_p W))", "1", ("",), _precision),
+                                            Part("|error| translation", "m", ("",), _norm(slice(0, 3))),
+                                            Part("|error| rotation", "rad", ("",), _norm(slice(3, 6))),
+                                            Part("NEES", "1", ("",), _col("nees"))), "estimate"),
+    Series("signals/estimate/valid", (Part("estimate valid", "0/1", ("",), _col("est_valid")),)),
+    Series("signals/vision/frames", (Part("matching score", "1", ("",), _col("vision", slice(3, 4))),
+                                     Part("found", "0/1", ("",), _col("vision", slice(1, 2))),
+                                     Part("dropped", "0/1", ("",), _col("vision", slice(2, 3)))), "vision", True),
+    Series("signals/passivity/energy", (Part("master port in", "J", ("",), _col("energy", slice(0, 1))),
+                                        Part("master port out", "J", ("",), _col("energy", slice(1, 2))),
+                                        Part("master dissipated", "J", ("",), _col("energy", slice(2, 3))),
+                                        Part("slave port in", "J", ("",), _col("energy", slice(3, 4))),
+                                        Part("TDPA active", "0/1", ("",), _col("energy", slice(4, 5)))), "passivity"),
 )
 
 
+def series_for(ctx: Context) -> list[Series]:
+    """The entries recorded for a trial (``passivity`` only with TDPA)."""
+    return [s for s in SERIES if s.sample != "passivity" or ctx.tdpa]
+
+
 def log_styles(rec, ctx: Context) -> None:
-    """Static series names (with units) for every entity of :data:`SERIES`."""
+    """Static series names (with units) for every entity recorded."""
     import rerun as rr
 
-    for s in SERIES:
-        if (s.sample == "passivity" and not ctx.tdpa) or (s.sample == "six_dof" and ctx.one_dof):
-            continue
-        names = s.names[:1] if (ctx.one_dof and s.master) else s.names
-        labels = [f"{n} [{s.unit}]" for n in names]
-        arch = rr.SeriesPoints(names=labels) if s.points else rr.SeriesLines(names=labels)
-        rec.log(s.entity, arch, static=True)
+    for s in series_for(ctx):
+        names = s.names(ctx)
+        rec.log(s.entity, rr.SeriesPoints(names=names) if s.points else rr.SeriesLines(names=names), static=True)
 
 
 def send_block(rec, A: dict, rows: dict[str, Array], tick_s: float, ctx: Context) -> int:
-    """Send every series at its rows (``rows["signal"]``, ``rows["vision"]``); returns the number of calls."""
+    """Send every entity at its rows (``rows["signal"]``, ``rows["pose"]``, ``rows["vision"]``); returns the calls made."""
     import rerun as rr
 
     calls = 0
     sig = rows["signal"]
-    est = sig[np.isfinite(A["cov"][sig, 0, 0])] if len(sig) else sig
-    chosen = {"signal": sig, "estimate": est, "vision": rows["vision"], "passivity": sig if ctx.tdpa else sig[:0],
-              "six_dof": sig[:0] if ctx.one_dof else sig}
-    for s in SERIES:
+    pose = rows["pose"]
+    est = pose[np.isfinite(A["cov"][pose, 0, 0])] if len(pose) else pose
+    chosen = {"signal": sig, "estimate": est, "vision": rows["vision"], "passivity": sig}
+    for s in series_for(ctx):
         r = chosen[s.sample]
         if not len(r):
             continue
-        v = s.values(A, r, ctx)
-        if s.master and ctx.one_dof:
-            v = v[:, :1]
         rec.send_columns(s.entity, indexes=[rr.TimeColumn("sim_time", duration=r * tick_s)],
-                         columns=rr.Scalars.columns(scalars=v))
+                         columns=rr.Scalars.columns(scalars=s.values(A, r, ctx)))
         calls += 1
     return calls

@@ -67,10 +67,14 @@ class RecordSettings:
     signal_rate_hz : float
         Rate of the time-series signals (every ``1 / (rate tick_s)``-th tick is sent; 1000 = every tick).
     pose_rate_hz : float
-        Rate of the bodies' poses in the 3D scene (arms, peg, camera) and of the force arrows.
+        Rate of the bodies' poses in the 3D scene (arms, peg, camera), the force arrows, the
+        estimate (pose, ellipsoids, cone) and its time series.
     probabilities : tuple of float
-        Probabilities of the estimate's position ellipsoids (one ellipsoid each, chi-square 3 dof)
-        and of the orientation cone (chi-square 2 dof: the axis's two tilts).
+        Probabilities of the estimate's position ellipsoids (one ellipsoid each, chi-square 3 dof);
+        the orientation cone is drawn at the largest (chi-square 2 dof: the axis's two tilts).
+    block_s : int
+        Simulated seconds per streamed block (sent and flushed together; a trial killed mid-way
+        loses at most its last block). Whole seconds: the trial loop reports progress once a second.
     """
 
     images: bool = True
@@ -80,6 +84,7 @@ class RecordSettings:
     signal_rate_hz: float = 200.0
     pose_rate_hz: float = 50.0
     probabilities: tuple[float, ...] = (0.6827, 0.95)
+    block_s: int = 2
 
     def __post_init__(self) -> None:
         if not isinstance(self.images, bool):
@@ -87,7 +92,7 @@ class RecordSettings:
         object.__setattr__(self, "image_rate_hz", _rate("image_rate_hz", self.image_rate_hz))
         object.__setattr__(self, "signal_rate_hz", _rate("signal_rate_hz", self.signal_rate_hz))
         object.__setattr__(self, "pose_rate_hz", _rate("pose_rate_hz", self.pose_rate_hz))
-        for name, lo, hi in (("image_width_px", 16, 640), ("jpeg_quality", 1, 100)):
+        for name, lo, hi in (("image_width_px", 16, 640), ("jpeg_quality", 1, 100), ("block_s", 1, 3600)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int):
                 raise InputTypeError(f"RecordSettings.{name}: expected a whole number, got {v!r}")
@@ -128,4 +133,4 @@ class RecordSettings:
         """JSON-ready dict of the settings."""
         return {"images": self.images, "image_rate_hz": self.image_rate_hz, "image_width_px": self.image_width_px,
                 "jpeg_quality": self.jpeg_quality, "signal_rate_hz": self.signal_rate_hz,
-                "pose_rate_hz": self.pose_rate_hz, "probabilities": list(self.probabilities)}
+                "pose_rate_hz": self.pose_rate_hz, "probabilities": list(self.probabilities), "block_s": self.block_s}

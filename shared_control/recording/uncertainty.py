@@ -29,7 +29,6 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from shared_control.uncertainty import se3
 
 Array = NDArray[np.float64]
 _FLIP = np.array([[0.0, 1.0], [-1.0, 0.0]])
@@ -44,22 +43,25 @@ def _sym_eig(S: Array) -> tuple[Array, Array]:
     return np.maximum(w, 0.0), V
 
 
-def position_ellipsoids(cov_hole: Array, k: float) -> tuple[Array, Array]:
+def position_ellipsoids(cov_hole: Array, k: float | Array) -> tuple[Array, Array]:
     """Half-axes (N, 3) [m] and orientation quaternions ``[x, y, z, w]`` (N, 4) in the estimated hole frame.
 
-    ``cov_hole`` (N, 6, 6) [SI]; ``k`` the Mahalanobis radius (e.g. 2.795 for 95 %). Rows with a
-    non-finite covariance give NaN.
+    ``cov_hole`` (N, 6, 6) [SI]; ``k`` the Mahalanobis radius (e.g. 2.795 for 95 %), or an array
+    (M,) of radii: then the half-axes are (N, M, 3), one ellipsoid per radius (same axes). Rows with
+    a non-finite covariance give NaN.
     """
     C = np.asarray(cov_hole, dtype=float)[..., :3, :3]
+    ks = np.atleast_1d(np.asarray(k, dtype=float))
     ok = np.isfinite(C).all(axis=(-1, -2))
-    out_h = np.full(C.shape[:-1], np.nan)
+    out_h = np.full(C.shape[:-2] + (len(ks), 3), np.nan)
     out_q = np.full(C.shape[:-2] + (4,), np.nan)
     if ok.any():
         w, V = _sym_eig(C[ok])
-        out_h[ok] = k * np.sqrt(w)
-        q = se3.rotation_to_quaternion(V)  # [w, x, y, z]
-        out_q[ok] = q[..., [1, 2, 3, 0]]
-    return out_h, out_q
+        out_h[ok] = ks[None, :, None] * np.sqrt(w)[:, None, :]
+        from shared_control.recording.scene import quat_xyzw
+
+        out_q[ok] = quat_xyzw(V)
+    return (out_h[..., 0, :] if np.ndim(k) == 0 else out_h), out_q
 
 
 def axis_cone(cov_hole: Array, k2: float) -> tuple[Array, Array]:
