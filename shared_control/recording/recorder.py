@@ -61,9 +61,9 @@ _MASTER_ARROWS = (("felt", (200, 80, 200)), ("feedback", (240, 150, 40)), ("guid
                   ("operator", (60, 200, 90)))
 
 
-def default_recording_id(scenario) -> str:
+def default_recording_id(scenario, digest: str | None = None) -> str:
     """``<digest[:16]>-<gains>-<seed>`` of a resolved scenario (the ``run`` command's trial id)."""
-    return f"{scenario.digest()[:16]}-{scenario.guidance.mode}-{scenario.seed}"
+    return f"{(digest or scenario.digest())[:16]}-{scenario.guidance.mode}-{scenario.seed}"
 
 
 def _flatten(d: dict, prefix: str = "") -> dict[str, Any]:
@@ -142,15 +142,16 @@ class TrialRecorder:
 
         sc, st = loop.scenario, self.settings
         self._periods = st.periods(loop.tick_s)  # refuses a rate that is not a whole number of ticks, before writing
-        self.recording_id = self.recording_id or default_recording_id(sc)
+        d = sc.to_dict()
+        digest = sc.digest()
+        self.recording_id = self.recording_id or default_recording_id(sc, digest)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         rec = self._rec = rr.RecordingStream(APPLICATION_ID, recording_id=self.recording_id)
         rec.save(self.path, default_blueprint=default_blueprint())
         rec.send_recording_name(f"{sc.name}-{sc.guidance.mode}-{sc.seed}")
         rec.send_property("trial", _values({"scenario": sc.name, "gains": sc.guidance.mode, "seed": int(sc.seed),
-                                            "scenario_digest": sc.digest(), "operator_profile": str(sc.operator_profile),
+                                            "scenario_digest": digest, "operator_profile": str(sc.operator_profile),
                                             "recording_id": self.recording_id, "tick_s": float(loop.tick_s)}))
-        d = sc.to_dict()
         rec.send_property("scenario", _values({**_flatten(d), "json": json.dumps(d)}))
         rec.send_property("settings", _values(st.to_dict()))
         self.tick_s, self.n = loop.tick_s, loop.signals.n
