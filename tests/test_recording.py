@@ -239,3 +239,20 @@ def test_run_command_records_by_default_and_names_the_file_in_its_record(tmp_pat
     assert cli.main(["run", str(sc), "--out", str(tmp_path / "bad"), "--quiet", "--record", "x.txt"]) == 2
     assert "--record x.txt: expected 'none' or a path ending in .rrd" in capsys.readouterr().err
     assert not (tmp_path / "bad").exists()
+
+
+def test_without_opengl_the_camera_view_keeps_the_projected_geometry(tmp_path, monkeypatch):
+    import shared_control.recording.camera as camera
+
+    monkeypatch.setattr(camera, "gl_problem", lambda: "no OpenGL here (test)")
+    sc = dataclasses.replace(load_scenario(DATA / "approach.toml"), time_limit_s=1.2)
+    path = tmp_path / "nogl.rrd"
+    rec = TrialRecorder(path, RecordSettings(images=True, image_rate_hz=2.0))
+    run_trial(sc, recorder=rec)
+    R = load(path)
+    assert rec.images == 0 and "/world/camera/image" not in R.rows  # no images ...
+    assert R.rows["/world/camera/image/ellipses"] == 3 and R.rows["/world/camera/image/hole_true"] == 3  # ... overlays
+    rim = np.array(R.columns["/world/camera/image/hole_true"]["LineStrips2D:strips"][0][0])
+    assert rim.shape == (5, 2) and (rim[:, 0] > 0).all() and (rim[:, 0] < 320).all()  # the hole in the 320 px view
+    text = [x for row in R.columns["/events"]["TextLog:text"] for x in row]
+    assert any("no camera images: no OpenGL backend (no OpenGL here (test))" in x for x in text)
