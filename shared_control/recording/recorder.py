@@ -5,15 +5,16 @@ Use: ``run_trial(scenario, recorder=TrialRecorder(path, RecordSettings()))``. Th
 the resolved parameters as recording properties are written) and :meth:`TrialRecorder.finish` after
 it (the last rows, the end-of-trial events, the metrics and the JSON record as properties, the file
 closed with its footer). In between the loop's once-per-simulated-second progress callback hands
-the recorder each finished second of rows (:meth:`TrialLoop.fill_rows` fills their derived
-signals); the recorder sends them in columns (``send_columns``: one call per entity and block, no
-Rerun call per tick) and flushes, so a trial killed mid-way leaves a file readable up to its last
-flushed block (``RrdReader(path).stream()``; :func:`~shared_control.recording.merge.repair` rewrites
+the recorder the finished rows; every ``RecordSettings.block_s`` simulated seconds (2 by default)
+:meth:`TrialLoop.fill_rows` fills their derived signals and the recorder sends them in columns
+(``send_columns``: one call per entity and block, no Rerun call per tick) and flushes, so a trial
+killed mid-way leaves a file readable up to its last flushed block (``RrdReader(path).stream()``; :func:`~shared_control.recording.merge.repair` rewrites
 it with a footer).
 
 Contents (entity paths; time line ``sim_time``, the trial's time, tick 0 = 0 s):
 
-- ``/world/bodies/<body>/<primitive>``: the MuJoCo geoms (static), the moving bodies' poses at the
+- ``/world/bodies/<body>/<kind>``: the geoms of the fixed bodies (deck, arm bases, taskboard; static),
+  ``/world/moving/<arm base>/<kind>``: both arms' links, the peg and the camera mount, posed at the
   pose rate (:mod:`~shared_control.recording.scene`); ``/world/camera``: the camera's optical frame;
 - ``/world/hole_true`` (static) and ``/world/hole_est`` (the estimate in the world) with
   ``ellipsoids`` (the position ellipsoids, one instance per probability in increasing order, chi-square
