@@ -8,8 +8,8 @@ closed with its footer). In between the loop's once-per-simulated-second progres
 the recorder the finished rows; every ``RecordSettings.block_s`` simulated seconds (2 by default)
 :meth:`TrialLoop.fill_rows` fills their derived signals and the recorder sends them in columns
 (``send_columns``: one call per entity and block, no Rerun call per tick) and flushes, so a trial
-killed mid-way leaves a file readable up to its last flushed block (``RrdReader(path).stream()``; :func:`~shared_control.recording.merge.repair` rewrites
-it with a footer).
+killed mid-way leaves a file readable up to its last flushed block (``RrdReader(path).stream()``;
+:func:`~shared_control.recording.merge.repair` rewrites it with a footer).
 
 Contents (entity paths; time line ``sim_time``, the trial's time, tick 0 = 0 s):
 
