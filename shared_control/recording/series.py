@@ -8,7 +8,8 @@ the trial's signal arrays ``A`` (:data:`shared_control.trial_loop.SIGNALS`) at t
 same whatever its width, and there is one call per entity and block (no Rerun call per tick). The
 series are named ``<label> <axis> [unit]`` in the legend. Time line ``sim_time`` (trial time).
 
-Sampling: ``signal`` entities at every ``signal``-period tick; ``estimate`` at the pose rate (the
+Sampling: ``signal`` entities at every ``signal``-period tick; ``slow`` ones (the guidance gains,
+rate-limited, and the estimate's validity) at the pose rate; ``estimate`` at the pose rate too (the
 estimator's output, held between its 100 Hz updates, changes slowly) once the estimator has
 produced its first output (the held covariance is finite); ``vision`` at the
 camera frames only (``vision[:, 0] == 1``, drawn as points); ``passivity`` only when the coupling
@@ -57,7 +58,7 @@ class Part:
 class Series:
     entity: str
     parts: tuple[Part, ...]
-    sample: str = "signal"  # "signal", "estimate", "vision", "passivity"
+    sample: str = "signal"  # "signal", "slow", "estimate", "vision", "passivity"
     points: bool = False    # drawn as points (sparse samples) instead of lines
 
     def active(self, ctx: Context) -> list[Part]:
@@ -131,14 +132,14 @@ SERIES: tuple[Series, ...] = (
     Series("signals/guidance/gains", (Part("gain scale", "1", SIX, _col("gain_scale")),
                                       Part("gain", "N/m", XYZ, _col("gain_diag", slice(0, 3))),
                                       Part("gain", "Nm/rad", ("rx", "ry", "rz"), _col("gain_diag", slice(3, 6))),
-                                      Part("slave stiffness", "N/m", XYZ, _col("stiffness", slice(0, 3))))),
+                                      Part("slave stiffness", "N/m", XYZ, _col("stiffness", slice(0, 3)))), "slow"),
     Series("signals/estimate/uncertainty", (Part("sd", "m", XYZ, _sd(slice(0, 3))),
                                             Part("sd", "rad", ("rx", "ry", "rz"), _sd(slice(3, 6))),
                                             Part("precision 1/(1+lambda_max(W Sigma_p W))", "1", ("",), _precision),
                                             Part("|error| translation", "m", ("",), _norm(slice(0, 3))),
                                             Part("|error| rotation", "rad", ("",), _norm(slice(3, 6))),
                                             Part("NEES", "1", ("",), _col("nees"))), "estimate"),
-    Series("signals/estimate/valid", (Part("estimate valid", "0/1", ("",), _col("est_valid")),)),
+    Series("signals/estimate/valid", (Part("estimate valid", "0/1", ("",), _col("est_valid")),), "slow"),
     Series("signals/vision/frames", (Part("matching score", "1", ("",), _col("vision", slice(3, 4))),
                                      Part("found", "0/1", ("",), _col("vision", slice(1, 2))),
                                      Part("dropped", "0/1", ("",), _col("vision", slice(2, 3)))), "vision", True),
@@ -172,7 +173,7 @@ def send_block(rec, A: dict, rows: dict[str, Array], tick_s: float, ctx: Context
     sig = rows["signal"]
     pose = rows["pose"]
     est = pose[np.isfinite(A["cov"][pose, 0, 0])] if len(pose) else pose
-    chosen = {"signal": sig, "estimate": est, "vision": rows["vision"], "passivity": sig}
+    chosen = {"signal": sig, "slow": pose, "estimate": est, "vision": rows["vision"], "passivity": sig}
     for s in series_for(ctx):
         r = chosen[s.sample]
         if not len(r):
