@@ -2,7 +2,8 @@
 every trial once and the numbers of an uninterrupted run; bad arguments stop it before anything is written.
 
 The subprocess tests run ``python -m shared_control.cli compare`` from the repository root on the
-short test scenario (6 trials of 1 s, --jobs 1) and kill it once the store holds a trial.
+short test scenario (6 trials of 1 s, --jobs 1) and kill it once the store holds a trial; its worker
+must not outlive it (Linux).
 """
 
 from __future__ import annotations
@@ -66,9 +67,23 @@ def _kill_after_first_trial(out: Path, sig: int) -> subprocess.CompletedProcess:
         assert proc.poll() is None, proc.communicate()
         assert time.monotonic() < deadline, "no trial stored within 120 s"
         time.sleep(0.05)
+    kids = Path(f"/proc/{proc.pid}/task/{proc.pid}/children")
+    workers = [int(x) for x in kids.read_text().split()] if kids.exists() else []
+    assert len(workers) == 1 or not kids.exists()  # --jobs 1: one worker process
     proc.send_signal(sig)
     stdout, stderr = proc.communicate(timeout=60)
+    deadline = time.monotonic() + 10
+    while any(Path(f"/proc/{w}").exists() and "Z" not in _state(w) for w in workers):
+        assert time.monotonic() < deadline, "a worker outlived its parent"
+        time.sleep(0.05)
     return subprocess.CompletedProcess(proc.args, proc.returncode, stdout, stderr)
+
+
+def _state(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return "Z"
 
 
 @pytest.mark.slow
