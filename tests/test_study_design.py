@@ -187,3 +187,12 @@ def test_gains():
         parse_gains("fixed,fixed")
     with pytest.raises(ScenarioError, match="expected a comma-separated list"):
         parse_gains("")
+
+
+def test_a_sweep_that_changes_the_master_is_checked_against_the_operators():
+    with pytest.raises(ScenarioError, match=r"replay_sample_6dof.toml: a 6dof replay trajectory cannot drive the 1dof master "
+                                            r"of .*short.toml with master.preset = 'interact'"):
+        build_design(SHORT, operators=["careful_expert", "replay_sample_6dof"], trials=1,
+                     sweeps=[parse_sweep("master.preset=sigma7,interact")])
+    d = build_design(SHORT, operators=["careful_expert"], trials=1, sweeps=[parse_sweep("master.preset=sigma7,interact")])
+    assert [t.scenario.master.kind for t in d.trials] == ["6dof"] * 3 + ["1dof"] * 3

@@ -382,6 +382,13 @@ def build_design(scenario: str | Path, *, gains: tuple[str, ...] = ("none", "fix
         raise ScenarioError(f"--sweep: key {next(k for k in keys if keys.count(k) > 1)} is swept twice")
     grid = [tuple(zip(keys, combo)) for combo in itertools.product(*(tuple(_freeze(v) for v in s.values) for s in sweeps))]
     swept = {point: apply_sweep(data, source, base, dict(point)) for point in grid}  # every value checked here
+    kinds = {p: operator_kind(p) for p in paths}
+    for point, sc in swept.items():
+        for p, k in kinds.items():
+            if k not in (None, sc.master.kind):
+                shown = ", ".join(f"{key} = {v!r}" for key, v in point)
+                raise ScenarioError(f"--operators {p}: a {k} replay trajectory cannot drive the {sc.master.kind} master "
+                                    f"of {source} with {shown}")
     op_sha = {p: hashlib.sha256(p.read_bytes()).hexdigest() for p in paths}
     name = study or base_sc.name
     specs = []
