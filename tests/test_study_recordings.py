@@ -70,3 +70,6 @@ def test_record_all_with_side_by_side(tmp_path):
     assert [m.name for m in merged] == ["careful_expert-seed5.rrd"]
     rec = load(files[0])
     assert rec is not None and statuses[specs[0].trial_id] == "timeout"
+    by_name = {f"{file_stem(x)}.rrd": x for x in specs}
+    for f in files:  # each trial's recording carries the trial's id (the store's key)
+        assert load(f).recording_id == by_name[f.name].trial_id

@@ -84,7 +84,8 @@ class RecordPlan:
         for stale in final.parent.glob(final.name + ".part*"):  # left by an interrupted run of this trial
             stale.unlink(missing_ok=True)
         tmp = final.with_suffix(f".rrd.part{os.getpid()}")
-        return TrialRecorder(tmp, self.settings if self.settings is not None else RecordSettings())
+        return TrialRecorder(tmp, self.settings if self.settings is not None else RecordSettings(),
+                             recording_id=spec.trial_id)
 
     def salvage(self, spec, pid: int) -> str | None:
         """Keep what a trial that stopped without a result (an exception, a dead or killed worker ``pid``)
