@@ -25,6 +25,7 @@ from shared_control.sim.params import CameraPath, Scene
 CAMERA_SEED_Q = (-0.07, 0.02, 0.21, 1.6, -0.5, -1.36, -0.31)
 _SEED_DISTANCE_M = 0.55
 _WAYPOINT_SPACING_M = 0.02
+_PRECOMPUTE_MAX_TICKS = 600_000  # moves up to 10 min at 1 kHz keep their per-tick targets (at most 34 MB)
 
 
 def look_at(target: np.ndarray, direction: np.ndarray, distance: float) -> np.ndarray:
@@ -86,17 +87,30 @@ class CameraArm:
         self._dt = scene.contact.timestep_s
         self._start_tick = int(round(path.start_s / self._dt))
         self._ticks = max(1, int(round(path.duration_s / self._dt)))
+        # the targets of every tick of the move, computed once (the 1 kHz loop reads a row)
+        self._q_path = None
+        if path.kind != "hold" and self._ticks <= _PRECOMPUTE_MAX_TICKS:
+            self._q_path = np.array([self._interpolate(self._start_tick + j) for j in range(self._ticks + 1)])
+            self._q_path.setflags(write=False)
 
-    def q_target(self, tick: int) -> np.ndarray:
-        """Arm 1's joint targets (7,) [rad] at ``tick`` (integer physics ticks since the start)."""
-        if self.path.kind == "hold" or tick <= self._start_tick:
-            return self.waypoints_q[0]
+    def _interpolate(self, tick: int) -> np.ndarray:
         u = min(1.0, (tick - self._start_tick) / self._ticks)
         s = u * u * u * (10.0 - 15.0 * u + 6.0 * u * u)
         f = s * (len(self.waypoints_q) - 1)
         i = min(int(f), len(self.waypoints_q) - 2)
         a = f - i
         return (1.0 - a) * self.waypoints_q[i] + a * self.waypoints_q[i + 1]
+
+    def q_target(self, tick: int) -> np.ndarray:
+        """Arm 1's joint targets (7,) [rad] at ``tick`` (integer physics ticks since the start); read-only."""
+        if self.path.kind == "hold" or tick <= self._start_tick:
+            return self.waypoints_q[0]
+        j = tick - self._start_tick
+        if j >= self._ticks:
+            return self.waypoints_q[-1]
+        if self._q_path is not None:
+            return self._q_path[j]
+        return self._interpolate(tick)
 
     def T_base_cam(self, q: np.ndarray) -> np.ndarray:
         """The camera's optical frame in arm 1's base frame from its joints (DH model)."""
