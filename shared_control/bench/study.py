@@ -6,7 +6,8 @@ warm-up in this process so neither run pays numba's compile (both fork their wor
 warmed parent). Reported: each run's wall time, the sum of its trials' wall and CPU times (CPU
 time barely moves with the machine's load; wall time stretches), the speed-up (target >= 1.7x
 with 2 jobs on 2 cores), the load average before and after (other processes on the machine slow the parallel run
-most), and whether the two stores hold the same trials with identical statuses and metrics
+most), the CPU time the hypervisor gave to other guests ("steal", :class:`shared_control.bench.StealMeter`:
+on a shared virtual machine two busy workers may get much less than two cores), and whether the two stores hold the same trials with identical statuses and metrics
 (compared as their stored JSON text, so NaN equals NaN and 0.1 must be bit for bit 0.1).
 """
 
@@ -41,6 +42,7 @@ def _same(a: list[dict], b: list[dict]) -> tuple[bool, str]:
 
 
 def main(args: argparse.Namespace) -> int:
+    from shared_control.bench import StealMeter
     from shared_control.errors import InputError
     from shared_control.study.design import build_design, parse_gains
     from shared_control.study.runner import run_local, warm_up
@@ -62,14 +64,14 @@ def main(args: argparse.Namespace) -> int:
         for suffix in ("", "-wal", "-shm"):
             Path(f"{db}{suffix}").unlink(missing_ok=True)
         load0 = os.getloadavg()[0]
-        with ResultsStore(db) as store:
+        with ResultsStore(db) as store, StealMeter() as steal:
             t = time.perf_counter()
             s = run_local(specs, store, jobs=jobs, warm=False)
             wall = time.perf_counter() - t
             records[jobs] = store.records()
             cpu = sum(r["cpu_time_s"] or 0.0 for r in store.rows())
         runs[jobs] = {"wall_s": wall, "trials": s.ran, "failures": s.failures, "load_before": load0,
-                      "load_after": os.getloadavg()[0], "db": str(db),
+                      "load_after": os.getloadavg()[0], "db": str(db), "steal_fraction": steal.fraction,
                       "trial_wall_sum_s": sum(r["wall_time_s"] for r in records[jobs]), "trial_cpu_sum_s": cpu}
     same, why = _same(records[1], records[args.jobs])
     speedup = runs[1]["wall_s"] / runs[args.jobs]["wall_s"]
@@ -85,7 +87,8 @@ def main(args: argparse.Namespace) -> int:
     for jobs, r in runs.items():
         print(f"  --jobs {jobs}: {r['wall_s']:7.1f} s wall ({r['trial_wall_sum_s']:.1f} s wall, {r['trial_cpu_sum_s']:.1f} s "
               f"CPU in the trials), "
-              f"load average {r['load_before']:.2f} -> {r['load_after']:.2f}")
+              f"load average {r['load_before']:.2f} -> {r['load_after']:.2f}"
+              + ("" if r["steal_fraction"] is None else f", steal {100 * r['steal_fraction']:.0f} % of the CPU time"))
     print(f"  speed-up {speedup:.2f}x with {args.jobs} jobs (target >= 1.7x on 2 cores, quiet machine)")
     print(f"  results: {'identical' if same else 'DIFFERENT'} ({why})")
     return 0 if same else 1
