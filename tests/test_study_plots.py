@@ -22,9 +22,9 @@ def study_records(*, sweep=True, uncertainty=True, seeds=5, values=(0.5, 2.0)):
                     ok = rng.random() < 0.8
                     m = {"task_time_s": base + dv + rng.normal(0, 0.3) if ok else None,
                          "hidden_mean_N": abs(rng.normal(1.0, 0.3)), "hand_rms_N": abs(rng.normal(2.0, 0.5)),
-                         "est_err_translation_mean_m": abs(rng.normal(2e-3, 5e-4))}
+                         "est_err_translation_final_m": abs(rng.normal(2e-3, 5e-4))}
                     if uncertainty:
-                        m["est_sd_translation_mean_m"] = abs(rng.normal(1e-3, 3e-4))
+                        m["est_sd_translation_final_m"] = abs(rng.normal(1e-3, 3e-4))
                     status = "success" if ok else "timeout"
                     recs.append({"trial_id": f"{g}-{op}-{sw}-{seed}", "study": "s", "scenario": "lab",
                                  "scenario_digest": "x", "gains": g, "operator": op,
@@ -60,7 +60,8 @@ def test_figures_of_a_study_with_a_sweep(tmp_path):
                                    "pairs: 20 precision-fixed")
     assert png_title(paths[2]) == (f"task_time_s (successful trials) by gain mode; n = {n_ok} trials; lines join one "
                                    "seed")
-    assert png_title(paths[4]).startswith("Against the estimate's uncertainty (est_sd_translation_mean_m")
+    assert png_title(paths[4]) == ("Against the estimate at the trial's end: est_sd_translation_final_m and "
+                                   "est_err_translation_final_m")
     assert png_title(paths[7]) == "hand_rms_N against the sweep (mean, bootstrap 95 % band); n = 40 trials"
 
 
@@ -69,8 +70,7 @@ def test_without_a_sweep_and_without_the_uncertainty_metric(tmp_path):
     st = analyze(recs, metrics=["hidden_mean_N"], n_boot=200)
     paths = make_plots(recs, st, tmp_path)
     assert [p.name for p in paths] == ["success.png", "differences.png", "dist_hidden_mean_N.png", "uncertainty.png"]
-    assert png_title(paths[3]) == ("Against the estimate's error (est_err_translation_mean_m): these records have "
-                                   "no est_sd_translation_mean_m")
+    assert png_title(paths[3]) == "Against the estimate at the trial's end: est_err_translation_final_m"
 
 
 def test_error_trials_are_left_out_and_no_records_give_no_figures(tmp_path):

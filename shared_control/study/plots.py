@@ -10,8 +10,13 @@
   distribution per gain mode (box and points), a panel per (sweep value, operator), with a grey line
   joining the points of one seed across neighbouring gain modes (the paired design);
 * ``uncertainty.png``: hidden force and task time against the estimate's own 1-sigma position
-  uncertainty ``est_sd_translation_mean_m`` (or, if the records lack it, against the true estimate error
-  ``est_err_translation_mean_m``, and the axis says so), coloured by gain mode;
+  uncertainty at the trial's end, ``est_sd_translation_final_m`` (top row), and against the true error
+  of the estimate then, ``est_err_translation_final_m`` (bottom row), coloured by gain mode; a row
+  whose metric the records lack is left out. The end values, not the means over the trial: the camera
+  approaches the hole, so a mean over the trial falls with the trial's length and would plot task time
+  against itself. Within one scenario the estimator's uncertainty at the end differs little between
+  seeds (the same error models and camera path); it spreads under a sweep of the error scales or the
+  camera distance, while the true error spreads with every seed's calibration draw;
 * ``sweep_<metric>.png`` for success and each key metric, when the study has a sweep: the mean per gain mode
   against the sweep value with its bootstrap CI as a band (success: rate and Wilson band), a panel per
   operator (and pooled).
@@ -33,8 +38,8 @@ from shared_control.study.stats_tables import label
 
 COLOURS = {"none": "#7f7f7f", "fixed": "#1f77b4", "precision": "#ff7f0e", "thesis": "#2ca02c"}
 _EXTRA = ("#9467bd", "#8c564b", "#e377c2", "#17becf")
-UNCERTAINTY = "est_sd_translation_mean_m"
-UNCERTAINTY_FALLBACK = "est_err_translation_mean_m"
+UNCERTAINTY = "est_sd_translation_final_m"
+ERROR = "est_err_translation_final_m"
 
 
 def colour(gains: str, order: tuple[str, ...]) -> str:
@@ -143,31 +148,29 @@ def _distribution_plot(metric: str, recs: list[dict], stats: StudyStats, sweeps:
 
 def _uncertainty_plot(recs: list[dict], stats: StudyStats, path: Path, out: list[Path]) -> bool:
     have = {k for r in recs for k, v in r["metrics"].items() if v is not None}
-    x_metric = UNCERTAINTY if UNCERTAINTY in have else UNCERTAINTY_FALLBACK if UNCERTAINTY_FALLBACK in have else None
+    rows = [(m, lab) for m, lab in ((UNCERTAINTY, "estimate's 1-sigma position uncertainty at the end [mm]"),
+                                    (ERROR, "true position error of the estimate at the end [mm]")) if m in have]
     ys = [m for m in ("hidden_smoothed_mean_N", "hidden_mean_N", "hidden_impulse_Ns") if m in have][:1]
     ys += ["task_time_s"] if "task_time_s" in have else []
-    if x_metric is None or not ys:
+    if not rows or not ys:
         return False
-    fig, axes = _figure(1, len(ys), w=4.2, h=3.4)
-    xlab = ("estimate's 1-sigma position uncertainty [mm]" if x_metric == UNCERTAINTY
-            else "true estimate position error [mm]")
-    for ax, y_metric in zip(axes[0], ys):
-        n = 0
-        for g in stats.gains:
-            pts = [(x, y) for r in recs if r["gains"] == g
-                   and (x := metric_value(r, x_metric)) is not None and (y := metric_value(r, y_metric)) is not None]
-            n += len(pts)
-            if pts:
-                ax.scatter([1e3 * p[0] for p in pts], [p[1] for p in pts], s=12, alpha=0.75,
-                           color=colour(g, stats.gains), label=f"{g} ({len(pts)})")
-        ax.set_xlabel(xlab, fontsize=8)
-        ax.set_ylabel(label(y_metric))
-        note = ", successful trials" if y_metric == "task_time_s" else ""
-        ax.set_title(f"{y_metric} (n = {n}{note})", fontsize=9)
-        ax.legend(title="gains (n)", fontsize=7)
-    _save(fig, path, out, f"Against the estimate's uncertainty ({UNCERTAINTY}, mean over the trial)"
-          if x_metric == UNCERTAINTY else
-          f"Against the estimate's error ({UNCERTAINTY_FALLBACK}): these records have no {UNCERTAINTY}")
+    fig, axes = _figure(len(rows), len(ys), w=4.2, h=3.4)
+    for axrow, (x_metric, xlab) in zip(axes, rows):
+        for ax, y_metric in zip(axrow, ys):
+            n = 0
+            for g in stats.gains:
+                pts = [(x, y) for r in recs if r["gains"] == g
+                       and (x := metric_value(r, x_metric)) is not None and (y := metric_value(r, y_metric)) is not None]
+                n += len(pts)
+                if pts:
+                    ax.scatter([1e3 * p[0] for p in pts], [p[1] for p in pts], s=12, alpha=0.75,
+                               color=colour(g, stats.gains), label=f"{g} ({len(pts)})")
+            ax.set_xlabel(xlab, fontsize=8)
+            ax.set_ylabel(label(y_metric))
+            note = ", successful trials" if y_metric == "task_time_s" else ""
+            ax.set_title(f"{y_metric} (n = {n}{note})", fontsize=9)
+            ax.legend(title="gains (n)", fontsize=7)
+    _save(fig, path, out, "Against the estimate at the trial's end: " + " and ".join(m for m, _ in rows))
     return True
 
 
