@@ -45,7 +45,7 @@ def approach(tmp_path_factory):
     sc = dataclasses.replace(load_scenario(DATA / "approach.toml"), time_limit_s=2.5)
     plain = run_trial(sc)
     path = tmp_path_factory.mktemp("rec") / "approach.rrd"
-    settings = RecordSettings(images=True, image_rate_hz=2.0, signal_rate_hz=200.0, pose_rate_hz=50.0)
+    settings = RecordSettings(images=True, image_rate_hz=2.0, signal_rate_hz=200.0, pose_rate_hz=50.0, block_s=2)
     flushed = []
     rec = TrialRecorder(path, settings, recording_id="trial-approach-1", on_flush=flushed.append)
     res = run_trial(sc, recorder=rec)
@@ -73,7 +73,7 @@ def test_file_passes_rerun_verify_and_names_the_trial(approach):
     assert R.properties["scenario"]["guidance.mode"] == "precision"
     assert json.loads(R.properties["record"]["json"]) == json.loads(json.dumps(res.to_dict() | {"wall_time_s": 0.0})) | {
         "wall_time_s": json.loads(R.properties["record"]["json"])["wall_time_s"]}
-    # one flush every two simulated seconds (the default block), then the rest at the end
+    # one flush every two simulated seconds (block_s = 2), then the rest at the end
     assert flushed == [2000, res.ticks]
 
 

@@ -5,7 +5,7 @@ Use: ``run_trial(scenario, recorder=TrialRecorder(path, RecordSettings()))``. Th
 the resolved parameters as recording properties are written) and :meth:`TrialRecorder.finish` after
 it (the last rows, the end-of-trial events, the metrics and the JSON record as properties, the file
 closed with its footer). In between the loop's once-per-simulated-second progress callback hands
-the recorder the finished rows; every ``RecordSettings.block_s`` simulated seconds (2 by default)
+the recorder the finished rows; every ``RecordSettings.block_s`` simulated seconds (4 by default)
 :meth:`TrialLoop.fill_rows` fills their derived signals and the recorder sends them in columns
 (``send_columns``: one call per entity and block, no Rerun call per tick) and flushes, so a trial
 killed mid-way leaves a file readable up to its last flushed block (``RrdReader(path).stream()``;

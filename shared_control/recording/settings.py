@@ -75,6 +75,9 @@ class RecordSettings:
     block_s : int
         Simulated seconds per streamed block (sent and flushed together; a trial killed mid-way
         loses at most its last block). Whole seconds: the trial loop reports progress once a second.
+        Default 4: each block costs a few tens of milliseconds of Rerun calls whatever its length, and
+        with 2 s blocks a 12 s trial's recording cost 1.12-1.22x its wall time on this machine, with
+        4 s blocks 1.06-1.10x (``shared-control bench recording``).
     """
 
     images: bool = True
@@ -84,7 +87,7 @@ class RecordSettings:
     signal_rate_hz: float = 200.0
     pose_rate_hz: float = 50.0
     probabilities: tuple[float, ...] = (0.6827, 0.95)
-    block_s: int = 2
+    block_s: int = 4
 
     def __post_init__(self) -> None:
         if not isinstance(self.images, bool):
