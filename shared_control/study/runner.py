@@ -252,16 +252,33 @@ def pending_specs(specs: Iterable[TrialSpec], store, retry_errors: bool = False)
     return todo, have
 
 
+def _begin(specs: list[TrialSpec], store, progress: Progress | None, retry_errors: bool):
+    """The specs still to run and a fresh summary (both engines start so)."""
+    todo, have = pending_specs(specs, store, retry_errors)
+    if progress is not None:
+        progress.total, progress.stored = len(specs), have
+    return todo, RunSummary(total=len(specs), stored_before=have)
+
+
+def _stored(store, spec: TrialSpec, result: dict, code_version: str, summary: RunSummary,
+            progress: Progress | None, on_result) -> None:
+    """A finished trial into the store at once, then the counts, the progress line and the callback."""
+    store.add(store_row(spec, result, code_version))
+    summary.ran += 1
+    summary.failures += result["status"] in ("failed", "error")
+    if progress is not None:
+        progress.update(result["status"])
+    if on_result is not None:
+        on_result(spec, result)
+
+
 def run_local(specs: list[TrialSpec], store, *, jobs: int | None = None, timeout_s: float = 600.0,
               record: Any = None, progress: Progress | None = None, code_version: str = "unknown",
               retry_errors: bool = False, on_result: Callable[[TrialSpec, dict], None] | None = None,
               warm: bool = True) -> RunSummary:
     """Run the specs not yet in ``store`` on ``jobs`` local worker processes (default ``os.cpu_count()``)."""
     t_start = time.perf_counter()
-    todo, have = pending_specs(specs, store, retry_errors)
-    summary = RunSummary(total=len(specs), stored_before=have)
-    if progress is not None:
-        progress.total, progress.stored = len(specs), have
+    todo, summary = _begin(specs, store, progress, retry_errors)
     if not todo:
         return summary
     n = max(1, min(jobs or os.cpu_count() or 1, len(todo)))
@@ -270,13 +287,7 @@ def run_local(specs: list[TrialSpec], store, *, jobs: int | None = None, timeout
     workers: list[_Worker] = []
 
     def finish(spec: TrialSpec, result: dict) -> None:
-        store.add(store_row(spec, result, code_version))
-        summary.ran += 1
-        summary.failures += result["status"] in ("failed", "error")
-        if progress is not None:
-            progress.update(result["status"])
-        if on_result is not None:
-            on_result(spec, result)
+        _stored(store, spec, result, code_version, summary, progress, on_result)
 
     try:
         if warm:
@@ -360,10 +371,7 @@ def run_dask(specs: list[TrialSpec], store, *, address: str, jobs: int | None = 
     except ImportError:
         raise InputError("--cluster: Dask distributed is not installed (pip install 'shared-control[cluster]')") from None
     t_start = time.perf_counter()
-    todo, have = pending_specs(specs, store, retry_errors)
-    summary = RunSummary(total=len(specs), stored_before=have)
-    if progress is not None:
-        progress.total, progress.stored = len(specs), have
+    todo, summary = _begin(specs, store, progress, retry_errors)
     if not todo:
         return summary
     if warm:
@@ -391,13 +399,7 @@ def run_dask(specs: list[TrialSpec], store, *, address: str, jobs: int | None = 
                 result = fut.result()
             except Exception as exc:  # the cluster lost the worker, or could not run the task
                 result = error_result(spec, f"cluster: {type(exc).__name__}: {exc}", 0.0)
-            store.add(store_row(spec, result, code_version))
-            summary.ran += 1
-            summary.failures += result["status"] in ("failed", "error")
-            if progress is not None:
-                progress.update(result["status"])
-            if on_result is not None:
-                on_result(spec, result)
+            _stored(store, spec, result, code_version, summary, progress, on_result)
     except KeyboardInterrupt:
         summary.interrupted = True
     finally:
