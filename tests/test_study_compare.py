@@ -1,9 +1,10 @@
 """`shared-control compare` end to end: killed with SIGKILL or SIGINT mid-way and rerun, it completes with
 every trial once and the numbers of an uninterrupted run; bad arguments stop it before anything is written.
 
-The subprocess tests run ``python -m shared_control.cli compare`` from the repository root on the
-short test scenario (6 trials of 1 s, --jobs 1) and kill it once the store holds a trial; its worker
-must not outlive it (Linux).
+The subprocess tests run ``python -m shared_control.cli compare`` from the repository root on a
+test scenario (6 trials of 4 s, --jobs 1: the rest take seconds after the first is stored, so the
+signal arrives mid-study on a loaded machine too) and kill it once the store holds a trial; its
+worker must not outlive it (Linux).
 """
 
 from __future__ import annotations
@@ -25,20 +26,31 @@ from shared_control.study.store import ResultsStore
 
 ROOT = Path(__file__).resolve().parents[1]
 SHORT = Path(__file__).parent / "data" / "study" / "short.toml"
-ARGS = [str(SHORT), "--gains", "fixed,precision", "--operators", "careful_expert", "--trials", "3", "--jobs", "1"]
+KILL = Path(__file__).parent / "data" / "study" / "kill.toml"
+ARGS = [str(KILL), "--gains", "fixed,precision", "--operators", "careful_expert", "--trials", "3", "--jobs", "1"]
 
 
 def _key(records):
     return [(r["trial_id"], r["status"], r["reason"], json.dumps(r["metrics"])) for r in records]
 
 
-@pytest.fixture(scope="module")
-def reference(tmp_path_factory):
-    """The same 6 trials, uninterrupted (in-process)."""
-    d = build_design(SHORT, gains=("fixed", "precision"), operators=["careful_expert"], trials=3)
-    with ResultsStore(tmp_path_factory.mktemp("ref") / "results.sqlite") as st:
+def _uninterrupted(scenario: Path, folder: Path) -> list[dict]:
+    d = build_design(scenario, gains=("fixed", "precision"), operators=["careful_expert"], trials=3)
+    with ResultsStore(folder / "results.sqlite") as st:
         runner.run_local(list(d.trials), st, jobs=2)
         return st.records()
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """6 trials of the short scenario, uninterrupted (in-process)."""
+    return _uninterrupted(SHORT, tmp_path_factory.mktemp("ref"))
+
+
+@pytest.fixture(scope="module")
+def reference_kill(tmp_path_factory):
+    """The 6 trials the kill test runs, uninterrupted (in-process)."""
+    return _uninterrupted(KILL, tmp_path_factory.mktemp("ref_kill"))
 
 
 def _stored(db: Path) -> int:
@@ -88,7 +100,7 @@ def _state(pid: int) -> str:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT])
-def test_killed_study_resumes_to_the_uninterrupted_result(reference, tmp_path, sig):
+def test_killed_study_resumes_to_the_uninterrupted_result(reference_kill, tmp_path, sig):
     out = tmp_path / "study"
     killed = _kill_after_first_trial(out, sig)
     n = _stored(out / "results.sqlite")
@@ -103,10 +115,10 @@ def test_killed_study_resumes_to_the_uninterrupted_result(reference, tmp_path, s
     stdout, stderr = rerun.communicate(timeout=300)
     assert rerun.returncode == 0, stderr
     assert f"6 trials: {6 - n} run now, {n} stored before" in stdout
-    assert "compare study_short: 6/6 trials" in stderr  # the progress line
+    assert "compare study_kill: 6/6 trials" in stderr  # the progress line
     recs = ResultsStore.open(out / "results.sqlite").records()
     assert len(recs) == 6 and len({r["trial_id"] for r in recs}) == 6
-    assert _key(recs) == _key(reference)
+    assert _key(recs) == _key(reference_kill)
     assert (out / "results.csv").read_text().count("\n") == 7
 
 

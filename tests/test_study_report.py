@@ -26,7 +26,7 @@ def make_store(path, *, study="demo", seeds=4, error_trial=False):
                     status = "success" if ok else "timeout"
                     m = {"status": status, "success": ok, "task_time_s": base + dv if ok else None,
                          "hidden_mean_N": float(abs(rng.normal(1, 0.3))), "f_env_peak_N": float(rng.normal(20, 2)),
-                         "est_sd_translation_mean_m": float(abs(rng.normal(1e-3, 2e-4))), "jams": int(rng.integers(3))}
+                         "est_sd_translation_final_m": float(abs(rng.normal(1e-3, 2e-4))), "jams": int(rng.integers(3))}
                     row = {"trial_id": f"{study}-{g}-{op}-{seed}", "ordinal": len(recs), "study": study,
                            "scenario": "lab_6dof", "scenario_digest": "d" * 64, "gains": g, "operator": op,
                            "sweep": {}, "seed": seed, "status": status, "reason": "", "metrics": m,
