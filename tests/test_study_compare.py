@@ -66,9 +66,16 @@ def _stored(db: Path) -> int:
         return 0
 
 
+def _default_sigint() -> None:
+    # a shell that runs the suite in the background starts it with SIGINT ignored, and an ignored
+    # signal stays ignored across exec: give the study the default disposition a terminal gives it
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _compare(out: Path, *extra: str, **kw) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "shared_control.cli", "compare", *ARGS, "--out", str(out), *extra],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_default_sigint, **kw)
 
 
 def _kill_after_first_trial(out: Path, sig: int) -> subprocess.CompletedProcess:
