@@ -47,7 +47,8 @@ import numpy as np
 from shared_control.errors import InputError
 from shared_control.operator.delay import DelayLine
 from shared_control.operator.motion import duration_s, min_jerk, ticks_for
-from shared_control.teleop._kernels import rotvec_exp_into, rotvec_log_into
+from shared_control.sim._kernels import rotation_log
+from shared_control.teleop._kernels import rotvec_exp_into
 from shared_control.operator.perception import OperatorPerception, angle_of
 from shared_control.operator.profile import Bound, OperatorDraw
 from shared_control.operator.protocol import OperatorContext, OperatorObservation
@@ -238,7 +239,7 @@ class PegInHole:
                 R_then = self._vd[21:30].reshape(3, 3)
                 M = R_then @ self.ctx.R_handle_peg
                 R_al = (M @ self.perc.T_peg_hole[:3, :3] @ M.T) @ R_then
-                rotvec_log_into(R_al @ self.R_int.T, self._turn)
+                rotation_log(R_al @ self.R_int.T, self._turn)
             self._base_R[:] = self.R_int
             self._enter("wiggle", k)
         elif ph == "wiggle" and k - self._phase_k >= self.wiggle_ticks:
@@ -314,7 +315,7 @@ class PegInHole:
         self._seg_p0[:] = self.p_int
         self._seg_dp[:] = p_f - self.p_int
         self._seg_R0[:] = self.R_int
-        rotvec_log_into(self.R_int.T @ R_f, self._seg_phi)
+        rotation_log(self.R_int.T @ R_f, self._seg_phi)
         self._seg_w[:] = self._seg_R0 @ self._seg_phi
         self._seg_rot = bool(np.any(self._seg_phi != 0.0))
         dist = float(np.linalg.norm(self._seg_dp))

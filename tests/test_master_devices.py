@@ -171,7 +171,8 @@ def test_6dof_hand_holds_orientation_and_position():
 
 
 def test_fast_rotation_maps_match_se3():
-    from shared_control.teleop._kernels import rotvec_exp_into, rotvec_log_into
+    from shared_control.sim._kernels import rotation_log
+    from shared_control.teleop._kernels import rotvec_exp_into
     from shared_control.uncertainty.se3 import so3_exp, so3_log
 
     def rotvec_exp(phi):
@@ -181,7 +182,7 @@ def test_fast_rotation_maps_match_se3():
 
     def rotvec_log(R):
         out = np.empty(3)
-        rotvec_log_into(R, out)
+        rotation_log(R, out)
         return out
 
     rng = np.random.default_rng(5)

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from shared_control.sim._kernels import is_rigid_transform
+from shared_control.sim._kernels import is_rigid_transform, rotation_log
 
 
 @njit(cache=True)
@@ -36,35 +36,6 @@ def blend(S_cur, S_tgt, step):  # pragma: no cover - compiled
         for j in range(6):
             S_cur[i, j] += a * (S_tgt[i, j] - S_cur[i, j])
     return step
-
-
-@njit(cache=True)
-def rotation_log(R, out):  # pragma: no cover - compiled
-    """Rotation vector ``out`` (3,) of ``R`` (3, 3), angle in [0, pi] (atan2: well conditioned)."""
-    c = 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)
-    v0, v1, v2 = R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]
-    s2 = np.sqrt(v0 * v0 + v1 * v1 + v2 * v2)  # 2 sin(theta)
-    theta = np.arctan2(0.5 * s2, c)
-    if theta < 1e-6:
-        k = 0.5 * (1.0 + theta * theta / 6.0)
-        out[0], out[1], out[2] = k * v0, k * v1, k * v2
-        return
-    if theta < np.pi - 1e-3:
-        k = theta / s2
-        out[0], out[1], out[2] = k * v0, k * v1, k * v2
-        return
-    # near pi: the axis from the symmetric part R + R^T = 2 cos I + 2 (1 - cos) n n^T
-    best, i = -1.0, 0
-    for a in range(3):
-        if R[a, a] > best:
-            best, i = R[a, a], a
-    n = np.empty(3)
-    for a in range(3):
-        n[a] = 0.5 * (R[i, a] + R[a, i]) - (c if a == i else 0.0)
-    nn = np.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2])
-    sign = 1.0 if n[0] * v0 + n[1] * v1 + n[2] * v2 >= 0.0 else -1.0
-    for a in range(3):
-        out[a] = sign * theta * n[a] / nn
 
 
 @njit(cache=True)

@@ -3,8 +3,9 @@
 :class:`~shared_control.teleop.masters.Impedance6Dof` and :class:`~shared_control.teleop.channel.Channel`
 keep their parameters and state in flat arrays (layouts below) and call these kernels, so the model
 lives here once and the Python and dispatch overhead is paid once a tick. The maths is documented on
-those classes; the rotation maps are :func:`shared_control.uncertainty.se3.so3_exp` / ``so3_log`` on
-scalars (tested against them).
+those classes; the rotation maps are :func:`shared_control.uncertainty.se3.so3_exp` on scalars
+(:func:`rotvec_exp_into`) and its inverse :func:`shared_control.sim._kernels.rotation_log` (tested
+against se3).
 """
 
 from __future__ import annotations
@@ -88,35 +89,6 @@ def rotvec_exp_into(x, y, z, out):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def rotvec_log_into(R, out):  # pragma: no cover - compiled
-    """``out = vee(log(R))`` (3,) in place, angle in [0, pi] (near pi from the symmetric part of ``R``)."""
-    c = 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)
-    c = min(1.0, max(-1.0, c))
-    w0, w1, w2 = R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]
-    s = 0.5 * math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
-    theta = math.atan2(s, c)
-    if theta < 1e-6:
-        k = 0.5 * (1.0 + theta * theta / 6.0)
-        out[0], out[1], out[2] = k * w0, k * w1, k * w2
-        return
-    if theta < math.pi - 1e-3:
-        k = 0.5 * theta / s
-        out[0], out[1], out[2] = k * w0, k * w1, k * w2
-        return
-    i = 0
-    for j in range(1, 3):
-        if R[j, j] > R[i, i]:
-            i = j
-    n = np.empty(3)
-    for j in range(3):
-        n[j] = 0.5 * (R[i, j] + R[j, i]) - (c if i == j else 0.0)
-    nn = math.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2])
-    sgn = 1.0 if (n[0] * w0 + n[1] * w1 + n[2] * w2) >= 0.0 else -1.0
-    for j in range(3):
-        out[j] = sgn * theta * n[j] / nn
-
-
-@njit(cache=True)
 def master6_tick(S, C, f_cmd, t_cmd, H, hand_damping):  # pragma: no cover - compiled
     """One haptic tick of the 6-DoF master (see Impedance6Dof); updates ``S`` in place."""
     # saturation by norm, keeping the direction
@@ -188,7 +160,7 @@ def master6_tick(S, C, f_cmd, t_cmd, H, hand_damping):  # pragma: no cover - com
         E = np.empty((3, 3))
         mat3_mul(A, R.T, E)
         phi = np.empty(3)
-        rotvec_log_into(E, phi)
+        SK.rotation_log(E, phi)
         for i in range(3):
             tau[i] += H[H_KR] * phi[i]
     d = np.empty(3)
@@ -201,7 +173,7 @@ def master6_tick(S, C, f_cmd, t_cmd, H, hand_damping):  # pragma: no cover - com
     Rn = np.empty((3, 3))
     mat3_mul(Q, R, Rn)
     phi = np.empty(3)
-    rotvec_log_into(Rn, phi)
+    SK.rotation_log(Rn, phi)
     over = False
     for i in range(3):
         lim = S[M_ANG + i]
