@@ -110,3 +110,14 @@ def as_positive(name: str, value: float, *, allow_zero: bool = False) -> float:
         allowed = ">= 0" if allow_zero else "> 0"
         raise InputError(f"{name}: expected a finite number {allowed}, got {value!r}")
     return v
+
+
+def check_within_bounds(prefix: str, obj: object, bounds: dict[str, tuple[float, float, str]]) -> None:
+    """Each field ``key`` of ``obj`` named in ``bounds`` (``key: (low, high, unit)``) is a number in [low, high].
+
+    The error names ``prefix.key``, the range with its unit and the value received.
+    """
+    for key, (lo, hi, unit) in bounds.items():
+        v = getattr(obj, key)
+        if not (isinstance(v, (int, float)) and lo <= v <= hi):
+            raise InputError(f"{prefix}.{key}: expected a number in [{lo:g}, {hi:g}] {unit}, got {v!r}")

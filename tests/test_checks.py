@@ -1,5 +1,7 @@
 """Input checks at the public boundary: fresh arrays out, and messages that name the argument."""
 
+import re
+
 import numpy as np
 import pytest
 
@@ -104,3 +106,20 @@ def test_units():
 def test_errors_subclass_the_builtins():
     assert issubclass(InputError, ValueError) and issubclass(InputError, SharedControlError)
     assert issubclass(InputTypeError, TypeError) and issubclass(UnitError, InputError)
+
+
+def test_check_within_bounds_names_the_field_its_range_and_the_value():
+    from dataclasses import dataclass
+
+    from shared_control.checks import check_within_bounds
+
+    @dataclass
+    class P:
+        mass_kg: object = 1.0
+
+    bounds = {"mass_kg": (0.5, 2.0, "kg")}
+    check_within_bounds("arm", P(), bounds)
+    check_within_bounds("arm", P(0.5), bounds)  # the bounds are inclusive
+    for bad in (0.49, 2.01, "1", None):
+        with pytest.raises(InputError, match=rf"^arm\.mass_kg: expected a number in \[0\.5, 2\] kg, got {re.escape(repr(bad))}$"):
+            check_within_bounds("arm", P(bad), bounds)

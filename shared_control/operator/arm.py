@@ -39,6 +39,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
+from shared_control.checks import check_within_bounds
 from shared_control.errors import InputError
 from shared_control.teleop.masters import Impedance6Params, JoystickParams
 
@@ -67,10 +68,7 @@ class ArmParams:
     max_force_N: float = 20.0
 
     def __post_init__(self) -> None:
-        for key, (lo, hi, unit) in ARM_BOUNDS.items():
-            v = getattr(self, key)
-            if not (isinstance(v, (int, float)) and lo <= v <= hi):
-                raise InputError(f"arm.{key}: expected a number in [{lo:g}, {hi:g}] {unit}, got {v!r}")
+        check_within_bounds("arm", self, ARM_BOUNDS)
 
 
 def loaded_master_params(params: JoystickParams | Impedance6Params, arm: ArmParams) -> JoystickParams | Impedance6Params:

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from shared_control.errors import InputError
+from shared_control.checks import check_within_bounds
 from shared_control.uncertainty import se3
 
 Array = NDArray[np.float64]
@@ -55,10 +55,7 @@ class PerceptionParams:
     period_s: float = 0.1
 
     def __post_init__(self) -> None:
-        for key, (lo, hi, unit) in PERCEPTION_BOUNDS.items():
-            v = getattr(self, key)
-            if not (isinstance(v, (int, float)) and lo <= v <= hi):
-                raise InputError(f"perception.{key}: expected a number in [{lo:g}, {hi:g}] {unit}, got {v!r}")
+        check_within_bounds("perception", self, PERCEPTION_BOUNDS)
 
     def sigma(self) -> Array:
         s = (self.sigma_lateral_m, self.sigma_lateral_m, self.sigma_axial_m) + (self.sigma_angle_rad,) * 3
