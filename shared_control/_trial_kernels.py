@@ -1,11 +1,20 @@
-"""Compiled (numba) pieces of the 6-DoF trial tick (:mod:`shared_control.trial_loop`).
+"""Compiled (numba) 6-DoF trial tick (:mod:`shared_control.trial_loop`) and the layout of its state.
 
-Each function does, in one call, what a run of the loop's Python lines did with numpy, in the same
-operations and order, so the results are equal bit for bit: element-wise products and sums round as
-numpy's, dot products go through ``np.dot`` (the same BLAS ``ddot`` as numpy's ``@``, as in
-:func:`shared_control.teleop._kernels.remote6_tick`), and the master, mapping, channel, passivity
-and setpoint steps are the kernels the components' own methods call. tests/test_trial.py pins the
-trial's signals against golden runs.
+Numba unboxes every array argument of every call (~0.13 us apiece), so the loop's state lives in two
+arenas (:func:`shared_control.teleop._arena.pack_arrays`): the float arena ``Fa`` holds the master's,
+the mapping's, the energy ports', both channels' and the guidance field's vectors and the loop's own
+buffers, in the order of the ``T_*`` slots; the int arena ``Ia`` holds the offsets of every slot in
+its header, the channels' int vectors and the loop's int constants (``TI_*``). The objects' own
+methods keep working on their views, so the compiled tick and the Python code see the same numbers.
+:func:`tick6` does everything of one tick after ``World.step`` and ``Perception.tick``, and the
+outgoing half of the next tick (its setpoint does not depend on the operator's hand).
+
+Each step does what the components' own methods do, in the same operations and order, so the
+results are equal bit for bit: element-wise products and sums round as numpy's, dot products go
+through ``np.dot`` (the same BLAS ``ddot`` as numpy's ``@``, as in
+:func:`shared_control.teleop._kernels.remote6_tick`), and the master, mapping, channel, passivity,
+setpoint and guidance steps are the kernels the components' own methods call.
+``tests/test_trial_loop.py`` checks a trial's signals against the components stepped by their methods.
 """
 
 from __future__ import annotations
@@ -15,32 +24,78 @@ import math
 import numpy as np
 from numba import njit
 
+from shared_control.guidance import _kernels as GK
 from shared_control.sim import _kernels as SK
 from shared_control.teleop import _kernels as TK
 
+# ---- float arena slots: packet out (19), channel m->s, packet back (13), channel s->m, master, mapping,
+# energy ports, setpoint (4x4) and twist, world reads (18), peg pose (4x4), environment wrench (6), TDPA
+# work books (3 + 3), the observation (the master state's first N_OB), guidance state, read constants,
+# float constants (K_*)
+(T_FB, T_FVALS, T_FF, T_FU, T_FHELD, T_BB, T_BVALS, T_BF, T_BU, T_BHELD, T_S, T_C, T_H, T_A, T_EM, T_ES, T_TSET,
+ T_TW, T_IO, T_TPEG, T_ENV, T_FLAST, T_XLAST, T_OB, T_G, T_Q, T_K) = range(27)
+# ---- int arena slots: both channels' send ticks and state, int constants (KI_*)
+TI_FSENT, TI_FI, TI_BSENT, TI_BI, TI_K = range(27, 32)
+T_HEADER = 32
+FB_LEN, BB_LEN = 19, 13  # the packets: [p (3), R (9), sp v (3), w (3), E_in]; [f (3), guidance (6), E_in, (3 unused)]
+N_OB = TK.M_PM + 12  # the observation: the master state up to its encoder readings
+K_SP, K_SF, K_ZHOLE, K_DHOLE, K_GOAL, K_TOL, K_BW, K_BCOM = 0, 1, 2, 5, 6, 7, 8, 11
+K_SIZE = 14  # position and force scales, hole axis (3) and offset, depth goal, rotation tolerance, board weight, com
+KI_TDPA, KI_BF, KI_BT, KI_BSITE, KI_BLOCK = range(5)
+KI_SIZE = 5  # TDPA on, board force and torque sensor addresses, board sensor site, channel uniform block
+
+# ---- columns of the per-tick row table (the master's state, then the loop's signals; scattered after)
+ROW_S = 0  # the master state S[:M_HF + 3] after the tick
+ROW_DEPTH, ROW_PPEG, ROW_FENV, ROW_FFT, ROW_FFB, ROW_FG, ROW_FGS, ROW_GS, ROW_EN, ROW_RPEG, ROW_QPOS = (
+    27, 28, 31, 34, 37, 40, 43, 49, 55, 60, 69)
+
+# ---- tick6's flags
+F_SUCCESS = 1      # the depth goal reached
+F_NONFINITE = 2    # a non-finite depth or master position (checked every check_every ticks)
+F_REFUSED = 4      # the next tick's setpoint was refused (nothing loaded; World.set_setpoint says why)
+F_WRENCH = 8       # the guidance refused the peg pose or twist (GuidanceField.wrench says why); tick stopped
+F_REFILL_B = 16    # channel s->m used up its uniforms: refill before the next tick (Channel._refill)
+F_OUT = 32         # channel m->s needs uniforms: the next tick's outgoing half was not done (refill, outgoing6)
+
+
+@njit(cache=True, inline="always")
+def _f(Fa, Ia, slot, n):  # pragma: no cover - compiled
+    """The ``n`` floats of slot ``slot`` (a view)."""
+    return Fa[Ia[slot]:Ia[slot] + n]
+
 
 @njit(cache=True)
-def outgoing6(tick, A, pm, Rm, v_m, w_m, sp, e_in, fb, vals, sent, I, F, u, held, T_set, tw, tol,
-              P):  # pragma: no cover
-    """Master pose -> mapped setpoint packet ``fb`` (19,) -> forward channel -> the slave's setpoint.
+def outgoing6(tick, Fa, Ia, P):  # pragma: no cover - compiled
+    """The outgoing half of tick ``tick``: master pose -> mapped setpoint packet -> channel m->s -> setpoint.
 
-    ``fb = [p_task (3), R_task (9), sp v_m (3), w_m (3), port energy in]`` (``Mapping6.setpoint``),
-    ``Channel.transfer`` (uniforms refilled by the caller), then ``T_set`` (4, 4) and ``tw`` (6,)
-    from the packet held and loaded as ``World.set_setpoint`` does; False if the world refused it.
+    ``fb = [p_task (3), R_task (9), sp v_m (3), w_m (3), port energy in]`` (``Mapping6.setpoint`` of the
+    observation), ``Channel.transfer`` (uniforms refilled by the caller), then the setpoint ``T_set``
+    (4, 4) and twist from the packet held, checked and loaded as ``World.set_setpoint`` does (``P`` the
+    controller's vector); False if the world refused it (nothing loaded).
     """
-    TK.map6_setpoint(A, pm, Rm, fb)
+    ob = _f(Fa, Ia, T_OB, N_OB)
+    fb = _f(Fa, Ia, T_FB, FB_LEN)
+    K = _f(Fa, Ia, T_K, K_SIZE)
+    sp = K[K_SP]
+    TK.map6_setpoint(_f(Fa, Ia, T_A, TK.A_SIZE), ob[TK.M_PM:TK.M_PM + 3], ob[TK.M_RM:TK.M_RM + 9].reshape((3, 3)), fb)
     for i in range(3):
-        fb[12 + i] = sp * v_m[i]
-        fb[15 + i] = w_m[i]
-    fb[18] = e_in
-    TK.channel_transfer(tick, fb, vals, sent, I, F, u, held)
+        fb[12 + i] = sp * ob[TK.M_V + i]
+        fb[15 + i] = ob[TK.M_W + i]
+    fb[18] = Fa[Ia[T_EM] + TK.E_IN]
+    fI = Ia[Ia[TI_FI]:Ia[TI_FI] + TK.I_LEN]
+    nf = fI[TK.I_SIZE]
+    held = _f(Fa, Ia, T_FHELD, FB_LEN)
+    TK.channel_transfer(tick, fb, _f(Fa, Ia, T_FVALS, nf * FB_LEN).reshape((nf, FB_LEN)),
+                        Ia[Ia[TI_FSENT]:Ia[TI_FSENT] + nf], fI, _f(Fa, Ia, T_FF, 4), Fa[Ia[T_FU]:Ia[T_FU + 1]], held)
+    T_set = _f(Fa, Ia, T_TSET, 16).reshape((4, 4))
+    tw = _f(Fa, Ia, T_TW, 6)
     for i in range(3):
         T_set[i, 3] = held[i]
         for j in range(3):
             T_set[i, j] = held[3 + 3 * i + j]
     for i in range(6):
         tw[i] = held[12 + i]
-    return SK.load_setpoint(T_set, tw, tol, P)
+    return SK.load_setpoint(T_set, tw, K[K_TOL], P)
 
 
 @njit(cache=True)
@@ -76,19 +131,59 @@ def master_side6(tick, ry, sf, S, C, H, hand_b, tdpa, E, f_last, x_last, ffb, fg
 
 
 @njit(cache=True)
-def incoming6(tick, io, wg, Es, bb, bvals, bsent, bI, bF, bu, bheld, sf, S, C, H, hand_b, tdpa, E, f_last, x_last,
-              ffb, fg, srow, pack, h_f, h_t, h_p, h_R, h_kr):  # pragma: no cover
-    """The remote site's packet back over the channel, then :func:`master_side6` on what arrives.
+def tick6(tick, Fa, Ia, sd, site_xpos, site_xmat, xipos, cvel, subtree_com, qpos, P, rows, check, pack, h_f, h_t,
+          h_p, h_R, h_kr, hand_b):  # pragma: no cover - compiled
+    """Tick ``tick`` after the world's step: truth, guidance, the packet back, the master, records; then
+    the outgoing half of tick ``tick + 1``. Returns the ``F_*`` flags (0: go on).
 
-    ``bb[0:9] = [contact force from the flange io[0:3], guidance wrench wg (6,)]``, ``bb[9]`` the
-    slave port's input energy, ``Channel.transfer`` (uniforms refilled by the caller). With ``pack``
-    the hand's vector ``H`` is written first from its force, torque, anchor position and rotation
-    and rotational stiffness, as ``Impedance6Dof._pack_hand`` does (its coefficients ``C`` must be
-    current: the caller repacks when the hand's gains change). Returns False, having done nothing,
-    if a hand array has the wrong size (then pack it in Python and call again without ``pack``).
+    1. The world's reads: the peg tip ``T_peg`` (``World.T_world_peg_true``), ``io``
+       (``World.read_loop_signals``), the environment wrench (``World.environment_wrench``) and the
+       insertion depth ``z_hole . p_tip - d_hole`` (``World.insertion_depth_m``).
+    2. The guidance field's tick on its state (:func:`shared_control.guidance._kernels.tick`, after
+       the caller gave it this tick's estimate with ``GuidanceField.take``).
+    3. With TDPA the slave port observes the power into the network ``-F_cmd . v_peg``
+       (``EnergyPort.observe_input``); the packet ``[contact force io[0:3], guidance wrench, slave
+       port's input energy]`` over channel s->m; with ``pack`` the hand's vector written from its
+       force, torque, anchor and rotational stiffness (``Impedance6Dof._pack_hand``; its coefficients
+       must be current); :func:`master_side6` on what arrives.
+    4. Row ``tick`` of ``rows``: the master's state, depth, tip position and rotation, environment and
+       F/T forces, feedback and guidance parts of the felt force, the guidance wrench and scale
+       diagonal, the TDPA books, the joint positions. On ticks that are multiples of ``check`` the
+       depth and the master's position must be finite.
+    5. The observation for tick ``tick + 1`` (the master state's first ``N_OB``) and
+       :func:`outgoing6` of tick ``tick + 1`` (unless channel m->s must be refilled first: ``F_OUT``).
     """
-    if pack and (h_f.size != 3 or h_t.size != 3 or h_p.size != 3 or h_R.shape[0] != 3 or h_R.shape[1] != 3):
-        return False
+    Kf = _f(Fa, Ia, T_K, K_SIZE)
+    Ki = Ia[Ia[TI_K]:Ia[TI_K] + KI_SIZE]
+    tdpa = Ki[KI_TDPA] != 0
+    io = _f(Fa, Ia, T_IO, SK.IO_SIZE)
+    Q = _f(Fa, Ia, T_Q, SK.Q_SIZE)
+    tip = int(Q[SK.Q_TIP])
+    tip_xpos, tip_xmat = site_xpos[tip], site_xmat[tip]
+    T_peg = _f(Fa, Ia, T_TPEG, 16).reshape((4, 4))
+    for i in range(3):
+        T_peg[i, 3] = tip_xpos[i]
+        for j in range(3):
+            T_peg[i, j] = tip_xmat[3 * i + j]
+    SK.loop_signals(sd, site_xpos, site_xmat, xipos, cvel, subtree_com, P, Q, io)
+    env = _f(Fa, Ia, T_ENV, 6)
+    bf, bt, bs = Ki[KI_BF], Ki[KI_BT], Ki[KI_BSITE]
+    SK.support_to_wrench(sd[bf:bf + 3], sd[bt:bt + 3], site_xmat[bs], site_xpos[bs], Kf[K_BW:K_BW + 3],
+                         Kf[K_BCOM:K_BCOM + 3], tip_xpos, env)
+    d = np.dot(Kf[K_ZHOLE:K_ZHOLE + 3], tip_xpos.copy()) - Kf[K_DHOLE]
+    # ---- guidance
+    G = _f(Fa, Ia, T_G, GK.G_SIZE)
+    if not GK.tick(G, T_peg, io[12:18], Kf[K_TOL]):
+        return F_WRENCH
+    wg = G[GK.G_OUT + 12:GK.G_OUT + 18]
+    # ---- the packet back, the master
+    Es = _f(Fa, Ia, T_ES, TK.E_SIZE)
+    Em = _f(Fa, Ia, T_EM, TK.E_SIZE)
+    if tdpa:
+        p = -np.dot(io[6:9], io[12:15])
+        if p > 0.0:
+            Es[TK.E_IN] += p * Es[TK.E_TICK]
+    H = _f(Fa, Ia, T_H, TK.H_SIZE)
     if pack:
         for i in range(3):
             H[TK.H_F + i] = h_f[i]
@@ -97,20 +192,63 @@ def incoming6(tick, io, wg, Es, bb, bvals, bsent, bI, bF, bu, bheld, sf, S, C, H
             for j in range(3):
                 H[TK.H_R + 3 * i + j] = h_R[i, j]
         H[TK.H_KR] = h_kr
+    bb = _f(Fa, Ia, T_BB, BB_LEN)
     for i in range(3):
         bb[i] = io[i]
     for i in range(6):
         bb[3 + i] = wg[i]
     bb[9] = Es[TK.E_IN]
-    TK.channel_transfer(tick, bb, bvals, bsent, bI, bF, bu, bheld)
-    master_side6(tick, bheld, sf, S, C, H, hand_b, tdpa, E, f_last, x_last, ffb, fg, srow)
-    return True
+    bI = Ia[Ia[TI_BI]:Ia[TI_BI] + TK.I_LEN]
+    nb = bI[TK.I_SIZE]
+    held = _f(Fa, Ia, T_BHELD, BB_LEN)
+    TK.channel_transfer(tick, bb, _f(Fa, Ia, T_BVALS, nb * BB_LEN).reshape((nb, BB_LEN)),
+                        Ia[Ia[TI_BSENT]:Ia[TI_BSENT] + nb], bI, _f(Fa, Ia, T_BF, 4), Fa[Ia[T_BU]:Ia[T_BU + 1]], held)
+    S = _f(Fa, Ia, T_S, TK.M_SIZE)
+    row = rows[tick]
+    master_side6(tick, held, Kf[K_SF], S, _f(Fa, Ia, T_C, TK.C_SIZE), H, hand_b, tdpa, Em, _f(Fa, Ia, T_FLAST, 3),
+                 _f(Fa, Ia, T_XLAST, 3), row[ROW_FFB:ROW_FFB + 3], row[ROW_FG:ROW_FG + 3], row[ROW_S:ROW_S + TK.M_HF + 3])
+    # ---- records
+    row[ROW_DEPTH] = d
+    for i in range(3):
+        row[ROW_PPEG + i] = tip_xpos[i]
+        row[ROW_FENV + i] = env[i]
+        row[ROW_FFT + i] = io[i]
+        for j in range(3):
+            row[ROW_RPEG + 3 * i + j] = tip_xmat[3 * i + j]
+    Sg = G[GK.G_S:GK.G_S + 36]
+    for i in range(6):
+        row[ROW_FGS + i] = wg[i]
+        row[ROW_GS + i] = Sg[7 * i]
+    if tdpa:
+        row[ROW_EN], row[ROW_EN + 1], row[ROW_EN + 2] = Em[TK.E_IN], Em[TK.E_OUT], Em[TK.E_DISS]
+        row[ROW_EN + 3], row[ROW_EN + 4] = Es[TK.E_IN], Em[TK.E_ACTIVE]
+    for i in range(qpos.size):
+        row[ROW_QPOS + i] = qpos[i]
+    flags = 0
+    if tick % check == 0:
+        if not (math.isfinite(d) and math.isfinite(S[TK.M_P]) and math.isfinite(S[TK.M_P + 1])
+                and math.isfinite(S[TK.M_P + 2])):
+            flags |= F_NONFINITE
+    if d >= Kf[K_GOAL]:
+        flags |= F_SUCCESS
+    block = Ki[KI_BLOCK]
+    if bI[TK.I_UI] > block - 4:
+        flags |= F_REFILL_B
+    # ---- the outgoing half of the next tick
+    ob = _f(Fa, Ia, T_OB, N_OB)
+    for i in range(N_OB):
+        ob[i] = S[i]
+    if Ia[Ia[TI_FI] + TK.I_UI] > block - 4:
+        return flags | F_OUT
+    if not outgoing6(tick + 1, Fa, Ia, P):
+        flags |= F_REFUSED
+    return flags
 
 
 @njit(cache=True)
 def remote_reads(sd, site_xpos, site_xmat, xipos, cvel, subtree_com, P, Q, io, bf, bt, bxmat, bxpos, bw, bcom,
                  tip_xpos, tip_xmat, T_peg, env, ppeg, fenv, fft, qpos, qrow, rrow):  # pragma: no cover
-    """The world's per-tick truth and loop signals after a step, and their records, in one call.
+    """The world's per-tick truth and loop signals after a step, and their records, in one call (1-DoF loop).
 
     ``T_peg`` (4, 4, identity on entry) = ``World.T_world_peg_true`` from the tip site's live views;
     ``io`` (18,) = ``World.read_loop_signals``; ``env`` (6,) = ``World.environment_wrench``; then the

@@ -218,20 +218,31 @@ class TrialLoop:
         self._derived_signals(k0, k1)
 
     def _derived_signals(self, k0: int = 0, k1: int | None = None) -> None:
-        """Signals that follow from others, filled after the loop: contact, gain diagonal, 6-DoF stiffness."""
+        """Signals filled after the loop: the 6-DoF loop's row table scattered, contact, gain diagonal, stiffness."""
         n, A = self.signals.used if k1 is None else k1, self.signals.arrays
+        rows = getattr(self, "_rows", None)
+        if rows is not None and n > k0:  # the 6-DoF tick's rows (layout ROW_* of _trial_kernels)
+            from shared_control import _trial_kernels as TRK
+            from shared_control.teleop import _kernels as TK
+
+            r = rows[k0:n]
+            for key, col in (("p_master", TK.M_P), ("v_master", TK.M_V), ("w_master", TK.M_W), ("f_felt", TK.M_F),
+                             ("t_guid", TK.M_T), ("f_hand", TK.M_HF), ("p_peg", TRK.ROW_PPEG),
+                             ("f_env", TRK.ROW_FENV), ("f_ft", TRK.ROW_FFT), ("f_fb", TRK.ROW_FFB),
+                             ("f_guid", TRK.ROW_FG)):
+                A[key][k0:n] = r[:, col:col + 3]
+            A["r_master"][k0:n] = se3.so3_log(r[:, TK.M_R:TK.M_R + 9].reshape(n - k0, 3, 3))
+            A["depth_m"][k0:n] = r[:, TRK.ROW_DEPTH]
+            A["f_guid_slave"][k0:n] = r[:, TRK.ROW_FGS:TRK.ROW_FGS + 6]
+            A["gain_scale"][k0:n] = r[:, TRK.ROW_GS:TRK.ROW_GS + 6]
+            A["energy"][k0:n] = r[:, TRK.ROW_EN:TRK.ROW_EN + 5]
+            A["R_peg"][k0:n] = r[:, TRK.ROW_RPEG:TRK.ROW_RPEG + 9].reshape(n - k0, 3, 3)
+            A["qpos"][k0:n] = r[:, TRK.ROW_QPOS:]
         fe = A["f_env"][k0:n]
         A["contact"][k0:n] = np.einsum("ij,ij->i", fe, fe) > CONTACT_MIN_N * CONTACT_MIN_N
         A["gain_diag"][k0:n] = A["gain_scale"][k0:n] * np.asarray(self.scenario.guidance.stiffness, dtype=float)
         if not self.one_dof:  # only the 1-DoF alignment changes the slave's stiffness after the start
             A["stiffness"][k0:n] = self.world.controller.k_cur
-            rows = getattr(self, "_mS_rows", None)
-            if rows is not None:  # the 6-DoF master's state after each tick (layout M_* of teleop._kernels)
-                for key, a in (("p_master", 0), ("v_master", 3), ("w_master", 15), ("f_felt", 18), ("t_guid", 21),
-                               ("f_hand", 24)):
-                    A[key][k0:n] = rows[k0:n, a:a + 3]
-                if n > k0:
-                    A["r_master"][k0:n] = se3.so3_log(rows[k0:n, 6:15].reshape(n - k0, 3, 3))
 
     def _hold_estimate_rows(self, k0: int = 0, k1: int | None = None) -> None:
         """The estimate's error and NEES at each estimator output, then a sample-and-hold between outputs.
@@ -265,13 +276,223 @@ class TrialLoop:
             a[k0:n][have] = a[idx[have]]
 
     def _run(self, progress) -> tuple[str, str]:
+        n = self.signals.n
+        self._k = 0
+        self._seen = False
+        self._vb = np.zeros(17)
+        self._est_rows = np.zeros(n, dtype=bool)  # rows written at estimator outputs (held after the loop)
+        # the estimate and the truth at each output; the errors are computed in one batch after the loop
+        self._T_est_rows = np.zeros((n, 4, 4))
+        self._T_true_rows = np.zeros((n, 4, 4))
+        return self._run1(progress) if self.one_dof else self._run6(progress)
+
+    # ------------------------------------------------------------------------------------------ shared steps
+    def _video_push(self, k: int) -> None:
+        """A video frame of the true peg-hole pose and whether it is inserted, into the video channel."""
+        w, vb = self.world, self._vb
+        Tph = se3.inv(w.T_world_peg_true()) @ self.T_world_hole_true
+        vb[:16] = Tph.ravel()
+        vb[16] = 1.0 if w.insertion_depth_m() >= self.scenario.insertion_depth_m else 0.0
+        self.video.push(k, vb)
+
+    def _video_pull(self, k: int) -> None:
+        """What the operator's screen shows at tick ``k``, into the observation."""
+        video, obs = self.video, self.obs
+        rv = video.pull(k)
+        if not self._seen and video.held_send_tick >= 0:
+            self._seen = True
+        obs.T_peg_hole_seen = rv[:16].reshape(4, 4)
+        obs.inserted_seen = bool(rv[16] > 0.5)
+        obs.seen = self._seen
+
+    def _record_estimate(self, k: int, est: Any, T_peg: Array) -> None:
+        """Row ``k`` of an estimator output: covariance, estimate in the world, the pair for the errors."""
+        A = self.signals.arrays
+        A["cov"][k] = est.cov_hole
+        np.matmul(T_peg, est.T_peg_hole_est, out=A["T_world_hole_est"][k])
+        self._est_rows[k] = True
+        if est.valid:
+            A["est_valid"][k] = 1.0
+            self._T_est_rows[k] = est.T_peg_hole_est
+            _inv_into(T_peg, self._T_true_rows[k])
+
+    def _record_vision(self, k: int, lv: Any) -> None:
+        row = self.signals.arrays["vision"][k]
+        row[0], row[1], row[2], row[3] = 1.0, lv.found, lv.dropped, lv.score
+
+    def _end(self, k: int, status: str, reason: str) -> tuple[str, str]:
+        self.signals.used = k + 1
+        if status == "success":
+            self.success_tick = k
+        return status, reason
+
+    def _stopped(self, k: int) -> tuple[str, str]:
+        st = str(getattr(self.operator, "status", "done"))
+        return self._end(k, "gave_up", f"the operator stopped ({st}) at {k * self.tick_s:.3f} s before the insertion depth")
+
+    def _timeout(self) -> tuple[str, str]:
+        s = self.scenario
+        self.signals.used = self.signals.n
+        return "timeout", f"the insertion depth {s.insertion_depth_m:g} m was not reached within {s.time_limit_s:g} s"
+
+    # ------------------------------------------------------------------------------------------ 6-DoF
+    def _pack6(self) -> tuple[Array, NDArray[np.int64]]:
+        """The 6-DoF tick's state in two arenas (layout ``T_*`` of :mod:`._trial_kernels`); the
+        components' attributes are rebound to their views, so their own methods work on the same numbers."""
+        from shared_control import _trial_kernels as TRK
+        from shared_control import checks
+        from shared_control.guidance import _kernels as GK
+        from shared_control.teleop._arena import pack_arrays
+
+        w, m, fwd, bwd = self.world, self.master, self.fwd, self.bwd
+        self._fb, self._bb = np.zeros(TRK.FB_LEN), np.zeros(TRK.BB_LEN)
+        self._T_set, self._tw = self.T_start.copy(), np.zeros(6)
+        self._io, self._T_peg, self._env = np.zeros(18), np.eye(4), np.zeros(6)
+        self._f_last, self._x_last = np.zeros(3), np.zeros(3)
+        self._ob = m._S[:TRK.N_OB].copy()
+        self._q = np.array(w.loop_kernel_args()[7])
+        T_hole = self.T_world_hole_true
+        z = T_hole[:3, 2].copy()
+        c = self._consts = np.zeros(TRK.K_SIZE)
+        c[TRK.K_SP], c[TRK.K_SF] = self.sp, self.sf
+        c[TRK.K_ZHOLE:TRK.K_ZHOLE + 3] = z
+        c[TRK.K_DHOLE] = float(z @ T_hole[:3, 3])
+        c[TRK.K_GOAL], c[TRK.K_TOL] = self.scenario.insertion_depth_m, checks.ROTATION_TOL
+        board = w.board_sensor()
+        c[TRK.K_BW:TRK.K_BW + 3], c[TRK.K_BCOM:TRK.K_BCOM + 3] = board["weight"], board["com"]
+        self._iconsts = np.array([self.tdpa, board["force_adr"], board["torque_adr"], board["site"], Channel._BLOCK],
+                                 dtype=np.int64)
+        floats = [(self, "_fb"), (fwd, "_vals"), (fwd, "_F"), (fwd, "_u"), (fwd, "_held"), (self, "_bb"),
+                  (bwd, "_vals"), (bwd, "_F"), (bwd, "_u"), (bwd, "_held"), (m, "_S"), (m, "_C"), (m, "_H"),
+                  (self.mapping, "A"), (self.port_m, "E"), (self.port_s, "E"), (self, "_T_set"), (self, "_tw"),
+                  (self, "_io"), (self, "_T_peg"), (self, "_env"), (self, "_f_last"), (self, "_x_last"),
+                  (self, "_ob"), GK.G_SIZE, (self, "_q"), (self, "_consts")]
+        ints = [(fwd, "_sent"), (fwd, "_I"), (bwd, "_sent"), (bwd, "_I"), (self, "_iconsts")]
+        Fa, Ia = pack_arrays(floats, ints, TRK.T_HEADER)
+        self.guidance.adopt_state(Fa[Ia[TRK.T_G]:Ia[TRK.T_G] + GK.G_SIZE])
+        return Fa, Ia
+
+    def _hand6_args(self, hand: Any, last: tuple) -> tuple:
+        """The hand's arguments of ``tick6``: its arrays, packed in the compiled tick, when they are
+        float64 of the right shapes (the step coefficients packed here when the gains change), else
+        the hand packed here. ``last`` is the previous tick's answer: the same arrays need no check."""
+        from shared_control.teleop.masters import Hand6
+
+        m = self.master
+        if type(hand) is Hand6:
+            f, t, p, R = hand[0], hand[1], hand[2], hand[3]
+            if not (last[0] and f is last[1] and t is last[2] and p is last[3] and R is last[4]):
+                nd, f64 = np.ndarray, np.float64
+                if not (type(f) is nd and type(t) is nd and type(p) is nd and type(R) is nd and f.dtype == f64
+                        and t.dtype == f64 and p.dtype == f64 and R.dtype == f64 and f.shape == (3,)
+                        and t.shape == (3,) and p.shape == (3,) and R.shape == (3, 3)):
+                    m._pack_hand(hand)
+                    return self._no_hand
+            if (hand[4], hand[5], hand[7]) != m._coef_key:  # stiffness, damping, rotational damping
+                m._pack_hand(hand)
+            m._hand_b = hand[5]
+            kr = hand[6]
+            return True, f, t, p, R, kr if type(kr) is float else float(kr)
+        m._pack_hand(hand)
+        return self._no_hand
+
+    def _run6(self, progress) -> tuple[str, str]:
+        """The 6-DoF loop: per tick the operator, the world's step, perception, then one compiled call
+        (:func:`shared_control._trial_kernels.tick6`) for everything else; Python only for what is rare."""
+        from shared_control import _trial_kernels as TRK
+        from shared_control.teleop import _kernels as TK
+
+        w, m, op, perc, guid, obs = self.world, self.master, self.operator, self.perception, self.guidance, self.obs
+        n, bias_T, fwd, bwd = self.signals.n, self.bias_T, self.fwd, self.bwd
+        Fa, Ia = self._pack6()
+        nq = w.model.nq
+        rows = self._rows = np.zeros((n, TRK.ROW_QPOS + nq))
+        sd, site_xpos, site_xmat, xipos, cvel, subtree_com, P, _ = w.loop_kernel_args()
+        qpos = w.data.qpos  # a live view
+        # the observation's arrays are views of _ob, refreshed by tick6 (the operator protocol: copy what you keep)
+        ob = self._ob
+        obs.p_m, obs.R_master = ob[TK.M_PM:TK.M_PM + 3], ob[TK.M_RM:TK.M_RM + 9].reshape(3, 3)
+        obs.v_m_s3, obs.omega_rad_s = ob[TK.M_V:TK.M_V + 3], ob[TK.M_W:TK.M_W + 3]
+        obs.force_felt3_N, obs.torque_felt_Nm = ob[TK.M_F:TK.M_F + 3], ob[TK.M_T:TK.M_T + 3]
+        m._hand_key = None  # the loop packs the hand itself: a later Impedance6Dof.step repacks
+        self._no_hand = (False, np.zeros(3), np.zeros(3), np.zeros(3), np.eye(3), 0.0)
+        tick6, out6 = TRK.tick6, TRK.outgoing6
+        F_SUCCESS, F_NONFINITE, F_REFUSED, F_WRENCH, F_REFILL_B, F_OUT = (
+            TRK.F_SUCCESS, TRK.F_NONFINITE, TRK.F_REFUSED, TRK.F_WRENCH, TRK.F_REFILL_B, TRK.F_OUT)
+        video, video_every = self.video, self.video.period_ticks
+        # without jitter a frame can only arrive delay ticks after a send tick: pull on those ticks only
+        video_any, video_off = video.jitter_ticks > 0, video.delay_ticks % video_every
+        second = int(round(1.0 / self.tick_s))
+        last_vision = perc.last_vision
+        last_hand, h_args = None, self._no_hand
+        raw_est = None
+        fwd._refill()
+        refused = not out6(0, Fa, Ia, P)  # the outgoing half of tick 0
+        for k in range(n):
+            self._k = k
+            obs.tick = k
+            if not k % video_every:
+                self._video_push(k)
+            if video_any or not (k - video_off) % video_every or k == 0:
+                self._video_pull(k)
+            hand = op.act(obs)
+            if refused:
+                w.set_setpoint(self._T_set, self._tw)  # raises with the reason
+            if hand is not last_hand:
+                last_hand, h_args = hand, self._hand6_args(hand, h_args)
+            w.step()
+            perc.tick(w.tick)
+            est = perc.estimate
+            if est is not raw_est:  # an estimator output (100 Hz): anchored by the guidance, recorded
+                raw_est = est
+                if est is not None and bias_T is not None:
+                    est = _biased(est, bias_T)
+                T_peg = w.T_world_peg_true()
+                guid.take(est, T_peg)
+                if est is not None:
+                    self._record_estimate(k, est, T_peg)
+            fl = tick6(k, Fa, Ia, sd, site_xpos, site_xmat, xipos, cvel, subtree_com, qpos, P, rows,
+                       FINITE_CHECK_TICKS, *h_args, m._hand_b)
+            if perc.last_vision is not last_vision:  # a camera frame on this tick
+                last_vision = perc.last_vision
+                self._record_vision(k, last_vision)
+            if fl:
+                if fl & F_WRENCH:
+                    guid.wrench(self._T_peg, self._io[12:18])  # raises with the reason
+                    raise SharedControlError("the guidance refused the peg's pose or twist")  # pragma: no cover
+                if fl & F_REFILL_B:
+                    bwd._refill()
+                if fl & F_OUT:  # channel m->s refilled first, then the next tick's outgoing half
+                    fwd._refill()
+                    if not out6(k + 1, Fa, Ia, P):
+                        fl |= F_REFUSED
+                refused = bool(fl & F_REFUSED)
+                if fl & F_NONFINITE:
+                    return self._end(k, "failed", f"a non-finite state at tick {k}")
+            if progress is not None and k and not k % second:
+                progress(k / n)
+            if fl & F_SUCCESS:
+                return self._end(k, "success", f"inserted to {self.scenario.insertion_depth_m:g} m at "
+                                                f"{k * self.tick_s:.3f} s")
+            if op.done:
+                return self._stopped(k)
+        return self._timeout()
+
+    # ------------------------------------------------------------------------------------------ 1-DoF
+    def _run1(self, progress) -> tuple[str, str]:
+        """The 1-DoF loop (joystick): the channels, mapping and alignment stepped by their methods."""
+        from shared_control import _trial_kernels as TRK
+        from shared_control import checks
+        from shared_control.sim import _kernels as SK
+
         s, w, m, op, perc, guid, obs = (self.scenario, self.world, self.master, self.operator, self.perception,
                                         self.guidance, self.obs)
         A = self.signals.arrays
-        (depth_a, ppeg_a, fenv_a, cont_a, fft_a, felt_a, ffb_a, fg_a, tg_a, fgs_a, axis_a, fhand_a, vm_a, wm_a,
-         pm_a, gd_a, gs_a, cov_a, ev_a, err_a, nees_a, stiff_a) = (A[k] for k in _LOOP_SIGNALS)
-        qpos_a, rpeg_a, hest_a, vis_a, en_a = (A[k] for k in ("qpos", "R_peg", "T_world_hole_est", "vision", "energy"))
-        sp, sf, one, tdpa = self.sp, self.sf, self.one_dof, self.tdpa
+        (depth_a, ppeg_a, fenv_a, fft_a, felt_a, ffb_a, fg_a, fgs_a, axis_a, fhand_a, vm_a, pm_a, gs_a, stiff_a,
+         qpos_a, rpeg_a, en_a) = (A[k] for k in ("depth_m", "p_peg", "f_env", "f_ft", "f_felt", "f_fb", "f_guid",
+                                                 "f_guid_slave", "axis", "f_hand", "v_master", "p_master",
+                                                 "gain_scale", "stiffness", "qpos", "R_peg", "energy"))
+        sp, sf, tdpa = self.sp, self.sf, self.tdpa
         fwd, bwd, video = self.fwd, self.bwd, self.video
         port_m, port_s = self.port_m, self.port_s
         T_set, T_ref = self.T_start.copy(), self.T_start.copy()
@@ -282,111 +503,60 @@ class TrialLoop:
         depth_goal = s.insertion_depth_m
         n = self.signals.n
         bias_T = self.bias_T
-        fb = np.zeros(19 if not one else 3)
+        fb = np.zeros(3)
         bb = np.zeros(13)
-        vb = np.zeros(17)
         tw = np.zeros(6)
         io = np.zeros(18)
-        tw_peg = io[12:18]  # a view: refreshed by World.read_loop_signals every tick
+        tw_peg = io[12:18]  # a view: refreshed by the compiled read every tick
         x_last = np.zeros(3)
         f_last = np.zeros(3)
-        est_tick = None
         raw_est = est_b = None
+        est_tick = None
         guided = s.guidance.mode != "none"
-        k_nom = np.asarray(s.guidance.stiffness, dtype=float)
         k_axial = float(s.arm.stiffness[2])
         floor = np.asarray(s.arm.alignment_floor, dtype=float)
         zeta = np.full(6, s.arm.damping_ratio)
         k_set = self.arm_stiffness.copy()
-        seen = False
         video_every = video.period_ticks
-        # without jitter a frame can only arrive delay ticks after a send tick: pull on those ticks only
         video_any, video_off = video.jitter_ticks > 0, video.delay_ticks % video_every
         second = int(round(1.0 / self.tick_s))
-        status, reason = "timeout", f"the insertion depth {depth_goal:g} m was not reached within {s.time_limit_s:g} s"
-        self._k = 0
-        upd = self._est_rows = np.zeros(n, dtype=bool)  # rows written at estimator outputs (held after the loop)
-        # the estimate and the truth at each output; the errors are computed in one batch after the loop
-        T_est_rows = self._T_est_rows = np.zeros((n, 4, 4))
-        T_true_rows = self._T_true_rows = np.zeros((n, 4, 4))
-        # direct paths to the world's compiled reads and setpoint load (World.loop_kernel_args)
-        from shared_control import checks
-        from shared_control.sim import _kernels as SK
-        from shared_control.teleop import _kernels as TK
-
         wargs = w.loop_kernel_args()
         load_setpoint, rot_tol, P_ctrl = SK.load_setpoint, checks.ROTATION_TOL, wargs[6]
-        from shared_control import _trial_kernels as TRK
-
         reads = TRK.remote_reads
-        env_args = (w._board_f, w._board_t, w._board_xmat, w._board_xpos, w._board_weight, w._board_com, w._tip_xpos)
+        board = w.board_sensor()
+        sdata = w.data.sensordata
+        env_args = (sdata[board["force_adr"]:board["force_adr"] + 3], sdata[board["torque_adr"]:board["torque_adr"] + 3],
+                    w.data.site_xmat[board["site"]], w.data.site_xpos[board["site"]], board["weight"], board["com"])
+        tip = int(wargs[7][SK.Q_TIP])
+        tip_xpos, tip_xmat = w.data.site_xpos[tip], w.data.site_xmat[tip]  # live views
         env = np.zeros(6)
-        tip_xmat = w.data.site_xmat[w._sid["peg_tip"]]  # a live view (the position is env_args[-1])
-        qpos = w.data.qpos  # a live view: the joint positions, copied into their row by the compiled read
+        qpos = w.data.qpos
         eye4 = np.eye(4)
         last_vision = perc.last_vision
-        E_m, E_s = port_m.E, port_s.E  # the TDPA books (layout E_* of teleop._kernels), recorded when TDPA runs
-        e_books = (TK.E_IN, TK.E_OUT, TK.E_DISS, TK.E_ACTIVE)
-        if not one:
-            mS = m._S  # the master's state vector (layout M_* of teleop._kernels), updated in place by its tick
-            mapA = self.mapping.A
-            n_ms = TK.M_PM + 12
-            mS_rows = self._mS_rows = np.zeros((n, TK.M_HF + 3))  # the master's state after each tick
-            # the observation's arrays are reused every tick (the operator protocol: copy what you keep)
-            ob = np.zeros(n_ms)
-            pm, Rm = ob[TK.M_PM:TK.M_PM + 3], ob[TK.M_RM:TK.M_RM + 9].reshape(3, 3)
-            v_m, w_m = ob[TK.M_V:TK.M_V + 3], ob[TK.M_W:TK.M_W + 3]
-            obs.p_m, obs.R_master, obs.v_m_s3, obs.omega_rad_s = pm, Rm, v_m, w_m
-            obs.force_felt3_N, obs.torque_felt_Nm = ob[TK.M_F:TK.M_F + 3], ob[TK.M_T:TK.M_T + 3]
-            out6, in6, e_in = TRK.outgoing6, TRK.incoming6, TK.E_IN
-            Em, Es = port_m.E, port_s.E
-            fch = (fwd._vals, fwd._sent, fwd._I, fwd._F, fwd._u, fwd._held)  # the channels' arrays (updated in place)
-            bch = (bwd._vals, bwd._sent, bwd._I, bwd._F, bwd._u, bwd._held)
-            from shared_control.teleop.masters import Hand6
+        E_m, E_s = port_m.E, port_s.E
+        from shared_control.teleop import _kernels as TK
 
-            no_hand, nd = (False, np.zeros(3), np.zeros(3), np.zeros(3), np.eye(3), 0.0), np.ndarray
-            m._hand_key = None  # the loop packs the hand itself: a later Impedance6Dof.step repacks
-        gdiag = guid._S.reshape(-1)[::7]  # a live view of the scale's diagonal (GuidanceField.scale without the copy)
-        if not np.shares_memory(gdiag, guid._S):  # pragma: no cover - the field keeps its scale in one array
-            gdiag = None
         for k in range(n):
             self._k = k
             # ---------------------------------------------------------------- operator
             obs.tick = k
-            if one:
-                obs.x_m, obs.v_m_s, obs.force_felt_N = m.position_measured, m.velocity_m_s, m.force_applied_N
-            else:
-                ob[:] = mS[:n_ms]  # this tick's master state into the observation's arrays (views of ob)
+            obs.x_m, obs.v_m_s, obs.force_felt_N = m.position_measured, m.velocity_m_s, m.force_applied_N
             if not k % video_every:
-                Tph = se3.inv(w.T_world_peg_true()) @ T_hole
-                vb[:16] = Tph.ravel()
-                vb[16] = 1.0 if w.insertion_depth_m() >= depth_goal else 0.0
-                video.push(k, vb)
+                self._video_push(k)
             if video_any or not (k - video_off) % video_every or k == 0:
-                rv = video.pull(k)
-                if not seen and video.held_send_tick >= 0:
-                    seen = True
-                obs.T_peg_hole_seen = rv[:16].reshape(4, 4)
-                obs.inserted_seen = bool(rv[16] > 0.5)
-                obs.seen = seen
+                self._video_pull(k)
             hand = op.act(obs)
             # ---------------------------------------------------------------- master -> slave
-            if one:
-                fb[0], fb[1], fb[2] = m.position_measured, m.velocity_m_s, port_m.energy_in_J
-                rx = fwd.transfer(k, fb)
-                z = T_ref[:3, 2]
-                # the joystick's start x0 is the start's depth along the reference axis
-                ds = float(z @ (p_start - T_ref[:3, 3])) + sp * (rx[0] - self.x0)
-                T_set[:3, :3] = T_ref[:3, :3]
-                T_set[:3, 3] = T_ref[:3, 3] + ds * z
-                tw[:3] = (sp * rx[1]) * z
-                tw[3:] = 0.0
-            else:
-                fwd._refill()
-                # Mapping6.setpoint into the packet, Channel.transfer, World.set_setpoint: one compiled call
-                if not out6(k, mapA, pm, Rm, v_m, w_m, sp, Em[e_in], fb, *fch, T_set, tw, rot_tol, P_ctrl):
-                    w.set_setpoint(T_set, tw)  # raises with the reason
-            if one and not load_setpoint(T_set, tw, rot_tol, P_ctrl):
+            fb[0], fb[1], fb[2] = m.position_measured, m.velocity_m_s, port_m.energy_in_J
+            rx = fwd.transfer(k, fb)
+            z = T_ref[:3, 2]
+            # the joystick's start x0 is the start's depth along the reference axis
+            ds = float(z @ (p_start - T_ref[:3, 3])) + sp * (rx[0] - self.x0)
+            T_set[:3, :3] = T_ref[:3, :3]
+            T_set[:3, 3] = T_ref[:3, 3] + ds * z
+            tw[:3] = (sp * rx[1]) * z
+            tw[3:] = 0.0
+            if not load_setpoint(T_set, tw, rot_tol, P_ctrl):
                 w.set_setpoint(T_set, tw)  # raises with the reason
             w.step()
             # ---------------------------------------------------------------- remote side
@@ -396,108 +566,68 @@ class TrialLoop:
                 if est is not raw_est:
                     raw_est, est_b = est, _biased(est, bias_T)
                 est = est_b
-            # World.T_world_peg_true, .read_loop_signals (flange contact wrench, commanded wrench, peg twist)
-            # and .environment_wrench in one compiled call, with the rows of p_peg, f_env and f_ft
             T_peg = eye4.copy()
-            reads(*wargs, io, *env_args, tip_xmat, T_peg, env, ppeg_a[k], fenv_a[k], fft_a[k], qpos, qpos_a[k], rpeg_a[k])
+            reads(*wargs, io, *env_args, tip_xpos, tip_xmat, T_peg, env, ppeg_a[k], fenv_a[k], fft_a[k], qpos,
+                  qpos_a[k], rpeg_a[k])
             if perc.last_vision is not last_vision:  # a camera frame on this tick
-                last_vision = lv = perc.last_vision
-                vis_a[k, 0], vis_a[k, 1], vis_a[k, 2], vis_a[k, 3] = 1.0, lv.found, lv.dropped, lv.score
+                last_vision = perc.last_vision
+                self._record_vision(k, last_vision)
             guid.update(est, T_peg)
             wg = guid.wrench(T_peg, tw_peg)
-            if one:
-                g_ax = guid.axial_force(T_peg, tw_peg)
-                if guided:
-                    T_ref_new, k_align = guid.alignment(k_axial, floor, T_world_default=self.T_start)
-                    T_ref[:] = T_ref_new
-                    if not k % 10 and np.any(k_align != k_set):
-                        w.set_stiffness(k_align, damping_ratio=zeta)
-                        k_set[:] = k_align
+            g_ax = guid.axial_force(T_peg, tw_peg)
+            if guided:
+                T_ref_new, k_align = guid.alignment(k_axial, floor, T_world_default=self.T_start)
+                T_ref[:] = T_ref_new
+                if not k % 10 and np.any(k_align != k_set):
+                    w.set_stiffness(k_align, damping_ratio=zeta)
+                    k_set[:] = k_align
             if tdpa:
                 port_s.observe_input(-float(io[6:9] @ io[12:15]))
-            if one:
-                bb[:3] = io[0:3]
-                bb[3:9] = wg
-                bb[9] = port_s.energy_in_J
-                bb[10:13] = T_ref[:3, 2]
-                bb[3] = g_ax
-                ry = bwd.transfer(k, bb)
+            bb[:3] = io[0:3]
+            bb[3:9] = wg
+            bb[9] = port_s.energy_in_J
+            bb[10:13] = T_ref[:3, 2]
+            bb[3] = g_ax
+            ry = bwd.transfer(k, bb)
             # ---------------------------------------------------------------- master side
-            if one:
-                za = ry[10:13]
-                f_fb = sf * float(za @ ry[:3])
-                f_g = sf * ry[3]
-                f = f_fb + f_g
-                if tdpa:
-                    x = m.position_m
-                    if k:
-                        port_m.correct_work(f_last[0] * (x - x_last[0]))
-                    x_last[0] = x
-                    f *= port_m.scale(f * m.velocity_m_s, ry[9])
-                m.step(f, hand)
-                f_last[0] = f
-                fa = m.force_applied_N
-                r = fa / (f_fb + f_g) if (f_fb + f_g) != 0.0 else 0.0
-                felt_a[k] = fa * za
-                ffb_a[k] = (r * f_fb) * za
-                fg_a[k] = (r * f_g) * za
-                axis_a[k] = za
-                fhand_a[k, 0], vm_a[k, 0], pm_a[k, 0] = m.hand_force_N, m.velocity_m_s, m.position_m
-            else:
-                # the hand as Impedance6Dof.step packs it: its vector in the compiled call below, the
-                # step coefficients (in Python) only when its gains change
-                if (type(hand) is Hand6 and type(hand.force) is nd and type(hand.torque) is nd
-                        and type(hand.anchor_p) is nd and type(hand.anchor_R) is nd and hand.anchor_R.ndim == 2):
-                    if (hand.stiffness, hand.damping, hand.rot_damping) != m._coef_key:
-                        m._pack_hand(hand)
-                    m._hand_b = hand.damping
-                    h_args = (True, hand.force, hand.torque, hand.anchor_p, hand.anchor_R, hand.rot_stiffness)
-                else:
-                    if hand is not m._hand_key or m._hand_key is None:
-                        m._pack_hand(hand)
-                    h_args = no_hand
-                # the packet back over the channel, feedback + guidance, TDPA, the master's tick
-                # (Impedance6Dof.step) and this row's records; the master's state row (felt force, torque,
-                # hand force, velocities, position) is scattered into the signals after the loop
-                bwd._refill()
-                if not in6(k, io, wg, Es, bb, *bch, sf, mS, m._C, m._H, m._hand_b, tdpa, Em, f_last, x_last, ffb_a[k],
-                           fg_a[k], mS_rows[k], *h_args):  # a hand array of the wrong size: numpy's message
-                    m._pack_hand(hand)
-                    in6(k, io, wg, Es, bb, *bch, sf, mS, m._C, m._H, m._hand_b, tdpa, Em, f_last, x_last, ffb_a[k],
-                        fg_a[k], mS_rows[k], *no_hand)
+            za = ry[10:13]
+            f_fb = sf * float(za @ ry[:3])
+            f_g = sf * ry[3]
+            f = f_fb + f_g
+            if tdpa:
+                x = m.position_m
+                if k:
+                    port_m.correct_work(f_last[0] * (x - x_last[0]))
+                x_last[0] = x
+                f *= port_m.scale(f * m.velocity_m_s, ry[9])
+            m.step(f, hand)
+            f_last[0] = f
+            fa = m.force_applied_N
+            r = fa / (f_fb + f_g) if (f_fb + f_g) != 0.0 else 0.0
+            felt_a[k] = fa * za
+            ffb_a[k] = (r * f_fb) * za
+            fg_a[k] = (r * f_g) * za
+            axis_a[k] = za
+            fhand_a[k, 0], vm_a[k, 0], pm_a[k, 0] = m.hand_force_N, m.velocity_m_s, m.position_m
             # ---------------------------------------------------------------- truth and bookkeeping
             d = float(z_hole @ T_peg[:3, 3]) - d_hole  # the insertion depth (World.insertion_depth_m)
             depth_a[k] = d
             fgs_a[k] = wg
             if est is not None and est.tick != est_tick:
                 est_tick = est.tick
-                cov_a[k] = est.cov_hole
-                np.matmul(T_peg, est.T_peg_hole_est, out=hest_a[k])
-                upd[k] = True
-                if est.valid:
-                    ev_a[k] = 1.0
-                    T_est_rows[k] = est.T_peg_hole_est
-                    _inv_into(T_peg, T_true_rows[k])
-            gs_a[k] = guid.scale if gdiag is None else gdiag
+                self._record_estimate(k, est, T_peg)
+            gs_a[k] = guid.scale
             if tdpa:
                 er = en_a[k]
-                er[0], er[1], er[2], er[3], er[4] = (E_m[e_books[0]], E_m[e_books[1]], E_m[e_books[2]], E_s[e_books[0]],
-                                                     E_m[e_books[3]])
-            if one:
-                stiff_a[k] = w.controller.k_cur
-            if not k % FINITE_CHECK_TICKS:
-                if not (math.isfinite(d) and np.isfinite(m.position_m).all() if not one else math.isfinite(d + m.position_m)):
-                    self.signals.used = k + 1
-                    return "failed", f"a non-finite state at tick {k}"
+                er[0], er[1], er[2], er[3], er[4] = (E_m[TK.E_IN], E_m[TK.E_OUT], E_m[TK.E_DISS], E_s[TK.E_IN],
+                                                     E_m[TK.E_ACTIVE])
+            stiff_a[k] = w.controller.k_cur
+            if not k % FINITE_CHECK_TICKS and not math.isfinite(d + m.position_m):
+                return self._end(k, "failed", f"a non-finite state at tick {k}")
             if progress is not None and k and not k % second:
                 progress(k / n)
             if d >= depth_goal:
-                self.success_tick = k
-                self.signals.used = k + 1
-                return "success", f"inserted to {depth_goal:g} m at {k * self.tick_s:.3f} s"
+                return self._end(k, "success", f"inserted to {depth_goal:g} m at {k * self.tick_s:.3f} s")
             if op.done:
-                self.signals.used = k + 1
-                st = str(getattr(op, "status", "done"))
-                return "gave_up", f"the operator stopped ({st}) at {k * self.tick_s:.3f} s before the insertion depth"
-        self.signals.used = n
-        return status, reason
+                return self._stopped(k)
+        return self._timeout()

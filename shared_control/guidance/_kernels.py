@@ -1,7 +1,8 @@
 """Compiled (numba) 1 kHz path of the guidance fixture; see :mod:`shared_control.guidance.fixture`.
 
-Two kernels in plain loops (no temporaries, no LAPACK): the rate-limited blend of the scale matrix
-and the fixture wrench. Each is a few hundred nanoseconds plus the call.
+Kernels in plain loops (no temporaries, no LAPACK): the rate-limited blend of the scale matrix, the
+fixture wrench, both as one tick on the field's state vector (``G_*`` layout, for compiled loops),
+and the ``precision`` target scale. Each is a few hundred nanoseconds plus the call.
 """
 
 from __future__ import annotations
@@ -10,6 +11,12 @@ import numpy as np
 from numba import njit
 
 from shared_control.sim._kernels import is_rigid_transform, rotation_log
+
+# ---- GuidanceField's state vector: T_world_hole_est (16, row-major), the scale in use S (36), the
+# parameters [k^(1/2) (6), d^(1/2) (6), f_max, t_max], the target scale (36), the last wrench's
+# output [err (6), hole-frame wrench (6), world wrench (6)], has-a-reference flag, the blend's step
+G_TREF, G_S, G_P, G_STGT, G_OUT, G_HAS_REF, G_STEP = 0, 16, 52, 66, 102, 120, 121
+G_SIZE = 122
 
 
 @njit(cache=True)
@@ -204,3 +211,18 @@ def precision_scale(C, depth, w, idx, psd_rtol, sym_rtol, S):  # pragma: no cove
             S[idx[b], idx[a]] = acc
     return 0
 
+
+
+@njit(cache=True)
+def tick(G, T_peg, twist, tol):  # pragma: no cover - compiled
+    """One 1 kHz tick of the field on its state vector ``G`` (``G_SIZE``,): the gains' step
+    (:func:`blend`, ``GuidanceField.update`` after the estimate is taken), then the wrench into
+    ``G[G_OUT:]`` (``GuidanceField.wrench``; zeros before the first valid estimate). Returns False,
+    the gains stepped but no wrench written, when :func:`wrench` refuses ``T_peg`` or ``twist``."""
+    blend(G[G_S:G_S + 36].reshape((6, 6)), G[G_STGT:G_STGT + 36].reshape((6, 6)), G[G_STEP])
+    out = G[G_OUT:G_OUT + 18]
+    if G[G_HAS_REF] == 0.0:
+        for i in range(6, 18):
+            out[i] = 0.0
+        return True
+    return wrench(G, T_peg, twist, tol, out)

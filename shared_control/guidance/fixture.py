@@ -115,24 +115,42 @@ class GuidanceField:
         self._k_nom = config.stiffness
         self._k_sqrt = np.sqrt(config.stiffness)
         self._d_sqrt = np.sqrt(config.damping)
-        # one contiguous state vector, so the compiled tick unboxes one array instead of three:
-        # [T_world_hole_est (16, row-major), S in use (36), k^(1/2) (6), d^(1/2) (6), f_max, t_max]
-        self._state = np.zeros(66)
-        self._T_ref = self._state[0:16].reshape(4, 4)  # T_world_hole_est of the last valid estimate
-        self._T_ref[:] = np.eye(4)
-        self._S = self._state[16:52].reshape(6, 6)  # scale in use
-        self._P = self._state[52:66]
-        self._P[:] = np.concatenate([self._k_sqrt, self._d_sqrt, [config.max_force_N, config.max_torque_Nm]])
-        self._S_tgt = np.zeros((6, 6))  # target scale
+        # one contiguous state vector (layout G_* of ._kernels), so a compiled tick unboxes one array
+        state = np.zeros(K.G_SIZE)
+        state[K.G_TREF:K.G_TREF + 16] = np.eye(4).ravel()
+        state[K.G_P:K.G_P + 14] = np.concatenate([self._k_sqrt, self._d_sqrt, [config.max_force_N, config.max_torque_Nm]])
+        state[K.G_STEP] = self._step
+        self._bind(state)
         self._S_new = np.zeros((6, 6))
         self._w = 1.0 / config.tolerance
         self._idx = np.flatnonzero(config.guided).astype(np.int64)
-        self._has_ref = False
         self._last: object = None
         self._last_key: object = None
-        self._out = np.zeros(18)  # err, unsaturated hole-frame wrench, world wrench
-        self._err, self._w_hole, self._w_world = self._out[0:6], self._out[6:12], self._out[12:18]
         self._twist0 = np.zeros(6)
+
+    def _bind(self, state: Array) -> None:
+        """Use ``state`` (G_SIZE,) as the state vector; every attribute below is a view into it."""
+        self._state = state
+        self._T_ref = state[K.G_TREF:K.G_TREF + 16].reshape(4, 4)  # T_world_hole_est of the last valid estimate
+        self._S = state[K.G_S:K.G_S + 36].reshape(6, 6)  # scale in use
+        self._P = state[K.G_P:K.G_P + 14]
+        self._S_tgt = state[K.G_STGT:K.G_STGT + 36].reshape(6, 6)  # target scale
+        self._out = state[K.G_OUT:K.G_OUT + 18]  # err, unsaturated hole-frame wrench, world wrench
+        self._err, self._w_hole, self._w_world = self._out[0:6], self._out[6:12], self._out[12:18]
+
+    def adopt_state(self, buffer: Array) -> None:
+        """Move the state into ``buffer`` (a float64 view of ``G_SIZE`` elements, e.g. a slot of a loop's
+        arena) and keep working on it there: a compiled loop then steps the field with
+        :func:`._kernels.tick` on the same numbers the methods use."""
+        if not (isinstance(buffer, np.ndarray) and buffer.dtype == _F64 and buffer.shape == (K.G_SIZE,)):
+            raise InputError(f"buffer: expected a float64 array of shape ({K.G_SIZE},), got "
+                             f"{getattr(buffer, 'dtype', type(buffer).__name__)} {getattr(buffer, 'shape', '')}")
+        buffer[:] = self._state
+        self._bind(buffer)
+
+    @property
+    def _has_ref(self) -> bool:
+        return bool(self._state[K.G_HAS_REF])
 
     # ------------------------------------------------------------------ 100 Hz / 1 kHz inputs
     def update(self, estimate: object | None, T_world_peg: ArrayLike | None = None) -> None:
@@ -147,6 +165,11 @@ class GuidanceField:
         T_world_peg : array (4, 4)
             The slave's (measured) peg-tip pose this tick; needed when a new valid estimate arrives.
         """
+        self.take(estimate, T_world_peg)
+        K.blend(self._S, self._S_tgt, self._step)
+
+    def take(self, estimate: object | None, T_world_peg: ArrayLike | None = None) -> None:
+        """:meth:`update` without the gains' step: take the estimate if it is new (anchor, target)."""
         if estimate is None:
             self._last, self._last_key = None, None
             self._S_tgt[:] = 0.0
@@ -155,7 +178,6 @@ class GuidanceField:
             if estimate is not self._last or key != self._last_key:
                 self._take(estimate, T_world_peg)
                 self._last, self._last_key = estimate, key
-        K.blend(self._S, self._S_tgt, self._step)
 
     def _take(self, estimate: object, T_world_peg: ArrayLike | None) -> None:
         T_ph, C, valid, _ = _fields(estimate)
@@ -179,7 +201,7 @@ class GuidanceField:
         else:
             self._S_tgt[:] = scale_matrix(self.config, checks.as_covariance("estimate.cov_hole", C), depth, check=False)
         self._T_ref[:] = T_ref
-        self._has_ref = True
+        self._state[K.G_HAS_REF] = 1.0
 
     # ------------------------------------------------------------------ outputs
     def wrench(self, T_world_peg: ArrayLike, twist_peg_world: ArrayLike | None = None) -> Array:

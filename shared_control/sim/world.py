@@ -422,6 +422,17 @@ class World:
         """
         return self._io_args
 
+    def board_sensor(self) -> dict:
+        """The taskboard's support F/T sensor for a compiled read of :meth:`environment_wrench`.
+
+        ``force_adr``, ``torque_adr``: its addresses in ``MjData.sensordata``; ``site``: its site id
+        (pose in ``site_xpos``/``site_xmat``); ``weight`` (3,) [N] and ``com`` (3,) [m]: the board's
+        weight and centre of mass in the world (constants: the board is fixed), as
+        :func:`shared_control.sim._kernels.support_to_wrench` takes them.
+        """
+        return {"force_adr": self._adr["board_force"], "torque_adr": self._adr["board_torque"],
+                "site": self._sid["board_ft"], "weight": self._board_weight.copy(), "com": self._board_com.copy()}
+
     # ---------------------------------------------------------------- camera
     @property
     def camera_matrix(self) -> Array:

@@ -27,31 +27,43 @@ def pack(loop) -> tuple[np.ndarray, np.ndarray]:
     six = not loop.one_dof
     floats = [  # (owner, attribute) in the order of the R_* offsets
         (loop, "_io"), (loop, "_bwd_buf"), (bwd, "_vals"), (bwd, "_F"), (bwd, "_u"), (bwd, "_held"),
-        (m if six else None, "_S"), (m if six else None, "_C"), (m if six else None, "_H"),
-        (loop.mapping if six else None, "A"), (loop.port_m, "E"), (loop.port_s, "E"),
+        (m, "_S") if six else None, (m, "_C") if six else None, (m, "_H") if six else None,
+        (loop.mapping, "A") if six else None, (loop.port_m, "E"), (loop.port_s, "E"),
         (loop, "f_feedback"), (loop, "_x_last"), (loop, "_fwd_buf"), (fwd, "_vals"), (fwd, "_F"), (fwd, "_u"),
         (fwd, "_held"), (loop, "_T_set"),
     ]
     ints = [(bwd, "_sent"), (bwd, "_I"), (fwd, "_sent"), (fwd, "_I")]
-    Fa = np.zeros(sum(getattr(o, a).size for o, a in floats if o is not None))
-    Ia = np.zeros(K.R_HEADER + sum(getattr(o, a).size for o, a in ints), dtype=np.int64)
-    pos = 0
-    for r, (owner, attr) in enumerate(floats):
-        if owner is None:
-            Ia[r] = pos
-            continue
-        old = getattr(owner, attr)
-        view = Fa[pos:pos + old.size].reshape(old.shape)
-        view[...] = old
-        setattr(owner, attr, view)
-        Ia[r] = pos
-        pos += old.size
-    pos = K.R_HEADER
-    for r, (owner, attr) in enumerate(ints, start=K.RI_BSENT):
-        old = getattr(owner, attr)
-        view = Ia[pos:pos + old.size]
-        view[...] = old
-        setattr(owner, attr, view)
-        Ia[r] = pos
-        pos += old.size
+    return pack_arrays(floats, ints, K.R_HEADER)
+
+
+def pack_arrays(floats: list, ints: list, header: int) -> tuple[np.ndarray, np.ndarray]:
+    """Copy arrays into a float64 arena ``Fa`` and an int64 arena ``Ia``, rebinding each owner's attribute.
+
+    ``floats`` and ``ints`` list ``(owner, attribute)`` pairs (the attribute a float64, resp. int64,
+    array, rebound to its view into the arena, same shape and values), ``None`` for an empty slot, or
+    an int ``n`` for ``n`` elements the caller binds itself. ``Ia[r]`` is the offset of float slot ``r``
+    in ``Fa``, ``Ia[len(floats) + r]`` that of int slot ``r`` in ``Ia``; the int slots start at ``header``.
+    """
+    if len(floats) + len(ints) > header:
+        raise ValueError(f"header: {header} slots cannot hold {len(floats)} + {len(ints)} offsets")
+
+    def size(item):
+        return 0 if item is None else item if isinstance(item, int) else getattr(*item).size
+
+    Fa = np.zeros(sum(size(it) for it in floats))
+    Ia = np.zeros(header + sum(size(it) for it in ints), dtype=np.int64)
+    for arena, items, base, pos in ((Fa, floats, 0, 0), (Ia, ints, len(floats), header)):
+        for r, item in enumerate(items):
+            Ia[base + r] = pos
+            if item is None or isinstance(item, int):
+                pos += size(item)
+                continue
+            owner, attr = item
+            old = getattr(owner, attr)
+            if old.dtype != arena.dtype:
+                raise TypeError(f"{type(owner).__name__}.{attr}: a {old.dtype} array cannot live in a {arena.dtype} arena")
+            view = arena[pos:pos + old.size].reshape(old.shape)
+            view[...] = old
+            setattr(owner, attr, view)
+            pos += old.size
     return Fa, Ia
