@@ -1,0 +1,129 @@
+"""The compiled 6-DoF trial tick equals the components stepped by their own methods, bit for bit.
+
+:func:`_reference_run6` is the data flow of :mod:`shared_control.trial` written with the public
+methods of the world, the mapping, the channels, the energy ports, the guidance field and the
+master, in the order :func:`shared_control._trial_kernels.tick6` documents. Both runs start from the
+same scenario and seed, so any difference in operations or order shows as a mismatch.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from shared_control.scenario import load_scenario
+from shared_control.trial import build_components
+from shared_control.trial_loop import TrialLoop, _biased
+
+# signals both loops write, compared row by row
+COMPARED = ("depth_m", "p_peg", "f_env", "f_ft", "f_felt", "f_fb", "f_guid", "f_guid_slave", "t_guid", "f_hand",
+            "p_master", "v_master", "w_master", "gain_scale", "energy", "est_valid", "cov")
+
+
+def _reference_run6(scenario, n_ticks: int) -> dict[str, np.ndarray]:
+    comp = build_components(scenario)
+    loop = TrialLoop(scenario, comp)
+    w, m, op, perc, guid, obs = loop.world, loop.master, loop.operator, loop.perception, loop.guidance, loop.obs
+    n = loop.signals.n
+    loop._seen, loop._vb = False, np.zeros(17)
+    loop._est_rows, loop._T_est_rows, loop._T_true_rows = np.zeros(n, bool), np.zeros((n, 4, 4)), np.zeros((n, 4, 4))
+    sp, sf = loop.sp, loop.sf
+    T_hole = loop.T_world_hole_true
+    z_hole = T_hole[:3, 2].copy()
+    d_hole = float(z_hole @ T_hole[:3, 3])
+    video = loop.video
+    out = {k: np.zeros((n_ticks, *loop.signals.arrays[k].shape[1:])) for k in COMPARED}
+    out["cov"].fill(np.nan)
+    f_last, x_last = np.zeros(3), np.zeros(3)
+    raw_est = est = None
+    for k in range(n_ticks):
+        p_m, R_m = m.pose_measured()
+        obs.tick, obs.p_m, obs.R_master = k, p_m, R_m
+        obs.v_m_s3, obs.omega_rad_s = m.velocity_m_s, m.omega_rad_s
+        obs.force_felt3_N, obs.torque_felt_Nm = m.force_applied_N, m.torque_applied_Nm
+        if not k % video.period_ticks:
+            loop._video_push(k)
+        loop._video_pull(k)
+        hand = op.act(obs)
+        # master -> slave
+        p_t, R_t = loop.mapping.setpoint(p_m, R_m)
+        fb = np.concatenate([p_t, R_t.ravel(), sp * m.velocity_m_s, m.omega_rad_s, [loop.port_m.energy_in_J]])
+        rx = loop.fwd.transfer(k, fb)
+        T_set = np.eye(4)
+        T_set[:3, 3], T_set[:3, :3] = rx[:3], rx[3:12].reshape(3, 3)
+        w.set_setpoint(T_set, rx[12:18])
+        w.step()
+        perc.tick(w.tick)
+        # the remote side
+        T_peg = w.T_world_peg_true()
+        if perc.estimate is not raw_est:
+            raw_est = est = perc.estimate
+            if loop.bias_T is not None:
+                est = _biased(est, loop.bias_T)
+            out["cov"][k] = est.cov_hole
+            out["est_valid"][k] = float(est.valid)
+        guid.update(est, T_peg)
+        io = w.read_loop_signals(np.zeros(18))
+        wg = guid.wrench(T_peg, io[12:18])
+        if loop.tdpa:
+            loop.port_s.observe_input(-float(io[6:9] @ io[12:15]))
+        ry = loop.bwd.transfer(k, np.concatenate([io[:3], wg, [loop.port_s.energy_in_J], np.zeros(3)]))
+        # the master side
+        f_fb, f_g, t_g = sf * ry[0:3], sf * ry[3:6], sf * ry[6:9]
+        f = f_fb + f_g
+        if loop.tdpa:
+            x = m.position_m
+            if k:
+                loop.port_m.correct_work(float(f_last @ (x - x_last)))
+            x_last = x
+            f = f * loop.port_m.scale(float(f @ m.velocity_m_s), ry[9])
+        m.step(f, t_g, hand)
+        f_last = f
+        fa = m.force_applied_N
+        nf2 = float(f @ f)
+        r = math.sqrt(float(fa @ fa) / nf2) if nf2 > 0.0 else 0.0
+        E_m, E_s = loop.port_m, loop.port_s
+        rec = {"depth_m": float(z_hole @ T_peg[:3, 3]) - d_hole, "p_peg": T_peg[:3, 3], "f_env": w.environment_wrench()[:3],
+               "f_ft": io[:3], "f_felt": fa, "f_fb": r * f_fb, "f_guid": r * f_g, "f_guid_slave": wg,
+               "t_guid": m.torque_applied_Nm, "f_hand": m.hand_force_N, "p_master": m.position_m,
+               "v_master": m.velocity_m_s, "w_master": m.omega_rad_s, "gain_scale": guid.scale,
+               "energy": ([E_m.energy_in_J, E_m.energy_out_J, E_m.dissipated_J, E_s.energy_in_J,
+                           float(E_m.active)] if loop.tdpa else np.zeros(5))}
+        for key, v in rec.items():
+            out[key][k] = v
+    return out
+
+
+CASES = {
+    "lab_6dof": lambda sc: sc,
+    "tdpa_10ms_lossy": lambda sc: dataclasses.replace(sc, coupling=dataclasses.replace(
+        sc.coupling, passivity="tdpa",
+        forward=dataclasses.replace(sc.coupling.forward, delay_s=0.01, jitter_s=0.002, loss_good=0.02),
+        backward=dataclasses.replace(sc.coupling.backward, delay_s=0.01, loss_good=0.02))),
+    "offset_estimate": lambda sc: dataclasses.replace(sc, estimate_bias=(0.002, 0.0, 0.0, 0.0, 0.0, 0.0)),
+}
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_compiled_6dof_tick_equals_the_components_stepped_by_their_methods(case):
+    sc = CASES[case](load_scenario("lab_6dof").with_gains("precision"))
+    sc = dataclasses.replace(sc, time_limit_s=1.6)  # a reach, the first estimates and the gains rising
+    n = sc.n_ticks
+    ref = _reference_run6(sc, n)
+    loop = TrialLoop(sc, build_components(sc))
+    status, reason = loop.run()
+    assert loop.signals.used == n, reason
+    for key in COMPARED:
+        got = loop.signals[key]
+        if key in ("cov", "est_valid"):  # written at estimator outputs only, then held: compare the outputs
+            rows = np.flatnonzero(loop._est_rows[:n])
+            assert rows.size > 50
+            got, want = got[rows], ref[key][rows]
+        else:
+            want = ref[key]
+        np.testing.assert_array_equal(got, want, err_msg=key)
+    assert np.any(loop.signals["gain_scale"] > 0.0)  # the guidance acted
+    assert np.any(np.linalg.norm(loop.signals["f_guid"], axis=1) > 0.0)
