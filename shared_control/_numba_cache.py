@@ -1,0 +1,83 @@
+"""Where numba keeps the compiled kernels: one cache folder per version of the kernels' sources.
+
+Numba's on-disk cache (``@njit(cache=True)``) recognises a stale entry by its own file's
+modification time and size only. A kernel that calls a kernel of another module keeps the callee's
+old machine code when only the callee's file changes, so a source tree updated by ``git pull`` can
+run old arithmetic without a word (it happened here: after a rotation log moved into
+``sim/_kernels.py``, a developer tree's trials differed from a fresh clone's until its caches were
+removed). :func:`configure` therefore points numba at
+``<base>/<digest>``, the digest covering every module that compiles kernels: any change to any of
+them starts from an empty cache (the first run after it compiles for about a minute), and a
+checkout of an older version finds its own folder again.
+
+``<base>`` is ``$NUMBA_CACHE_DIR`` when the user set it, else ``$XDG_CACHE_HOME/shared-control/numba``
+(``~/.cache/...``). Folders of other digests untouched for :data:`PRUNE_AFTER_DAYS` are removed. If
+the folder cannot be created, numba's default (``__pycache__`` next to the sources) stays.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import sys
+import time
+from pathlib import Path
+
+#: The modules that define compiled kernels (relative to the package); tests/test_paths.py checks the list.
+KERNEL_MODULES = ("_trial_kernels.py", "estimation/_kernels.py", "guidance/_kernels.py", "operator/_kernels.py",
+                  "sim/_kernels.py", "teleop/_kernels.py", "uncertainty/_kernels.py", "vision/_kernels.py")
+PRUNE_AFTER_DAYS = 30
+_MARK = "SHARED_CONTROL_NUMBA_DIGEST"  # set for child processes: the folder is already configured
+
+
+def kernel_digest(package: Path | None = None) -> str:
+    """SHA-1 (16 hex digits) of the kernel modules' paths and bytes (absent modules skipped)."""
+    root = Path(__file__).resolve().parent if package is None else Path(package)
+    h = hashlib.sha1()
+    for rel in KERNEL_MODULES:
+        p = root / rel
+        if p.is_file():
+            h.update(rel.encode())
+            h.update(p.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def configure() -> Path | None:
+    """Point numba's cache at the folder of this version's kernels; returns it (None: numba's default)."""
+    digest = kernel_digest()
+    if os.environ.get(_MARK) == digest and os.environ.get("NUMBA_CACHE_DIR"):
+        return Path(os.environ["NUMBA_CACHE_DIR"])
+    base = os.environ.get("NUMBA_CACHE_DIR")
+    if base and os.environ.get(_MARK):  # inherited from a process of another version: its base folder
+        base = str(Path(base).parent)
+    if not base:
+        xdg = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+        base = os.path.join(xdg, "shared-control", "numba")
+    folder = Path(base) / digest
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        os.utime(folder)  # in use: not pruned
+    except OSError:
+        return None
+    os.environ["NUMBA_CACHE_DIR"] = str(folder)
+    os.environ[_MARK] = digest
+    if "numba" in sys.modules:  # numba read its configuration at import: tell it directly
+        sys.modules["numba"].config.CACHE_DIR = str(folder)
+    _prune(folder)
+    return folder
+
+
+def _prune(keep: Path) -> None:
+    """Remove sibling digest folders not touched for PRUNE_AFTER_DAYS (another version's kernels)."""
+    limit = time.time() - PRUNE_AFTER_DAYS * 86400.0
+    try:
+        siblings = [p for p in keep.parent.iterdir() if p.is_dir() and p != keep and len(p.name) == 16]
+    except OSError:
+        return
+    for p in siblings:
+        try:
+            if p.stat().st_mtime < limit:
+                shutil.rmtree(p, ignore_errors=True)
+        except OSError:
+            continue
