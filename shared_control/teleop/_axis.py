@@ -12,7 +12,8 @@ hidden by the integrator). Coulomb friction is treated implicitly, as in Moreau'
 (Moreau 1988; Stewart 2000, SIAM Review 42(1)): the friction force over the tick is the one value in
 ``[-Fc, Fc]`` that either stops the axis exactly (stick) or opposes its end-of-tick velocity (slip).
 That is well posed at zero velocity (no ``sign(0)``, no chatter) and static friction equals ``Fc``.
-The same scheme is used with the rotation vector of a wrist, one axis at a time.
+The same scheme is used with the rotation vector of a wrist, one axis at a time. The tick itself is
+the compiled :func:`axis_step` (what :meth:`ExactAxis.step` calls), so compiled loops share it.
 """
 
 from __future__ import annotations
@@ -21,8 +22,29 @@ import math
 
 import numpy as np
 import scipy.linalg
+from numba import njit
 
 from shared_control.errors import InputError
+
+
+@njit(cache=True)
+def axis_step(pxx, pxv, pvx, pvv, gx, gv, x, v, force, stiffness, anchor, friction):  # pragma: no cover - compiled
+    """:meth:`ExactAxis.step` with its coefficients ``(pxx, pxv, pvx, pvv, gx, gv)`` given: the one
+    implementation, called by the method and by compiled loops (the same operations in the same order).
+    Returns ``(x_next, v_next, friction_force)``."""
+    u = force + stiffness * anchor
+    v_free = pvx * x + pvv * v + gv * u
+    f = 0.0
+    if friction > 0.0:
+        # Implicit Coulomb friction: f in [-Fc, Fc] with v+ = v_free - gv f and f * v+ >= 0.
+        limit = gv * friction
+        if abs(v_free) <= limit:
+            f = v_free / gv
+            return pxx * x + pxv * v + gx * (u - f), 0.0, -f
+        f = friction if v_free > 0.0 else -friction
+    x_next = pxx * x + pxv * v + gx * (u - f)
+    v_next = v_free - gv * f
+    return x_next, v_next, -f
 
 
 class ExactAxis:
@@ -80,16 +102,4 @@ class ExactAxis:
         ``friction`` the Coulomb level ``Fc`` >= 0.
         """
         pxx, pxv, pvx, pvv, gx, gv = self.coefficients(stiffness, damping)
-        u = force + stiffness * anchor
-        v_free = pvx * x + pvv * v + gv * u
-        f = 0.0
-        if friction > 0.0:
-            # Implicit Coulomb friction: f in [-Fc, Fc] with v+ = v_free - gv f and f * v+ >= 0.
-            limit = gv * friction
-            if abs(v_free) <= limit:
-                f = v_free / gv
-                return pxx * x + pxv * v + gx * (u - f), 0.0, -f
-            f = friction if v_free > 0.0 else -friction
-        x_next = pxx * x + pxv * v + gx * (u - f)
-        v_next = v_free - gv * f
-        return x_next, v_next, -f
+        return axis_step(pxx, pxv, pvx, pvv, gx, gv, x, v, force, stiffness, anchor, friction)

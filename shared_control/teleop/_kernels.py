@@ -17,6 +17,7 @@ from numba import njit, types
 from numba.core.extending import intrinsic
 
 from shared_control.sim import _kernels as SK
+from shared_control.teleop._axis import axis_step
 
 # ---- 6-DoF master: state and parameter vector layout
 M_P, M_V, M_R, M_W = 0, 3, 6, 15          # position (3), velocity (3), rotation (9, row-major), angular velocity (3)
@@ -202,6 +203,29 @@ def master6_tick(S, C, f_cmd, t_cmd, H, hand_damping):  # pragma: no cover - com
                 S[M_RM + 3 * i + j] = Rq[i, j]
     else:
         S[M_RM:M_RM + 9] = S[M_R:M_R + 9]
+
+
+@njit(cache=True)
+def joystick_step(pxx, pxv, pvx, pvv, gx, gv, x, v, force_command, h_force, h_anchor, h_stiffness, h_damping,
+                  coulomb, max_force, lo, hi):  # pragma: no cover - compiled
+    """One tick of :class:`~shared_control.teleop.masters.Joystick1Dof` (its ``step`` calls this; so do
+    compiled loops): saturation, :func:`~shared_control.teleop._axis.axis_step` with the hand in the
+    plant (coefficients of ``ExactAxis.coefficients(h_stiffness, damping + h_damping)``), the end stops.
+
+    Returns ``(x, v, friction, force_applied, hand_force, saturated, at_limit)``.
+    """
+    f = force_command
+    saturated = abs(f) > max_force
+    if saturated:
+        f = math.copysign(max_force, f)
+    x, v, friction = axis_step(pxx, pxv, pvx, pvv, gx, gv, x, v, f + h_force, h_stiffness, h_anchor, coulomb)
+    at_limit = False
+    if x > hi:  # v = min(v, 0.0), v = max(v, 0.0) as Python's min and max pick (NaN kept)
+        x, v, at_limit = hi, (0.0 if 0.0 < v else v), True
+    elif x < lo:
+        x, v, at_limit = lo, (0.0 if 0.0 > v else v), True
+    hand = h_force + h_stiffness * (h_anchor - x) - h_damping * v
+    return x, v, friction, f, hand, saturated, at_limit
 
 
 @njit(cache=True)

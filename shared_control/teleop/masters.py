@@ -98,7 +98,8 @@ class Joystick1Dof:
 
     ``m x'' = sat(F_cmd) + F_hand - b x' - f_c`` with ``|sat(F)| <= max_force_N``, Coulomb friction
     ``f_c`` (implicit, stick-slip), inelastic end stops at ``range_m`` and an encoder of resolution
-    ``encoder_m``.
+    ``encoder_m``. The tick is the compiled :func:`shared_control.teleop._kernels.joystick_step`
+    (compiled loops call it too).
     """
 
     def __init__(self, params: JoystickParams, tick_s: float = HAPTIC_TICK_S, x0_m: float = 0.0) -> None:
@@ -125,23 +126,12 @@ class Joystick1Dof:
     def step(self, force_command_N: float, hand: Hand = LET_GO) -> None:
         """Advance one tick with the motor force ``force_command_N`` held, the hand as given."""
         p = self.params
-        f = force_command_N
-        self.saturated = abs(f) > p.max_force_N
-        if self.saturated:
-            f = math.copysign(p.max_force_N, f)
-        self.force_applied_N = f
-        x, v, self.friction_N = self._axis.step(
-            self.position_m, self.velocity_m_s, f + hand.force, hand.stiffness,
-            p.damping_Ns_per_m + hand.damping, hand.anchor, p.coulomb_N,
-        )
+        pxx, pxv, pvx, pvv, gx, gv = self._axis.coefficients(hand.stiffness, p.damping_Ns_per_m + hand.damping)
         lo, hi = p.range_m
-        self.at_limit = False
-        if x > hi:
-            x, v, self.at_limit = hi, min(v, 0.0), True
-        elif x < lo:
-            x, v, self.at_limit = lo, max(v, 0.0), True
-        self.position_m, self.velocity_m_s = x, v
-        self.hand_force_N = hand.force + hand.stiffness * (hand.anchor - x) - hand.damping * v
+        (self.position_m, self.velocity_m_s, self.friction_N, self.force_applied_N, self.hand_force_N, self.saturated,
+         self.at_limit) = K.joystick_step(pxx, pxv, pvx, pvv, gx, gv, self.position_m, self.velocity_m_s,
+                                          force_command_N, hand.force, hand.anchor, hand.stiffness, hand.damping,
+                                          float(p.coulomb_N), float(p.max_force_N), float(lo), float(hi))
 
 
 class Hand6(NamedTuple):
