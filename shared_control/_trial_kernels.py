@@ -1,4 +1,4 @@
-"""Compiled (numba) 6-DoF trial tick (:mod:`shared_control.trial_loop`) and the layout of its state.
+"""Compiled (numba) 6-DoF and 1-DoF trial ticks (:mod:`shared_control.trial_loop`) and the layout of their state.
 
 Numba unboxes every array argument of every call (~0.13 us apiece), so the loop's state lives in two
 arenas (:func:`shared_control.teleop._arena.pack_arrays`): the float arena ``Fa`` holds the master's,
@@ -9,12 +9,19 @@ methods keep working on their views, so the compiled tick and the Python code se
 :func:`tick6` does everything of one tick after ``World.step`` and ``Perception.tick``, and the
 outgoing half of the next tick (its setpoint does not depend on the operator's hand).
 
+The 1-DoF (joystick) tick :func:`tick1` and its outgoing half :func:`outgoing1` do the same on their
+own arenas (``T1_*``, ``TI1_*``): the joystick's state is a slot there (``J_*``; the loop writes it
+back into the ``Joystick1Dof`` afterwards), the guidance field's axial force and alignment (reference
+and slave stiffness) are computed from its state, and a changed alignment stiffness is a flag
+(``F_STIFF``) the caller passes on to ``World.set_stiffness``.
+
 Each step does what the components' own methods do, in the same operations and order, so the
 results are equal bit for bit: element-wise products and sums round as numpy's, dot products go
 through ``np.dot`` (the same BLAS ``ddot`` as numpy's ``@``, as in
 :func:`shared_control.teleop._kernels.remote6_tick`), and the master, mapping, channel, passivity,
-setpoint and guidance steps are the kernels the components' own methods call.
-``tests/test_trial_loop.py`` checks a trial's signals against the components stepped by their methods.
+setpoint and guidance steps are the kernels the components' own methods call (the joystick's is
+:func:`shared_control.teleop._kernels.joystick_step`, which ``Joystick1Dof.step`` calls).
+``tests/test_trial_loop.py`` checks both loops' signals against the components stepped by their methods.
 """
 
 from __future__ import annotations
@@ -245,27 +252,238 @@ def tick6(tick, Fa, Ia, sd, site_xpos, site_xmat, xipos, cvel, subtree_com, qpos
     return flags
 
 
-@njit(cache=True)
-def remote_reads(sd, site_xpos, site_xmat, xipos, cvel, subtree_com, P, Q, io, bf, bt, bxmat, bxpos, bw, bcom,
-                 tip_xpos, tip_xmat, T_peg, env, ppeg, fenv, fft, qpos, qrow, rrow):  # pragma: no cover
-    """The world's per-tick truth and loop signals after a step, and their records, in one call (1-DoF loop).
+# =============================================================================================== 1-DoF
+# ---- float arena slots of the 1-DoF tick: packet out (3), channel m->s, packet back (13), channel s->m,
+# energy ports, setpoint (4x4) and twist, world reads (18), peg pose (4x4), environment wrench (6), the
+# alignment reference (4x4), the joystick (J_*), the observation (3), the alignment stiffness and the one
+# set in the world (6 + 6), the TDPA work books [f_last, x_last], guidance state, read constants, float
+# constants (K1_*)
+(T1_FB, T1_FVALS, T1_FF, T1_FU, T1_FHELD, T1_BB, T1_BVALS, T1_BF, T1_BU, T1_BHELD, T1_EM, T1_ES, T1_TSET, T1_TW,
+ T1_IO, T1_TPEG, T1_ENV, T1_TREF, T1_J, T1_OB, T1_KAL, T1_KSET, T1_LAST, T1_G, T1_Q, T1_K) = range(26)
+# ---- int arena slots: both channels' send ticks and state, int constants (KI1_*)
+TI1_FSENT, TI1_FI, TI1_BSENT, TI1_BI, TI1_K = range(26, 31)
+T1_HEADER = 31
+FB1_LEN, BB1_LEN = 3, 13  # the packets: [x_m measured, v_m, E_in]; [f (3), axial guidance, guidance (5), E_in, axis (3)]
+# the joystick (Joystick1Dof's attributes, written back after the loop): position, velocity, friction, applied
+# force, hand force, saturated, at limit; then the axis coefficients of the hand in use (6)
+J_X, J_V, J_FRIC, J_F, J_HF, J_SAT, J_LIM, J_C = range(8)
+J_SIZE = 14
+N_OB1 = 3  # the observation: x_m (encoder), v_m, force applied
+K1_SP, K1_SF, K1_X0, K1_ZHOLE, K1_DHOLE, K1_GOAL, K1_TOL, K1_BW, K1_BCOM, K1_PSTART, K1_TSTART = (
+    0, 1, 2, 3, 6, 7, 8, 9, 12, 15, 18)
+K1_KAX, K1_FLOOR, K1_KNOM, K1_GLIM, K1_COUL, K1_FMAX, K1_LO, K1_HI, K1_ENC = 34, 35, 41, 47, 48, 49, 50, 51, 52
+K1_SIZE = 53  # scales, joystick start, hole axis and offset, depth goal, rotation tolerance, board weight and com,
+# start position and pose, axial stiffness, alignment floor, nominal stiffness, guidance force limit, joystick
+# Coulomb level, force limit, range, encoder
+KI1_TDPA, KI1_BF, KI1_BT, KI1_BSITE, KI1_BLOCK, KI1_GUIDED = range(6)
+KI1_SIZE = 6
 
-    ``T_peg`` (4, 4, identity on entry) = ``World.T_world_peg_true`` from the tip site's live views;
-    ``io`` (18,) = ``World.read_loop_signals``; ``env`` (6,) = ``World.environment_wrench``; then the
-    rows ``ppeg`` = tip position, ``fenv`` = ``env[0:3]``, ``fft`` = ``io[0:3]``, ``qrow`` = the joint
-    positions ``qpos`` (MjData's live view) and ``rrow`` (3, 3) = the tip's rotation (for recordings).
+# ---- columns of the 1-DoF row table (scattered after the loop)
+(ROW1_DEPTH, ROW1_PPEG, ROW1_FENV, ROW1_FFT, ROW1_FELT, ROW1_FFB, ROW1_FG, ROW1_FGS, ROW1_AXIS, ROW1_FHAND,
+ ROW1_VM, ROW1_PM, ROW1_GS, ROW1_STIFF, ROW1_EN, ROW1_RPEG, ROW1_QPOS) = (
+    0, 1, 4, 7, 10, 13, 16, 19, 25, 28, 29, 30, 31, 37, 43, 48, 57)
+
+# ---- tick1's flags beyond tick6's
+F_STIFF = 64       # the alignment stiffness changed on a tenth tick: World.set_stiffness(k_align) before the next step
+
+
+@njit(cache=True)
+def outgoing1(tick, Fa, Ia, P):  # pragma: no cover - compiled
+    """The outgoing half of 1-DoF tick ``tick``: joystick reading -> channel m->s -> setpoint on the reference axis.
+
+    ``fb = [x_m measured, v_m, master port's input energy]``, ``Channel.transfer`` (uniforms refilled
+    by the caller), then with ``z`` the reference's z axis the setpoint ``p_ref + ds z``, ``ds = z . (p_start
+    - p_ref) + sp (x_held - x0)`` (the joystick's start ``x0`` is the start's depth along the axis), the
+    reference's rotation, twist ``[(sp v_held) z, 0]``, checked and loaded as ``World.set_setpoint`` does
+    (``P`` the controller's vector); False if the world refused it (nothing loaded).
     """
+    ob = _f(Fa, Ia, T1_OB, N_OB1)
+    fb = _f(Fa, Ia, T1_FB, FB1_LEN)
+    K = _f(Fa, Ia, T1_K, K1_SIZE)
+    fb[0], fb[1], fb[2] = ob[0], ob[1], Fa[Ia[T1_EM] + TK.E_IN]
+    fI = Ia[Ia[TI1_FI]:Ia[TI1_FI] + TK.I_LEN]
+    nf = fI[TK.I_SIZE]
+    rx = _f(Fa, Ia, T1_FHELD, FB1_LEN)
+    TK.channel_transfer(tick, fb, _f(Fa, Ia, T1_FVALS, nf * FB1_LEN).reshape((nf, FB1_LEN)),
+                        Ia[Ia[TI1_FSENT]:Ia[TI1_FSENT] + nf], fI, _f(Fa, Ia, T1_FF, 4), Fa[Ia[T1_FU]:Ia[T1_FU + 1]], rx)
+    T_ref = _f(Fa, Ia, T1_TREF, 16).reshape((4, 4))
+    T_set = _f(Fa, Ia, T1_TSET, 16).reshape((4, 4))
+    tw = _f(Fa, Ia, T1_TW, 6)
+    sp = K[K1_SP]
+    z = np.empty(3)
+    dp = np.empty(3)
+    for i in range(3):
+        z[i] = T_ref[i, 2]
+        dp[i] = K[K1_PSTART + i] - T_ref[i, 3]
+    ds = np.dot(z, dp) + sp * (rx[0] - K[K1_X0])
+    vs = sp * rx[1]
+    for i in range(3):
+        for j in range(3):
+            T_set[i, j] = T_ref[i, j]
+        T_set[i, 3] = T_ref[i, 3] + ds * z[i]
+        tw[i] = vs * z[i]
+        tw[3 + i] = 0.0
+    return SK.load_setpoint(T_set, tw, K[K1_TOL], P)
+
+
+@njit(cache=True)
+def tick1(tick, Fa, Ia, sd, site_xpos, site_xmat, xipos, cvel, subtree_com, qpos, P, rows, check, h_force, h_anchor,
+          h_stiffness, h_damping):  # pragma: no cover - compiled
+    """1-DoF tick ``tick`` after the world's step: truth, guidance and alignment, the packet back, the
+    joystick, records; then the outgoing half of tick ``tick + 1``. Returns the ``F_*`` flags (0: go on).
+
+    1. The world's reads as in :func:`tick6`: ``T_peg``, ``io``, the environment wrench, the depth.
+    2. The guidance field's tick (:func:`shared_control.guidance._kernels.tick`, after the caller gave it
+       this tick's estimate with ``GuidanceField.take``); the axial force ``clip(w_hole[2], +-f_max)``
+       (``GuidanceField.axial_force``). When guided, ``GuidanceField.alignment``: the stiffness
+       ``max(diag S o k_nom, floor)`` with z the axial stiffness, the reference the field's ``T_ref``
+       once it has one (else the start pose); on ticks that are multiples of 10, ``F_STIFF`` if that
+       stiffness differs from the one last set (then recorded as set; the caller sets it in the world).
+    3. With TDPA the slave port's books; the packet ``[io[0:3], axial force, guidance wrench [1:6], slave
+       port's input energy, reference z axis]`` over channel s->m.
+    4. The master side: ``f = sf z . f_back + sf f_axial``, with TDPA the exact-work correction and the
+       port's scale, then ``Joystick1Dof.step`` (:func:`shared_control.teleop._kernels.joystick_step`)
+       with the hand ``(h_force, h_anchor, h_stiffness, h_damping)`` and the coefficients in ``J[J_C:]``.
+    5. Row ``tick`` of ``rows`` (``ROW1_*``): depth, tip position and rotation, environment and F/T
+       forces, felt force and its feedback and guidance parts along the axis (scaled by ``F_applied / f``),
+       guidance wrench and scale diagonal, axis, hand force, joystick velocity and position, the slave's
+       stiffness in use, TDPA books, joint positions. On ticks that are multiples of ``check``,
+       ``depth + x`` must be finite.
+    6. The observation for tick ``tick + 1`` and :func:`outgoing1` of tick ``tick + 1`` (unless channel
+       m->s must be refilled first: ``F_OUT``).
+    """
+    Kf = _f(Fa, Ia, T1_K, K1_SIZE)
+    Ki = Ia[Ia[TI1_K]:Ia[TI1_K] + KI1_SIZE]
+    tdpa = Ki[KI1_TDPA] != 0
+    io = _f(Fa, Ia, T1_IO, SK.IO_SIZE)
+    Q = _f(Fa, Ia, T1_Q, SK.Q_SIZE)
+    tip = int(Q[SK.Q_TIP])
+    tip_xpos, tip_xmat = site_xpos[tip], site_xmat[tip]
+    T_peg = _f(Fa, Ia, T1_TPEG, 16).reshape((4, 4))
     for i in range(3):
         T_peg[i, 3] = tip_xpos[i]
         for j in range(3):
             T_peg[i, j] = tip_xmat[3 * i + j]
     SK.loop_signals(sd, site_xpos, site_xmat, xipos, cvel, subtree_com, P, Q, io)
-    SK.support_to_wrench(bf, bt, bxmat, bxpos, bw, bcom, tip_xpos, env)
+    env = _f(Fa, Ia, T1_ENV, 6)
+    bf, bt, bs = Ki[KI1_BF], Ki[KI1_BT], Ki[KI1_BSITE]
+    SK.support_to_wrench(sd[bf:bf + 3], sd[bt:bt + 3], site_xmat[bs], site_xpos[bs], Kf[K1_BW:K1_BW + 3],
+                         Kf[K1_BCOM:K1_BCOM + 3], tip_xpos, env)
+    d = np.dot(Kf[K1_ZHOLE:K1_ZHOLE + 3], tip_xpos.copy()) - Kf[K1_DHOLE]
+    # ---- guidance, the axial force, the alignment
+    G = _f(Fa, Ia, T1_G, GK.G_SIZE)
+    if not GK.tick(G, T_peg, io[12:18], Kf[K1_TOL]):
+        return F_WRENCH
+    wg = G[GK.G_OUT + 12:GK.G_OUT + 18]
+    lim = Kf[K1_GLIM]
+    g_ax = G[GK.G_OUT + 8]  # w_hole[2]; max(-lim, min(lim, f)) as Python picks
+    g_ax = g_ax if g_ax < lim else lim
+    g_ax = g_ax if g_ax > -lim else -lim
+    flags = 0
+    T_ref = _f(Fa, Ia, T1_TREF, 16).reshape((4, 4))
+    Sg = G[GK.G_S:GK.G_S + 36]
+    if Ki[KI1_GUIDED] != 0:
+        ka = _f(Fa, Ia, T1_KAL, 6)
+        for i in range(6):
+            a = Sg[7 * i] * Kf[K1_KNOM + i]
+            b = Kf[K1_FLOOR + i]
+            ka[i] = a if (a >= b or a != a) else b  # np.maximum (NaN kept)
+        ka[2] = Kf[K1_KAX]
+        src = G[GK.G_TREF:GK.G_TREF + 16] if G[GK.G_HAS_REF] != 0.0 else Kf[K1_TSTART:K1_TSTART + 16]
+        for i in range(4):
+            for j in range(4):
+                T_ref[i, j] = src[4 * i + j]
+        if tick % 10 == 0:
+            ks = _f(Fa, Ia, T1_KSET, 6)
+            changed = False
+            for i in range(6):
+                if ka[i] != ks[i]:
+                    changed = True
+            if changed:
+                for i in range(6):
+                    ks[i] = ka[i]
+                flags |= F_STIFF
+    # ---- the packet back
+    Es = _f(Fa, Ia, T1_ES, TK.E_SIZE)
+    Em = _f(Fa, Ia, T1_EM, TK.E_SIZE)
+    if tdpa:
+        p = -np.dot(io[6:9], io[12:15])
+        if p > 0.0:
+            Es[TK.E_IN] += p * Es[TK.E_TICK]
+    bb = _f(Fa, Ia, T1_BB, BB1_LEN)
     for i in range(3):
-        ppeg[i] = tip_xpos[i]
-        fenv[i] = env[i]
-        fft[i] = io[i]
+        bb[i] = io[i]
+        bb[10 + i] = T_ref[i, 2]
+    for i in range(6):
+        bb[3 + i] = wg[i]
+    bb[3] = g_ax
+    bb[9] = Es[TK.E_IN]
+    bI = Ia[Ia[TI1_BI]:Ia[TI1_BI] + TK.I_LEN]
+    nb = bI[TK.I_SIZE]
+    ry = _f(Fa, Ia, T1_BHELD, BB1_LEN)
+    TK.channel_transfer(tick, bb, _f(Fa, Ia, T1_BVALS, nb * BB1_LEN).reshape((nb, BB1_LEN)),
+                        Ia[Ia[TI1_BSENT]:Ia[TI1_BSENT] + nb], bI, _f(Fa, Ia, T1_BF, 4), Fa[Ia[T1_BU]:Ia[T1_BU + 1]], ry)
+    # ---- the master side
+    sf = Kf[K1_SF]
+    za = ry[10:13]
+    f_fb = sf * np.dot(za, ry[0:3])
+    f_g = sf * ry[3]
+    f = f_fb + f_g
+    J = _f(Fa, Ia, T1_J, J_SIZE)
+    last = _f(Fa, Ia, T1_LAST, 2)
+    if tdpa:
+        x = J[J_X]
+        if tick:
+            TK.port_correct_work(Em, last[0] * (x - last[1]))
+        last[1] = x
+        f *= TK.port_scale(Em, f * J[J_V], ry[9])
+    C = J[J_C:J_C + 6]
+    x, v, fric, fa, hf, sat, at_lim = TK.joystick_step(C[0], C[1], C[2], C[3], C[4], C[5], J[J_X], J[J_V], f, h_force,
+                                                       h_anchor, h_stiffness, h_damping, Kf[K1_COUL], Kf[K1_FMAX],
+                                                       Kf[K1_LO], Kf[K1_HI])
+    J[J_X], J[J_V], J[J_FRIC], J[J_F], J[J_HF] = x, v, fric, fa, hf
+    J[J_SAT] = 1.0 if sat else 0.0
+    J[J_LIM] = 1.0 if at_lim else 0.0
+    last[0] = f
+    f0 = f_fb + f_g
+    r = fa / f0 if f0 != 0.0 else 0.0
+    # ---- records
+    row = rows[tick]
+    row[ROW1_DEPTH] = d
+    for i in range(3):
+        row[ROW1_PPEG + i] = tip_xpos[i]
+        row[ROW1_FENV + i] = env[i]
+        row[ROW1_FFT + i] = io[i]
+        row[ROW1_FELT + i] = fa * za[i]
+        row[ROW1_FFB + i] = (r * f_fb) * za[i]
+        row[ROW1_FG + i] = (r * f_g) * za[i]
+        row[ROW1_AXIS + i] = za[i]
         for j in range(3):
-            rrow[i, j] = tip_xmat[3 * i + j]
+            row[ROW1_RPEG + 3 * i + j] = tip_xmat[3 * i + j]
+    row[ROW1_FHAND], row[ROW1_VM], row[ROW1_PM] = hf, v, x
+    for i in range(6):
+        row[ROW1_FGS + i] = wg[i]
+        row[ROW1_GS + i] = Sg[7 * i]
+        row[ROW1_STIFF + i] = P[SK.P_KCUR + i]
+    if tdpa:
+        row[ROW1_EN], row[ROW1_EN + 1], row[ROW1_EN + 2] = Em[TK.E_IN], Em[TK.E_OUT], Em[TK.E_DISS]
+        row[ROW1_EN + 3], row[ROW1_EN + 4] = Es[TK.E_IN], Em[TK.E_ACTIVE]
     for i in range(qpos.size):
-        qrow[i] = qpos[i]
+        row[ROW1_QPOS + i] = qpos[i]
+    if tick % check == 0 and not math.isfinite(d + x):
+        flags |= F_NONFINITE
+    if d >= Kf[K1_GOAL]:
+        flags |= F_SUCCESS
+    block = Ki[KI1_BLOCK]
+    if bI[TK.I_UI] > block - 4:
+        flags |= F_REFILL_B
+    # ---- the outgoing half of the next tick: the joystick as Joystick1Dof.position_measured reads it
+    ob = _f(Fa, Ia, T1_OB, N_OB1)
+    q = Kf[K1_ENC]
+    ob[0] = np.rint(x / q) * q if q > 0.0 else x
+    ob[1], ob[2] = v, fa
+    if Ia[Ia[TI1_FI] + TK.I_UI] > block - 4:
+        return flags | F_OUT
+    if not outgoing1(tick + 1, Fa, Ia, P):
+        flags |= F_REFUSED
+    return flags

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -218,7 +217,8 @@ class TrialLoop:
         self._derived_signals(k0, k1)
 
     def _derived_signals(self, k0: int = 0, k1: int | None = None) -> None:
-        """Signals filled after the loop: the 6-DoF loop's row table scattered, contact, gain diagonal, stiffness."""
+        """Signals filled after the loop: the loop's row table scattered (6-DoF or 1-DoF), contact, gain
+        diagonal, stiffness (6-DoF: constant after the start)."""
         n, A = self.signals.used if k1 is None else k1, self.signals.arrays
         rows = getattr(self, "_rows", None)
         if rows is not None and n > k0:  # the 6-DoF tick's rows (layout ROW_* of _trial_kernels)
@@ -238,6 +238,22 @@ class TrialLoop:
             A["energy"][k0:n] = r[:, TRK.ROW_EN:TRK.ROW_EN + 5]
             A["R_peg"][k0:n] = r[:, TRK.ROW_RPEG:TRK.ROW_RPEG + 9].reshape(n - k0, 3, 3)
             A["qpos"][k0:n] = r[:, TRK.ROW_QPOS:]
+        rows1 = getattr(self, "_rows1", None)
+        if rows1 is not None and n > k0:  # the 1-DoF tick's rows (layout ROW1_* of _trial_kernels)
+            from shared_control import _trial_kernels as TRK
+
+            r = rows1[k0:n]
+            for key, col, width in (("p_peg", TRK.ROW1_PPEG, 3), ("f_env", TRK.ROW1_FENV, 3), ("f_ft", TRK.ROW1_FFT, 3),
+                                    ("f_felt", TRK.ROW1_FELT, 3), ("f_fb", TRK.ROW1_FFB, 3), ("f_guid", TRK.ROW1_FG, 3),
+                                    ("f_guid_slave", TRK.ROW1_FGS, 6), ("axis", TRK.ROW1_AXIS, 3),
+                                    ("gain_scale", TRK.ROW1_GS, 6), ("stiffness", TRK.ROW1_STIFF, 6),
+                                    ("energy", TRK.ROW1_EN, 5)):
+                A[key][k0:n] = r[:, col:col + width]
+            for key, col in (("f_hand", TRK.ROW1_FHAND), ("v_master", TRK.ROW1_VM), ("p_master", TRK.ROW1_PM)):
+                A[key][k0:n, 0] = r[:, col]  # the joystick: column 0
+            A["depth_m"][k0:n] = r[:, TRK.ROW1_DEPTH]
+            A["R_peg"][k0:n] = r[:, TRK.ROW1_RPEG:TRK.ROW1_RPEG + 9].reshape(n - k0, 3, 3)
+            A["qpos"][k0:n] = r[:, TRK.ROW1_QPOS:]
         fe = A["f_env"][k0:n]
         A["contact"][k0:n] = np.einsum("ij,ij->i", fe, fe) > CONTACT_MIN_N * CONTACT_MIN_N
         A["gain_diag"][k0:n] = A["gain_scale"][k0:n] * np.asarray(self.scenario.guidance.stiffness, dtype=float)
@@ -479,155 +495,153 @@ class TrialLoop:
         return self._timeout()
 
     # ------------------------------------------------------------------------------------------ 1-DoF
-    def _run1(self, progress) -> tuple[str, str]:
-        """The 1-DoF loop (joystick): the channels, mapping and alignment stepped by their methods."""
+    def _pack1(self) -> tuple[Array, NDArray[np.int64]]:
+        """The 1-DoF tick's state in two arenas (layout ``T1_*`` of :mod:`._trial_kernels`); the channels',
+        ports' and guidance field's attributes are rebound to their views, so their own methods work on
+        the same numbers. The joystick's state is copied in (:meth:`_joystick_back` writes it back)."""
         from shared_control import _trial_kernels as TRK
         from shared_control import checks
-        from shared_control.sim import _kernels as SK
+        from shared_control.guidance import _kernels as GK
+        from shared_control.teleop._arena import pack_arrays
+
+        s, w, m, fwd, bwd = self.scenario, self.world, self.master, self.fwd, self.bwd
+        p = m.params
+        self._fb, self._bb = np.zeros(TRK.FB1_LEN), np.zeros(TRK.BB1_LEN)
+        self._T_set, self._tw = self.T_start.copy(), np.zeros(6)
+        self._io, self._T_peg, self._env, self._T_ref = np.zeros(18), np.eye(4), np.zeros(6), self.T_start.copy()
+        J = self._js = np.zeros(TRK.J_SIZE)
+        J[TRK.J_X], J[TRK.J_V], J[TRK.J_FRIC] = m.position_m, m.velocity_m_s, m.friction_N
+        J[TRK.J_F], J[TRK.J_HF], J[TRK.J_SAT], J[TRK.J_LIM] = m.force_applied_N, m.hand_force_N, m.saturated, m.at_limit
+        self._ob = np.array([m.position_measured, m.velocity_m_s, m.force_applied_N])
+        self._k_align, self._k_set, self._last = np.zeros(6), self.arm_stiffness.copy(), np.zeros(2)
+        self._q = np.array(w.loop_kernel_args()[7])
+        T_hole = self.T_world_hole_true
+        z = T_hole[:3, 2].copy()
+        c = self._consts = np.zeros(TRK.K1_SIZE)
+        c[TRK.K1_SP], c[TRK.K1_SF], c[TRK.K1_X0] = self.sp, self.sf, self.x0
+        c[TRK.K1_ZHOLE:TRK.K1_ZHOLE + 3] = z
+        c[TRK.K1_DHOLE] = float(z @ T_hole[:3, 3])
+        c[TRK.K1_GOAL], c[TRK.K1_TOL] = s.insertion_depth_m, checks.ROTATION_TOL
+        board = w.board_sensor()
+        c[TRK.K1_BW:TRK.K1_BW + 3], c[TRK.K1_BCOM:TRK.K1_BCOM + 3] = board["weight"], board["com"]
+        c[TRK.K1_PSTART:TRK.K1_PSTART + 3] = self._p_start
+        c[TRK.K1_TSTART:TRK.K1_TSTART + 16] = self.T_start.ravel()
+        c[TRK.K1_KAX] = float(s.arm.stiffness[2])
+        c[TRK.K1_FLOOR:TRK.K1_FLOOR + 6] = s.arm.alignment_floor
+        c[TRK.K1_KNOM:TRK.K1_KNOM + 6] = self.guidance.config.stiffness
+        c[TRK.K1_GLIM] = self.guidance.config.max_force_N
+        c[TRK.K1_COUL], c[TRK.K1_FMAX], (c[TRK.K1_LO], c[TRK.K1_HI]) = p.coulomb_N, p.max_force_N, p.range_m
+        c[TRK.K1_ENC] = p.encoder_m
+        self._iconsts = np.array([self.tdpa, board["force_adr"], board["torque_adr"], board["site"], Channel._BLOCK,
+                                  s.guidance.mode != "none"], dtype=np.int64)
+        floats = [(self, "_fb"), (fwd, "_vals"), (fwd, "_F"), (fwd, "_u"), (fwd, "_held"), (self, "_bb"),
+                  (bwd, "_vals"), (bwd, "_F"), (bwd, "_u"), (bwd, "_held"), (self.port_m, "E"), (self.port_s, "E"),
+                  (self, "_T_set"), (self, "_tw"), (self, "_io"), (self, "_T_peg"), (self, "_env"), (self, "_T_ref"),
+                  (self, "_js"), (self, "_ob"), (self, "_k_align"), (self, "_k_set"), (self, "_last"), GK.G_SIZE,
+                  (self, "_q"), (self, "_consts")]
+        ints = [(fwd, "_sent"), (fwd, "_I"), (bwd, "_sent"), (bwd, "_I"), (self, "_iconsts")]
+        Fa, Ia = pack_arrays(floats, ints, TRK.T1_HEADER)
+        self.guidance.adopt_state(Fa[Ia[TRK.T1_G]:Ia[TRK.T1_G] + GK.G_SIZE])
+        return Fa, Ia
+
+    def _joystick_back(self) -> None:
+        """The joystick's state from the 1-DoF tick's arena back into the :class:`Joystick1Dof`."""
+        from shared_control import _trial_kernels as TRK
+
+        m, J = self.master, self._js.tolist()
+        m.position_m, m.velocity_m_s, m.friction_N = J[TRK.J_X], J[TRK.J_V], J[TRK.J_FRIC]
+        m.force_applied_N, m.hand_force_N = J[TRK.J_F], J[TRK.J_HF]
+        m.saturated, m.at_limit = J[TRK.J_SAT] != 0.0, J[TRK.J_LIM] != 0.0
+
+    def _run1(self, progress) -> tuple[str, str]:
+        """The 1-DoF loop (joystick): per tick the operator, the world's step, perception, then one
+        compiled call (:func:`shared_control._trial_kernels.tick1`) for everything else; Python only
+        for what is rare. The joystick's state lives in the arena during the loop."""
+        try:
+            return self._loop1(progress)
+        finally:
+            if getattr(self, "_js", None) is not None:
+                self._joystick_back()
+
+    def _loop1(self, progress) -> tuple[str, str]:
+        from shared_control import _trial_kernels as TRK
 
         s, w, m, op, perc, guid, obs = (self.scenario, self.world, self.master, self.operator, self.perception,
                                         self.guidance, self.obs)
-        A = self.signals.arrays
-        (depth_a, ppeg_a, fenv_a, fft_a, felt_a, ffb_a, fg_a, fgs_a, axis_a, fhand_a, vm_a, pm_a, gs_a, stiff_a,
-         qpos_a, rpeg_a, en_a) = (A[k] for k in ("depth_m", "p_peg", "f_env", "f_ft", "f_felt", "f_fb", "f_guid",
-                                                 "f_guid_slave", "axis", "f_hand", "v_master", "p_master",
-                                                 "gain_scale", "stiffness", "qpos", "R_peg", "energy"))
-        sp, sf, tdpa = self.sp, self.sf, self.tdpa
-        fwd, bwd, video = self.fwd, self.bwd, self.video
-        port_m, port_s = self.port_m, self.port_s
-        T_set, T_ref = self.T_start.copy(), self.T_start.copy()
-        T_hole = self.T_world_hole_true
-        z_hole = T_hole[:3, 2].copy()
-        d_hole = float(z_hole @ T_hole[:3, 3])
-        p_start = self._p_start
-        depth_goal = s.insertion_depth_m
-        n = self.signals.n
-        bias_T = self.bias_T
-        fb = np.zeros(3)
-        bb = np.zeros(13)
-        tw = np.zeros(6)
-        io = np.zeros(18)
-        tw_peg = io[12:18]  # a view: refreshed by the compiled read every tick
-        x_last = np.zeros(3)
-        f_last = np.zeros(3)
-        raw_est = est_b = None
-        est_tick = None
-        guided = s.guidance.mode != "none"
-        k_axial = float(s.arm.stiffness[2])
-        floor = np.asarray(s.arm.alignment_floor, dtype=float)
+        n, bias_T, fwd, bwd, video = self.signals.n, self.bias_T, self.fwd, self.bwd, self.video
+        Fa, Ia = self._pack1()
+        rows = self._rows1 = np.zeros((n, TRK.ROW1_QPOS + w.model.nq))
+        sd, site_xpos, site_xmat, xipos, cvel, subtree_com, P, _ = w.loop_kernel_args()
+        qpos = w.data.qpos  # a live view
+        ob, coef = self._ob, self._js[TRK.J_C:TRK.J_C + 6]
+        axis, damping = m._axis, m.params.damping_Ns_per_m
         zeta = np.full(6, s.arm.damping_ratio)
-        k_set = self.arm_stiffness.copy()
+        tick1, out1 = TRK.tick1, TRK.outgoing1
+        F_SUCCESS, F_NONFINITE, F_REFUSED, F_WRENCH, F_REFILL_B, F_OUT, F_STIFF = (
+            TRK.F_SUCCESS, TRK.F_NONFINITE, TRK.F_REFUSED, TRK.F_WRENCH, TRK.F_REFILL_B, TRK.F_OUT, TRK.F_STIFF)
         video_every = video.period_ticks
         video_any, video_off = video.jitter_ticks > 0, video.delay_ticks % video_every
         second = int(round(1.0 / self.tick_s))
-        wargs = w.loop_kernel_args()
-        load_setpoint, rot_tol, P_ctrl = SK.load_setpoint, checks.ROTATION_TOL, wargs[6]
-        reads = TRK.remote_reads
-        board = w.board_sensor()
-        sdata = w.data.sensordata
-        env_args = (sdata[board["force_adr"]:board["force_adr"] + 3], sdata[board["torque_adr"]:board["torque_adr"] + 3],
-                    w.data.site_xmat[board["site"]], w.data.site_xpos[board["site"]], board["weight"], board["com"])
-        tip = int(wargs[7][SK.Q_TIP])
-        tip_xpos, tip_xmat = w.data.site_xpos[tip], w.data.site_xmat[tip]  # live views
-        env = np.zeros(6)
-        qpos = w.data.qpos
-        eye4 = np.eye(4)
         last_vision = perc.last_vision
-        E_m, E_s = port_m.E, port_s.E
-        from shared_control.teleop import _kernels as TK
-
+        last_hand = None
+        h_key = None  # the hand's (stiffness, damping) of the coefficients in the arena
+        raw_est = None
+        est_tick = None
+        fwd._refill()
+        refused = not out1(0, Fa, Ia, P)  # the outgoing half of tick 0
         for k in range(n):
             self._k = k
-            # ---------------------------------------------------------------- operator
             obs.tick = k
-            obs.x_m, obs.v_m_s, obs.force_felt_N = m.position_measured, m.velocity_m_s, m.force_applied_N
+            obs.x_m, obs.v_m_s, obs.force_felt_N = ob.tolist()
             if not k % video_every:
                 self._video_push(k)
             if video_any or not (k - video_off) % video_every or k == 0:
                 self._video_pull(k)
             hand = op.act(obs)
-            # ---------------------------------------------------------------- master -> slave
-            fb[0], fb[1], fb[2] = m.position_measured, m.velocity_m_s, port_m.energy_in_J
-            rx = fwd.transfer(k, fb)
-            z = T_ref[:3, 2]
-            # the joystick's start x0 is the start's depth along the reference axis
-            ds = float(z @ (p_start - T_ref[:3, 3])) + sp * (rx[0] - self.x0)
-            T_set[:3, :3] = T_ref[:3, :3]
-            T_set[:3, 3] = T_ref[:3, 3] + ds * z
-            tw[:3] = (sp * rx[1]) * z
-            tw[3:] = 0.0
-            if not load_setpoint(T_set, tw, rot_tol, P_ctrl):
-                w.set_setpoint(T_set, tw)  # raises with the reason
+            if refused:
+                w.set_setpoint(self._T_set, self._tw)  # raises with the reason
+            if hand is not last_hand:
+                last_hand = hand
+                h_f, h_a, h_k, h_b = hand.force, hand.anchor, hand.stiffness, hand.damping
+                if h_key is None or h_k != h_key[0] or h_b != h_key[1]:  # Joystick1Dof.step's coefficients
+                    coef[:] = axis.coefficients(h_k, damping + h_b)
+                    h_key = (h_k, h_b)
             w.step()
-            # ---------------------------------------------------------------- remote side
             perc.tick(w.tick)
             est = perc.estimate
-            if est is not None and bias_T is not None:
-                if est is not raw_est:
-                    raw_est, est_b = est, _biased(est, bias_T)
-                est = est_b
-            T_peg = eye4.copy()
-            reads(*wargs, io, *env_args, tip_xpos, tip_xmat, T_peg, env, ppeg_a[k], fenv_a[k], fft_a[k], qpos,
-                  qpos_a[k], rpeg_a[k])
+            if est is not raw_est:  # an estimator output (100 Hz): anchored by the guidance, recorded
+                raw_est = est
+                if est is not None and bias_T is not None:
+                    est = _biased(est, bias_T)
+                T_peg = w.T_world_peg_true()
+                guid.take(est, T_peg)
+                if est is not None and est.tick != est_tick:
+                    est_tick = est.tick
+                    self._record_estimate(k, est, T_peg)
+            fl = tick1(k, Fa, Ia, sd, site_xpos, site_xmat, xipos, cvel, subtree_com, qpos, P, rows,
+                       FINITE_CHECK_TICKS, h_f, h_a, h_k, h_b)
             if perc.last_vision is not last_vision:  # a camera frame on this tick
                 last_vision = perc.last_vision
                 self._record_vision(k, last_vision)
-            guid.update(est, T_peg)
-            wg = guid.wrench(T_peg, tw_peg)
-            g_ax = guid.axial_force(T_peg, tw_peg)
-            if guided:
-                T_ref_new, k_align = guid.alignment(k_axial, floor, T_world_default=self.T_start)
-                T_ref[:] = T_ref_new
-                if not k % 10 and np.any(k_align != k_set):
-                    w.set_stiffness(k_align, damping_ratio=zeta)
-                    k_set[:] = k_align
-            if tdpa:
-                port_s.observe_input(-float(io[6:9] @ io[12:15]))
-            bb[:3] = io[0:3]
-            bb[3:9] = wg
-            bb[9] = port_s.energy_in_J
-            bb[10:13] = T_ref[:3, 2]
-            bb[3] = g_ax
-            ry = bwd.transfer(k, bb)
-            # ---------------------------------------------------------------- master side
-            za = ry[10:13]
-            f_fb = sf * float(za @ ry[:3])
-            f_g = sf * ry[3]
-            f = f_fb + f_g
-            if tdpa:
-                x = m.position_m
-                if k:
-                    port_m.correct_work(f_last[0] * (x - x_last[0]))
-                x_last[0] = x
-                f *= port_m.scale(f * m.velocity_m_s, ry[9])
-            m.step(f, hand)
-            f_last[0] = f
-            fa = m.force_applied_N
-            r = fa / (f_fb + f_g) if (f_fb + f_g) != 0.0 else 0.0
-            felt_a[k] = fa * za
-            ffb_a[k] = (r * f_fb) * za
-            fg_a[k] = (r * f_g) * za
-            axis_a[k] = za
-            fhand_a[k, 0], vm_a[k, 0], pm_a[k, 0] = m.hand_force_N, m.velocity_m_s, m.position_m
-            # ---------------------------------------------------------------- truth and bookkeeping
-            d = float(z_hole @ T_peg[:3, 3]) - d_hole  # the insertion depth (World.insertion_depth_m)
-            depth_a[k] = d
-            fgs_a[k] = wg
-            if est is not None and est.tick != est_tick:
-                est_tick = est.tick
-                self._record_estimate(k, est, T_peg)
-            gs_a[k] = guid.scale
-            if tdpa:
-                er = en_a[k]
-                er[0], er[1], er[2], er[3], er[4] = (E_m[TK.E_IN], E_m[TK.E_OUT], E_m[TK.E_DISS], E_s[TK.E_IN],
-                                                     E_m[TK.E_ACTIVE])
-            stiff_a[k] = w.controller.k_cur
-            if not k % FINITE_CHECK_TICKS and not math.isfinite(d + m.position_m):
-                return self._end(k, "failed", f"a non-finite state at tick {k}")
+            if fl:
+                if fl & F_WRENCH:
+                    guid.wrench(self._T_peg, self._io[12:18])  # raises with the reason
+                    raise SharedControlError("the guidance refused the peg's pose or twist")  # pragma: no cover
+                if fl & F_STIFF:  # the alignment's stiffness changed (the kernel recorded it as set)
+                    w.set_stiffness(self._k_align, damping_ratio=zeta)
+                if fl & F_REFILL_B:
+                    bwd._refill()
+                if fl & F_OUT:  # channel m->s refilled first, then the next tick's outgoing half
+                    fwd._refill()
+                    if not out1(k + 1, Fa, Ia, P):
+                        fl |= F_REFUSED
+                refused = bool(fl & F_REFUSED)
+                if fl & F_NONFINITE:
+                    return self._end(k, "failed", f"a non-finite state at tick {k}")
             if progress is not None and k and not k % second:
                 progress(k / n)
-            if d >= depth_goal:
-                return self._end(k, "success", f"inserted to {depth_goal:g} m at {k * self.tick_s:.3f} s")
+            if fl & F_SUCCESS:
+                return self._end(k, "success", f"inserted to {s.insertion_depth_m:g} m at {k * self.tick_s:.3f} s")
             if op.done:
                 return self._stopped(k)
         return self._timeout()

@@ -1,9 +1,10 @@
-"""The compiled 6-DoF trial tick equals the components stepped by their own methods, bit for bit.
+"""The compiled 6-DoF and 1-DoF trial ticks equal the components stepped by their own methods, bit for bit.
 
-:func:`_reference_run6` is the data flow of :mod:`shared_control.trial` written with the public
-methods of the world, the mapping, the channels, the energy ports, the guidance field and the
-master, in the order :func:`shared_control._trial_kernels.tick6` documents. Both runs start from the
-same scenario and seed, so any difference in operations or order shows as a mismatch.
+:func:`_reference_run6` and :func:`_reference_run1` are the data flow of :mod:`shared_control.trial`
+written with the public methods of the world, the mapping, the channels, the energy ports, the
+guidance field and the master, in the order :func:`shared_control._trial_kernels.tick6` (resp.
+``tick1``) documents. Both runs start from the same scenario and seed, so any difference in
+operations or order shows as a mismatch.
 """
 
 from __future__ import annotations
@@ -127,3 +128,140 @@ def test_compiled_6dof_tick_equals_the_components_stepped_by_their_methods(case)
         np.testing.assert_array_equal(got, want, err_msg=key)
     assert np.any(loop.signals["gain_scale"] > 0.0)  # the guidance acted
     assert np.any(np.linalg.norm(loop.signals["f_guid"], axis=1) > 0.0)
+
+
+# ---------------------------------------------------------------------------------------------- 1-DoF
+COMPARED1 = ("depth_m", "p_peg", "f_env", "f_ft", "f_felt", "f_fb", "f_guid", "f_guid_slave", "axis", "f_hand",
+             "p_master", "v_master", "gain_scale", "stiffness", "energy", "qpos", "R_peg", "est_valid", "cov")
+
+
+def _reference_run1(scenario, n_ticks: int) -> dict[str, np.ndarray]:
+    """The 1-DoF trial (joystick along the alignment reference's axis) stepped by the components' methods."""
+    comp = build_components(scenario)
+    loop = TrialLoop(scenario, comp)
+    w, m, op, perc, guid, obs = loop.world, loop.master, loop.operator, loop.perception, loop.guidance, loop.obs
+    loop._seen, loop._vb = False, np.zeros(17)
+    sp, sf, tdpa = loop.sp, loop.sf, loop.tdpa
+    T_hole = loop.T_world_hole_true
+    z_hole = T_hole[:3, 2].copy()
+    d_hole = float(z_hole @ T_hole[:3, 3])
+    T_ref = loop.T_start.copy()
+    k_axial = float(scenario.arm.stiffness[2])
+    floor = np.asarray(scenario.arm.alignment_floor, dtype=float)
+    zeta = np.full(6, scenario.arm.damping_ratio)
+    k_set = loop.arm_stiffness.copy()
+    guided = scenario.guidance.mode != "none"
+    video = loop.video
+    out = {k: np.zeros((n_ticks, *loop.signals.arrays[k].shape[1:])) for k in COMPARED1}
+    out["cov"].fill(np.nan)
+    f_last = x_last = 0.0
+    raw_est = est = None
+    for k in range(n_ticks):
+        obs.tick, obs.x_m, obs.v_m_s, obs.force_felt_N = k, m.position_measured, m.velocity_m_s, m.force_applied_N
+        if not k % video.period_ticks:
+            loop._video_push(k)
+        loop._video_pull(k)
+        hand = op.act(obs)
+        # master -> slave: the joystick's displacement along the reference axis
+        rx = loop.fwd.transfer(k, np.array([m.position_measured, m.velocity_m_s, loop.port_m.energy_in_J]))
+        z = T_ref[:3, 2]
+        ds = float(z @ (loop._p_start - T_ref[:3, 3])) + sp * (rx[0] - loop.x0)
+        T_set = T_ref.copy()
+        T_set[:3, 3] = T_ref[:3, 3] + ds * z
+        w.set_setpoint(T_set, np.concatenate([(sp * rx[1]) * z, np.zeros(3)]))
+        w.step()
+        perc.tick(w.tick)
+        # the remote side
+        T_peg = w.T_world_peg_true()
+        if perc.estimate is not raw_est:
+            raw_est = est = perc.estimate
+            if est is not None and loop.bias_T is not None:
+                est = _biased(est, loop.bias_T)
+            if est is not None:
+                out["cov"][k] = est.cov_hole
+                out["est_valid"][k] = float(est.valid)
+        guid.update(est, T_peg)
+        io = w.read_loop_signals(np.zeros(18))
+        wg = guid.wrench(T_peg, io[12:18])
+        g_ax = guid.axial_force(T_peg, io[12:18])
+        if guided:
+            T_ref, k_align = guid.alignment(k_axial, floor, T_world_default=loop.T_start)
+            if not k % 10 and np.any(k_align != k_set):
+                w.set_stiffness(k_align, damping_ratio=zeta)
+                k_set = k_align
+        if tdpa:
+            loop.port_s.observe_input(-float(io[6:9] @ io[12:15]))
+        ry = loop.bwd.transfer(k, np.concatenate([io[:3], [g_ax], wg[1:], [loop.port_s.energy_in_J], T_ref[:3, 2]]))
+        # the master side
+        za = ry[10:13]
+        f_fb, f_g = sf * float(za @ ry[:3]), sf * ry[3]
+        f = f_fb + f_g
+        if tdpa:
+            x = m.position_m
+            if k:
+                loop.port_m.correct_work(f_last * (x - x_last))
+            x_last = x
+            f *= loop.port_m.scale(f * m.velocity_m_s, ry[9])
+        m.step(f, hand)
+        f_last = f
+        fa = m.force_applied_N
+        r = fa / (f_fb + f_g) if (f_fb + f_g) != 0.0 else 0.0
+        E_m, E_s = loop.port_m, loop.port_s
+        rec = {"depth_m": float(z_hole @ T_peg[:3, 3]) - d_hole, "p_peg": T_peg[:3, 3],
+               "f_env": w.environment_wrench()[:3], "f_ft": io[:3], "f_felt": fa * za, "f_fb": (r * f_fb) * za,
+               "f_guid": (r * f_g) * za, "f_guid_slave": wg, "axis": za, "gain_scale": guid.scale,
+               "stiffness": w.stiffness, "qpos": w.data.qpos, "R_peg": T_peg[:3, :3],
+               "energy": ([E_m.energy_in_J, E_m.energy_out_J, E_m.dissipated_J, E_s.energy_in_J,
+                           float(E_m.active)] if tdpa else np.zeros(5))}
+        for key, v in rec.items():
+            out[key][k] = v
+        out["f_hand"][k, 0], out["v_master"][k, 0], out["p_master"][k, 0] = m.hand_force_N, m.velocity_m_s, m.position_m
+    return out
+
+
+def _lossy_axial(sc):
+    """TDPA over 10 ms with jitter and loss, a 2 mm offset estimate and an axial guidance gain (so the
+    joystick renders guidance), fixed gains."""
+    ch = dataclasses.replace(sc.coupling.forward, delay_s=0.01, jitter_s=0.002, loss_good=0.02)
+    g = dataclasses.replace(sc.guidance, mode="fixed", stiffness=np.array([1000.0, 1000.0, 300.0, 2.0, 2.0, 2.0]),
+                            damping=np.array([20.0, 20.0, 5.0, 0.02, 0.02, 0.02]))
+    return dataclasses.replace(sc, guidance=g, estimate_bias=(0.002, 0.0, 0.0, 0.0, 0.0, 0.0),
+                               coupling=dataclasses.replace(sc.coupling, passivity="tdpa", forward=ch,
+                                                            backward=dataclasses.replace(ch, jitter_s=0.0)))
+
+
+CASES1 = {
+    "interact_joystick": ("interact_joystick", lambda sc: sc),
+    "interact": ("interact", lambda sc: sc),  # TDPA, 425 ms each way, 1 % loss
+    "tdpa_10ms_lossy_offset_axial": ("interact_joystick", _lossy_axial),
+}
+
+
+@pytest.mark.parametrize("case", sorted(CASES1))
+def test_compiled_1dof_tick_equals_the_components_stepped_by_their_methods(case):
+    name, edit = CASES1[case]
+    sc = dataclasses.replace(edit(load_scenario(name)), time_limit_s=1.8)  # a reach, the estimates, the gains rising
+    n = sc.n_ticks
+    ref = _reference_run1(sc, n)
+    loop = TrialLoop(sc, build_components(sc))
+    status, reason = loop.run()
+    assert loop.signals.used == n, reason
+    for key in COMPARED1:
+        got = loop.signals[key]
+        if key in ("cov", "est_valid"):  # written at estimator outputs only, then held: compare the outputs
+            rows = np.flatnonzero(loop._est_rows[:n])
+            assert rows.size > 50
+            got, want = got[rows], ref[key][rows]
+        else:
+            want = ref[key]
+        np.testing.assert_array_equal(got, want, err_msg=key)
+    # the joystick's state is written back into the device after the loop
+    assert loop.master.position_m == ref["p_master"][-1, 0] and loop.master.velocity_m_s == ref["v_master"][-1, 0]
+    assert np.any(loop.signals["gain_scale"] > 0.0)  # the guidance acted
+    assert np.any(np.abs(np.diff(loop.signals["stiffness"][:, 0])) > 0.0)  # and set the alignment stiffness
+    assert np.any(loop.signals["f_fb"] != 0.0)  # the feedback reached the joystick
+    if loop.tdpa:
+        assert np.any(loop.signals["energy"][:, 0] > 0.0)
+    if case == "tdpa_10ms_lossy_offset_axial":
+        assert np.any(loop.signals["f_guid"] != 0.0)  # the axial guidance reached the joystick
+        assert loop.fwd.lost > 0 and loop.bwd.lost > 0
