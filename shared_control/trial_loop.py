@@ -93,6 +93,10 @@ def _min_jerk(u: float) -> tuple[float, float]:
     return 10 * u**3 - 15 * u**4 + 6 * u**5, 30 * u**2 - 60 * u**3 + 30 * u**4
 
 
+#: The 1-DoF loop's "no hand read yet".
+_NO_HAND = object()
+
+
 def _biased(est: Any, bias_T: Array) -> Any:
     """The estimate with ``T_peg_hole_est exp(hat(bias))`` (a right perturbation in the hole frame)."""
     import dataclasses
@@ -564,6 +568,9 @@ class TrialLoop:
                 self._joystick_back()
 
     def _loop1(self, progress) -> tuple[str, str]:
+        """:meth:`_run1`'s loop: the arenas, then per tick the operator (on the hand's first sight its
+        axis coefficients into the arena), the world's step, perception, the estimate taken and recorded
+        at an estimator output, ``tick1``, and what its flags ask for."""
         from shared_control import _trial_kernels as TRK
 
         s, w, m, op, perc, guid, obs = (self.scenario, self.world, self.master, self.operator, self.perception,
@@ -583,7 +590,7 @@ class TrialLoop:
         video_any, video_off = video.jitter_ticks > 0, video.delay_ticks % video_every
         second = int(round(1.0 / self.tick_s))
         last_vision = perc.last_vision
-        last_hand = None
+        last_hand: object = _NO_HAND  # never an operator's answer: the first hand is always read
         h_key = None  # the hand's (stiffness, damping) of the coefficients in the arena
         raw_est = None
         est_tick = None
