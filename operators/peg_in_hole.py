@@ -34,6 +34,11 @@ Kawato 1999, Curr. Opin. Neurobiol. 9), so in free space the handle follows the 
 operator's lateral intent follows the handle at yield_rate_per_s (it lets guidance move it); with
 0 the intent stays, and the arm's stiffness resists.
 
+The decisions (the phases above, glances, planning a sub-movement) are the Python below; what runs
+every tick whatever the phase (the delay line, the intent's motion in the current phase, the hand)
+is one compiled call, :mod:`shared_control.operator._kernels`, on a flat arena of which this
+object's arrays (``p_int``, ``R_int``, the segment, the hand's buffers) are views.
+
 Parameter bounds are the ranges that make sense for a human operator; the shipped profiles pick
 sub-ranges, which are estimates (see each profile's comments).
 """
@@ -45,11 +50,10 @@ import math
 import numpy as np
 
 from shared_control.errors import InputError
-from shared_control.operator.delay import DelayLine
-from shared_control.operator.motion import duration_s, min_jerk, ticks_for
-from shared_control.sim._kernels import rotation_log
-from shared_control.teleop._kernels import rotvec_exp_into
+from shared_control.operator import _kernels as K
+from shared_control.operator.motion import duration_s, ticks_for
 from shared_control.operator.perception import OperatorPerception, angle_of
+from shared_control.sim._kernels import rotation_log
 from shared_control.operator.profile import Bound, OperatorDraw
 from shared_control.operator.protocol import OperatorContext, OperatorObservation
 from shared_control.teleop.masters import Hand, Hand6
@@ -77,6 +81,15 @@ PARAMETERS = {
 }
 
 _EZ = np.array([0.0, 0.0, 1.0])
+#: The compiled motion of each phase (shared_control.operator._kernels).
+_MOTION = {"wait": K.HOLD, "settle": K.HOLD, "done": K.HOLD, "reach": K.SEGMENT, "align": K.SEGMENT,
+           "backoff": K.SEGMENT, "insert": K.INSERT, "wiggle": K.WIGGLE}
+_SHAPES = ("box", "sphere", "cylinder", "range")
+
+
+def _slot(offset: int) -> property:
+    """A float attribute kept in the arena slot ``offset`` (the compiled tick reads and writes it)."""
+    return property(lambda self: float(self._S[offset]), lambda self, v: self._S.__setitem__(offset, v))
 
 
 def make_operator(draw: OperatorDraw, rng: np.random.Generator) -> "PegInHole":
@@ -101,103 +114,120 @@ class PegInHole:
         self.status = "running"
         self.phase = "wait"
 
+    # 1-DoF intent [m] and its rate, in the arena (the compiled tick moves them)
+    x_int, v_int, a_int = _slot(K.X), _slot(K.V), _slot(K.A)
+
     # ---------------------------------------------------------------- set-up
     def reset(self, context: OperatorContext) -> None:
         if not isinstance(context, OperatorContext):
             raise InputError(f"context: expected an OperatorContext, got {type(context).__name__}")
         self.ctx = c = context
-        P = self.p
+        P, a = self.p, self.arm
         dt = c.tick_s
         self.one = c.one_dof
         self.n_react = int(round(P["reaction_time_s"] / dt))
         self.perc = OperatorPerception(self.draw.perception, self._rng, dt)  # type: ignore[arg-type]
-        self.force_delay = DelayLine(self.n_react, 6)
-        self.video_delay = DelayLine(self.n_react, 30)  # T (16), seen, inserted, handle x or p (3) and R (9)
-        self._fbuf = np.zeros(6)
-        self._vbuf = np.zeros(30)
-        self._vbT = self._vbuf[:16].reshape(4, 4)  # views into the buffer: no allocation per tick
-        self._vbR = self._vbuf[21:30].reshape(3, 3)
-        self._vd = self._vbuf
         self.stuck_ticks = ticks_for(P["stuck_time_s"], dt)
         self.wiggle_ticks = ticks_for(P["wiggle_time_s"], dt)
         self.limit_ticks = c.ticks
-        self.done, self.status, self.phase = False, "running", "wait"
+        # the per-tick state and parameters in one arena (layout of shared_control.operator._kernels);
+        # the arrays below are views into it
+        self._S = S = np.zeros(K.arena_size(self.n_react))
+        S[K.RING_N] = self.n_react + 1
+        S[K.DT], S[K.V_INS], S[K.PSCALE] = dt, P["insert_speed_m_s"], c.position_scale
+        S[K.CAP] = P["push_force_N"] / a.stiffness_N_per_m  # the intent's largest lead while inserting [m]
+        S[K.YIELD] = P["yield_rate_per_s"]
+        S[K.OMEGA] = 2.0 * math.pi * P["wiggle_freq_hz"]
+        S[K.AMP] = P["wiggle_amplitude_m"] / c.position_scale
+        S[K.HALF] = 0.5 * self.wiggle_ticks * dt  # the wiggle's orientation correction takes its first half
+        S[K.ANGLE] = P["wiggle_angle_rad"]
+        S[K.WS_SHAPE], S[K.MARGIN] = _SHAPES.index(c.workspace_shape), c.workspace_margin_m
+        S[K.WS:K.WS + len(c.workspace_m)] = c.workspace_m
+        S[K.ARM_K], S[K.ARM_B], S[K.ARM_M] = a.stiffness_N_per_m, a.damping_Ns_per_m, a.mass_kg
+        S[K.ARM_LIM], S[K.ARM_RB] = a.max_force_N, a.rot_damping_Nms_per_rad
+
+        def view(offset: int, shape: tuple[int, ...] = (3,)) -> np.ndarray:
+            return S[offset:offset + math.prod(shape)].reshape(shape)
+
+        # intent and its rate (6-DoF; 1-DoF: x_int, v_int, a_int)
+        self.p_int, self.v_int3, self.a_int3 = view(K.P_INT), view(K.V_INT), view(K.A_INT)
+        self.R_int, self.w_int = view(K.R_INT, (3, 3)), view(K.W_INT)
+        # current sub-movement (the 1-DoF one in S[SEG_X0], S[SEG_DX])
+        self._seg_k0, self._seg_n = 0, 0
+        self._seg_p0, self._seg_dp = view(K.SEG_P0), view(K.SEG_DP)
+        self._seg_R0, self._seg_phi = view(K.SEG_R0, (3, 3)), view(K.SEG_PHI)
+        self._seg_w = view(K.SEG_W)  # R0 phi: the segment's rotation axis in the base frame
+        self._E = view(K.E, (3, 3))  # scratch rotation
+        # insertion
+        self.axis_m = view(K.AXIS)  # insertion direction in the master frame (6-DoF)
+        self._lat1, self._lat2 = view(K.LAT1), view(K.LAT2)
+        self._base_p, self._base_R = view(K.BASE_P), view(K.BASE_R, (3, 3))
+        self._turn = view(K.TURN)  # the wiggle's orientation correction, base frame [rad]
+        for R in (self.R_int, self._seg_R0, self._E, self._base_R):
+            R[:] = np.eye(3)
+        self.axis_m[:], self._lat1[:], self._lat2[:] = _EZ, (1.0, 0.0, 0.0), (0.0, 1.0, 0.0)
+        # the hand handed to the master (arrays reused; the master reads them within the tick)
+        self._hf, self._ht, self._anchor = view(K.HF), view(K.HT), view(K.ANCHOR)
+        # what the decisions of this tick react to: felt and seen a reaction time ago (see act)
+        self._vd = view(K.OUT, (30,))  # T (16), seen, inserted, handle x or p (3) and R (9)
+        self._vdT = view(K.OUT, (4, 4))
+        self._flags = 0
+        self._prime = True
+        self.done, self.status = False, "running"
+        self._enter("wait", 0)
         self.retries = self.wiggles = self.corrections = 0
         self._started = False
-        self._phase_k = 0
-        # intent and its rate (6-DoF arrays; 1-DoF uses x/v floats)
-        self.x_int = self.v_int = self.a_int = 0.0
-        self.p_int = np.zeros(3)
-        self.v_int3 = np.zeros(3)
-        self.a_int3 = np.zeros(3)
-        self.R_int = np.eye(3)
-        self.w_int = np.zeros(3)
-        # current sub-movement
-        self._seg_k0, self._seg_n = 0, 0
-        self._seg_x0 = self._seg_dx = 0.0
-        self._seg_p0, self._seg_dp = np.zeros(3), np.zeros(3)
-        self._seg_R0, self._seg_phi = np.eye(3), np.zeros(3)
-        self._seg_w = np.zeros(3)  # R0 phi: the segment's rotation axis in the base frame
-        self._E = np.eye(3)  # scratch rotation
-        self._seg_rot = False
-        # insertion
-        self.axis_m = _EZ.copy()  # insertion direction in the master frame (6-DoF)
-        self._lat1, self._lat2 = np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
-        self._ax, self._l1, self._l2 = (0.0, 0.0, 1.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0)  # the same as floats
-        self._base_p = np.zeros(3)
-        self._base_R = np.eye(3)
-        self._base_x = 0.0
         self._best_depth = -math.inf
         self._progress_k = 0
-        self._ins_k0 = 0
         self._from = "wait"
-        # the hand handed to the master (arrays reused; the master reads them within the tick)
-        self._hf, self._ht, self._anchor = np.zeros(3), np.zeros(3), np.zeros(3)
-        self._tmp = np.zeros(3)
-        self._turn = np.zeros(3)  # the wiggle's orientation correction, base frame [rad]
 
     # ---------------------------------------------------------------- one tick
     def act(self, obs: OperatorObservation) -> Hand | Hand6:
+        """The hand for tick ``obs.tick``: decide (Python) on what was felt and seen a reaction time ago,
+        then one compiled call stores this tick's observation in the delay line, moves the intent
+        and computes the hand (:func:`shared_control.operator._kernels.tick6` / ``tick1``)."""
         if self.ctx is None:
             raise InputError("act: call reset(context) first")
-        k = obs.tick
-        if not self._started:
-            self._started = True
-            self.x_int = obs.x_m
-            self.p_int[:] = obs.p_m
-            self.R_int[:] = obs.R_master
-        # reaction delay on what is felt and seen
-        fb = self._fbuf
-        if self.one:
-            fb[0] = obs.force_felt_N
-        else:
-            fb[:3] = obs.force_felt3_N
-            fb[3:] = obs.torque_felt_Nm
-        f_d = self.force_delay.push(fb)
-        vb = self._vbuf
-        np.copyto(self._vbT, obs.T_peg_hole_seen)
-        vb[16] = 1.0 if obs.seen else 0.0
-        vb[17] = 1.0 if obs.inserted_seen else 0.0
-        if self.one:
-            vb[18] = obs.x_m
-        else:
-            vb[18:21] = obs.p_m
-            np.copyto(self._vbR, obs.R_master)
-        v_d = self._vd = self.video_delay.push(vb)
+        k, S = obs.tick, self._S
+        if self._prime:  # the first tick (every tick without a reaction delay): the delay line's first value
+            if not self._started:
+                self._started = True
+                self.x_int = obs.x_m
+                self.p_int[:] = obs.p_m
+                self.R_int[:] = obs.R_master
+            if self.one:
+                self._flags = K.prime1(S, obs.x_m, obs.force_felt_N, obs.T_peg_hole_seen, obs.seen, obs.inserted_seen)
+            else:
+                self._flags = K.prime6(S, obs.p_m, obs.R_master, obs.force_felt3_N, obs.torque_felt_Nm,
+                                       obs.T_peg_hole_seen, obs.seen, obs.inserted_seen)
+            self._prime = self.n_react == 0
+        fl, perc = self._flags, self.perc
         new = False
-        if v_d[16] > 0.5 and (not self.perc.have or k - self.perc.glance_tick >= self.perc.period_ticks):
-            new = self.perc.update(k, v_d[:16].reshape(4, 4), True)
+        if fl & K.F_SEEN and (not perc.have or k - perc.glance_tick >= perc.period_ticks):
+            new = perc.update(k, self._vdT, True)
         if not self.done:
-            if v_d[17] > 0.5:
+            if fl & K.F_INSERTED:
                 self._finish("inserted", obs)
             elif k >= self.limit_ticks:
                 self._finish("time_out", obs)
             else:
-                self._decide(k, obs, f_d, new)
-        return self._hand(k, obs)
+                self._decide(k, obs, new)
+        a = self.arm
+        if self.one:
+            self._flags = K.tick1(S, k, obs.x_m, obs.force_felt_N, obs.T_peg_hole_seen, obs.seen, obs.inserted_seen)
+            return Hand(float(S[K.HAND_F1]), float(S[K.HAND_A1]), a.stiffness_N_per_m, a.damping_Ns_per_m)
+        fl = self._flags = K.tick6(S, k, obs.p_m, obs.R_master, obs.force_felt3_N, obs.torque_felt_Nm,
+                                   obs.T_peg_hole_seen, obs.seen, obs.inserted_seen)
+        if fl & K.F_CLIP:  # near a round workspace's edge: clipped as the plan is, then the hand
+            self._clip_workspace(self.p_int)
+            K.hand6(S, obs.p_m)
+        # a new Hand6 each tick (a master repacks a hand it has not seen); tuple.__new__ skips the
+        # NamedTuple's Python-level __new__
+        return tuple.__new__(Hand6, (self._hf, self._ht, self._anchor, self.R_int, a.stiffness_N_per_m,
+                                     a.damping_Ns_per_m, a.rot_stiffness_Nm_per_rad, a.rot_damping_Nms_per_rad))
 
     # ---------------------------------------------------------------- decisions
-    def _decide(self, k: int, obs: OperatorObservation, f_d: np.ndarray, new: bool) -> None:
+    def _decide(self, k: int, obs: OperatorObservation, new: bool) -> None:
         P, ph = self.p, self.phase
         if ph == "wait":
             if self.perc.have:
@@ -215,9 +245,8 @@ class PegInHole:
                 else:
                     self._plan_to_entry(obs, "align")
             return
-        # insert / wiggle: react to the felt force against the insertion
-        resist = -f_d[0] if self.one else -float(f_d[0] * self.axis_m[0] + f_d[1] * self.axis_m[1] + f_d[2] * self.axis_m[2])
-        if resist > P["force_limit_N"]:
+        # insert / wiggle: react to the felt force against the insertion (-f_d . axis_m, 1-DoF -f_d)
+        if self._S[K.RESIST] > P["force_limit_N"]:
             self.retries += 1
             if self.retries > P["max_retries"]:
                 self._finish("gave_up", obs)
@@ -231,7 +260,7 @@ class PegInHole:
         if ph == "insert" and k - self._progress_k > self.stuck_ticks and self.wiggle_ticks > 0:
             self.wiggles += 1
             if self.one:  # the push is let go: the in-out oscillation starts where the handle was felt
-                self._base_x = float(self._vd[18])
+                self._S[K.BASE_X] = self._vd[18]
             else:  # the axial push is kept; the lateral circle is about where the handle was felt
                 d = self._vd[18:21] - self.p_int
                 self._base_p[:] = self.p_int + d - float(d @ self.axis_m) * self.axis_m
@@ -248,9 +277,11 @@ class PegInHole:
 
     def _enter(self, phase: str, k: int) -> None:
         self.phase, self._phase_k = phase, k
+        self._S[K.PHASE], self._S[K.PHASE_K] = _MOTION[phase], k
 
     def _finish(self, status: str, obs: OperatorObservation) -> None:
-        self.done, self.status, self.phase = True, status, "done"
+        self.done, self.status = True, status
+        self._enter("done", self._phase_k)
         self.x_int, self.v_int, self.a_int = obs.x_m, 0.0, 0.0
         self.p_int[:] = obs.p_m
         self.R_int[:] = obs.R_master
@@ -306,8 +337,9 @@ class PegInHole:
         lo, hi = c.workspace_m
         m = c.workspace_margin_m
         xf = min(hi - m, max(lo + m, x0 + dx))
-        self._seg_k0, self._seg_x0, self._seg_dx = k, x0, xf - x0
-        self._seg_n = ticks_for(duration_s(xf - x0, P["reach_speed_m_s"], P["min_move_s"]), c.tick_s)
+        self._seg_k0, self._seg_n = k, ticks_for(duration_s(xf - x0, P["reach_speed_m_s"], P["min_move_s"]), c.tick_s)
+        S = self._S
+        S[K.SEG_K0], S[K.SEG_N], S[K.SEG_X0], S[K.SEG_DX] = k, self._seg_n, x0, xf - x0
 
     def _segment_6(self, k: int, p_f: np.ndarray, R_f: np.ndarray) -> None:
         c, P = self.ctx, self.p
@@ -317,12 +349,13 @@ class PegInHole:
         self._seg_R0[:] = self.R_int
         rotation_log(self.R_int.T @ R_f, self._seg_phi)
         self._seg_w[:] = self._seg_R0 @ self._seg_phi
-        self._seg_rot = bool(np.any(self._seg_phi != 0.0))
+        self._S[K.SEG_ROT] = 1.0 if np.any(self._seg_phi != 0.0) else 0.0
         dist = float(np.linalg.norm(self._seg_dp))
         # rotations: about 1 rad/s at the reach speed of 0.1 m/s (an estimate: wrist and arm together)
         ang = float(np.linalg.norm(self._seg_phi)) * 0.1
         T = max(duration_s(dist, P["reach_speed_m_s"], P["min_move_s"]), duration_s(ang, P["reach_speed_m_s"], P["min_move_s"]))
         self._seg_k0, self._seg_n = k, ticks_for(T, c.tick_s)
+        self._S[K.SEG_K0], self._S[K.SEG_N] = k, self._seg_n
 
     def _plan_backoff(self, obs: OperatorObservation) -> None:
         c, P, k = self.ctx, self.p, obs.tick
@@ -345,8 +378,8 @@ class PegInHole:
             l1 = np.cross(self.axis_m, h)
             self._lat1[:] = l1 / np.linalg.norm(l1)
             self._lat2[:] = np.cross(self.axis_m, self._lat1)
-            self._ax, self._l1, self._l2 = tuple(self.axis_m.tolist()), tuple(self._lat1.tolist()), tuple(self._lat2.tolist())
-        self._best_depth, self._progress_k, self._ins_k0 = self._depth(), k, k
+        self._best_depth, self._progress_k = self._depth(), k
+        self._S[K.INS_K0] = k
         self._enter("insert", k)
 
     # ---------------------------------------------------------------- the intent and the hand
@@ -368,123 +401,3 @@ class PegInHole:
             if abs(z) > w[1] - m:
                 p[2] = math.copysign(w[1] - m, z)
         return p
-
-    def _advance(self, k: int, obs: OperatorObservation) -> None:
-        """Move the intent one tick for the current phase; set its rate."""
-        c, P, ph, dt = self.ctx, self.p, self.phase, self.ctx.tick_s
-        if ph in ("reach", "align", "backoff"):
-            tau = (k + 1 - self._seg_k0) / self._seg_n
-            s, ds, dds = min_jerk(tau)
-            Td = self._seg_n * dt
-            rate, acc = ds / Td, dds / (Td * Td)
-            if self.one:
-                self.x_int = self._seg_x0 + s * self._seg_dx
-                self.v_int = rate * self._seg_dx
-                self.a_int = acc * self._seg_dx
-            else:
-                np.multiply(self._seg_dp, s, out=self.p_int)
-                self.p_int += self._seg_p0
-                np.multiply(self._seg_dp, rate, out=self.v_int3)
-                np.multiply(self._seg_dp, acc, out=self.a_int3)
-                if self._seg_rot:
-                    ph = self._seg_phi
-                    rotvec_exp_into(s * float(ph[0]), s * float(ph[1]), s * float(ph[2]), self._E)
-                    np.matmul(self._seg_R0, self._E, out=self.R_int)
-                    np.multiply(self._seg_w, rate, out=self.w_int)
-            return
-        if ph in ("insert", "wiggle"):
-            ramp = min(1.0, (k - self._ins_k0) * dt / 0.2)  # 0.2 s to reach the insertion speed
-            speed = ramp * P["insert_speed_m_s"] / c.position_scale
-            if ph == "wiggle":
-                t = (k - self._phase_k) * dt
-                om = 2.0 * math.pi * P["wiggle_freq_hz"]
-                A = P["wiggle_amplitude_m"] / c.position_scale
-                if self.one:  # in and out along the axis: back by up to 2A, then push again
-                    self.x_int = self._base_x - A * (1.0 - math.cos(om * t))
-                    self.v_int = -A * om * math.sin(om * t)
-                    self.a_int = -A * om * om * math.cos(om * t)
-                else:  # a small lateral circle and a rocking about the first lateral axis (scalar: per tick)
-                    cs, sn = math.cos(om * t), math.sin(om * t)
-                    (l0, l1, l2), (m0, m1, m2) = self._l1, self._l2
-                    bx, by, bz = self._base_p.tolist()
-                    u, w = A * (cs - 1.0), A * sn
-                    p, v, acc = self.p_int, self.v_int3, self.a_int3
-                    p[0], p[1], p[2] = bx + u * l0 + w * m0, by + u * l1 + w * m1, bz + u * l2 + w * m2
-                    u, w = -A * om * sn, A * om * cs
-                    v[0], v[1], v[2] = u * l0 + w * m0, u * l1 + w * m1, u * l2 + w * m2
-                    u, w = -A * om * om * cs, -A * om * om * sn
-                    acc[0], acc[1], acc[2] = u * l0 + w * m0, u * l1 + w * m1, u * l2 + w * m2
-                    # the orientation correction over the first half of the wiggle, plus the rocking
-                    half = 0.5 * self.wiggle_ticks * dt
-                    sc, dsc, _ = min_jerk(t / half)
-                    th = P["wiggle_angle_rad"] * sn
-                    t0, t1, t2 = self._turn.tolist()
-                    rotvec_exp_into(th * l0 + sc * t0, th * l1 + sc * t1, th * l2 + sc * t2, self._E)
-                    np.matmul(self._E, self._base_R, out=self.R_int)
-                    u, w = P["wiggle_angle_rad"] * om * cs, dsc / half
-                    wi = self.w_int
-                    wi[0], wi[1], wi[2] = u * l0 + w * t0, u * l1 + w * t1, u * l2 + w * t2
-                return
-            cap = P["push_force_N"] / self.arm.stiffness_N_per_m  # the intent's largest lead [m]
-            if self.one:
-                lo, hi = c.workspace_m
-                # the push is judged from the handle as felt a reaction time ago (vd[18])
-                self.x_int = min(hi - c.workspace_margin_m, self.x_int + speed * dt, float(self._vd[18]) + cap)
-                self.v_int, self.a_int = speed, 0.0
-            else:  # scalar arithmetic: this runs every tick of the insertion
-                a0, a1, a2 = self._ax
-                p = self.p_int
-                px, py, pz = p.tolist()
-                vd = self._vd
-                hx, hy, hz = float(vd[18]), float(vd[19]), float(vd[20])  # the handle as felt a reaction ago
-                lead = (px - hx) * a0 + (py - hy) * a1 + (pz - hz) * a2 + speed * dt
-                step = speed * dt - (lead - cap if lead > cap else 0.0)
-                px, py, pz = px + step * a0, py + step * a1, pz + step * a2
-                y = P["yield_rate_per_s"]
-                if y > 0.0:  # the lateral intent drifts towards the handle: yielding to guidance
-                    qx, qy, qz = obs.p_m.tolist()
-                    dx, dy, dz = qx - px, qy - py, qz - pz
-                    along = dx * a0 + dy * a1 + dz * a2
-                    g = y * dt
-                    px, py, pz = px + g * (dx - along * a0), py + g * (dy - along * a1), pz + g * (dz - along * a2)
-                p[0], p[1], p[2] = px, py, pz
-                self._clip_workspace(p)
-                v = self.v_int3
-                v[0], v[1], v[2] = speed * a0, speed * a1, speed * a2
-                self.a_int3.fill(0.0)
-                self.w_int.fill(0.0)
-            return
-        # wait, settle, done: hold still
-        self.v_int = self.a_int = 0.0
-        self.v_int3[:] = 0.0
-        self.a_int3[:] = 0.0
-        self.w_int[:] = 0.0
-
-    def _hand(self, k: int, obs: OperatorObservation) -> Hand | Hand6:
-        a, P = self.arm, self.p
-        if not self.done:
-            self._advance(k, obs)
-        kk, b, ma = a.stiffness_N_per_m, a.damping_Ns_per_m, a.mass_kg
-        lim = a.max_force_N
-        if self.one:
-            anchor = self.x_int
-            lead = anchor - obs.x_m
-            if kk * abs(lead) > lim:  # the arm cannot pull harder than max_force_N
-                anchor = obs.x_m + math.copysign(lim / kk, lead)
-            return Hand(b * self.v_int + ma * self.a_int, anchor, kk, b)
-        an, hf, ht = self._anchor, self._hf, self._ht
-        px, py, pz = self.p_int.tolist()
-        hx, hy, hz = obs.p_m.tolist()
-        dx, dy, dz = px - hx, py - hy, pz - hz
-        n2 = dx * dx + dy * dy + dz * dz
-        if kk * kk * n2 > lim * lim:  # the arm cannot pull harder than max_force_N
-            f = lim / (kk * math.sqrt(n2))
-            dx, dy, dz = f * dx, f * dy, f * dz
-        an[0], an[1], an[2] = hx + dx, hy + dy, hz + dz
-        vx, vy, vz = self.v_int3.tolist()
-        ax, ay, az = self.a_int3.tolist()
-        hf[0], hf[1], hf[2] = ma * ax + b * vx, ma * ay + b * vy, ma * az + b * vz
-        rb = a.rot_damping_Nms_per_rad
-        wx, wy, wz = self.w_int.tolist()
-        ht[0], ht[1], ht[2] = rb * wx, rb * wy, rb * wz
-        return Hand6(self._hf, self._ht, an, self.R_int, kk, b, a.rot_stiffness_Nm_per_rad, a.rot_damping_Nms_per_rad)

@@ -1,0 +1,334 @@
+"""Compiled (numba) per-tick path of the scripted operator (``operators/peg_in_hole.py``).
+
+A scripted operator decides rarely (a phase change, a glance at the video) but moves its intent,
+delays what it feels and sees, and computes the hand every 1 ms tick. Those per-tick parts are
+here, in one call a tick (:func:`tick6` or :func:`tick1`); the decisions stay in the strategy's
+Python. Numba unboxes each array argument at every call, so the operator's state lives in one
+flat float64 arena ``S`` (offsets below; integers such as ticks are stored as exact floats) and the
+strategy's arrays (``p_int``, ``R_int``, the segment, the hand's buffers, ...) are views into it.
+
+The reaction delay is one ring of ``n + 1`` rows of ``W`` values, the video part (layout of the
+strategy's ``_vd``: ``T_peg_hole_seen`` (16, row-major), seen, inserted, handle position (3; 1-DoF:
+``x`` at 18), handle rotation (9)) and the felt wrench (6; 1-DoF: the force at 30). It behaves as
+:class:`~shared_control.operator.delay.DelayLine`: what is read at tick ``k`` is the observation of
+tick ``max(0, k - n)``. Since the decisions of tick ``k`` need it before tick ``k``'s observation is
+stored, the call of tick ``k - 1`` leaves it in ``S[OUT:OUT + W]`` (for ``n >= 1`` it was pushed
+at tick ``k - 1`` or earlier; :func:`prime6` / :func:`prime1` fill the ring with the first
+observation, and every tick when ``n = 0``), together with ``S[RESIST] = -f_d . axis`` (1-DoF
+``-f_d``), the delayed felt force against the insertion.
+
+The intent per phase (``S[PHASE]``: :data:`HOLD`, :data:`SEGMENT`, :data:`INSERT`, :data:`WIGGLE`),
+with ``dt`` the tick, ``s`` the minimum-jerk profile (:mod:`shared_control.operator.motion`,
+Flash & Hogan 1985)::
+
+    SEGMENT  tau = (k + 1 - k0) / n,  T = n dt
+             p = p0 + s(tau) dp,  v = s'(tau) dp / T,  a = s''(tau) dp / T^2,
+             R = R0 exp(s(tau) phi),  w = s'(tau) (R0 phi) / T            (1-DoF: x, v, a only)
+    INSERT   speed = min(1, (k - k_ins) dt / 0.2) v_ins / position_scale
+             lead = (p - h_d) . a + speed dt,  p += (speed dt - max(0, lead - cap)) a
+             p += y dt (I - a a^T) (h - p)   (yielding, y > 0),  v = speed a,  a_int = w = 0
+             (h_d the handle a reaction time ago, h now, cap = push_force / stiffness;
+             1-DoF x = min(hi - margin, x + speed dt, x_d + cap))
+    WIGGLE   t = (k - k_ph) dt, omega = 2 pi f:  p = b + A (cos omega t - 1) l1 + A sin(omega t) l2,
+             R = exp(theta sin(omega t) l1 + s(t / t_half) turn) R_base (and the derivatives);
+             1-DoF x = x_base - A (1 - cos omega t)
+    HOLD     v = a = w = 0
+
+and the hand (:mod:`shared_control.operator.arm`): anchor ``h + d`` with ``d = p - h`` shortened
+to ``|d| = max_force / k`` when longer, force ``m a + b v``, torque ``b_r w``. Every expression is
+written in the order the strategy's numpy code evaluated it (products as ``teleop._kernels.mat3_mul``,
+which rounds as numpy's ``@``), so a trial is the same bit for bit. A workspace clip the arena
+cannot reproduce exactly (sphere and cylinder near their edge, where numpy's norm and Python's
+``math.hypot`` decide) is left to the strategy: the call then returns :data:`F_CLIP` without the hand.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from shared_control.teleop._kernels import mat3_mul, rotvec_exp_into
+
+# ---- phases of the per-tick motion
+HOLD, SEGMENT, INSERT, WIGGLE = 0, 1, 2, 3
+# ---- returned flags: what the delayed observation of the coming tick says, and a clip left to Python
+F_SEEN, F_INSERTED, F_CLIP = 1, 2, 4
+
+# ---- arena layout: scalars
+PHASE, SEG_K0, SEG_N, INS_K0, PHASE_K, SEG_ROT = 0, 1, 2, 3, 4, 5
+SEG_X0, SEG_DX, X, V, A, BASE_X = 6, 7, 8, 9, 10, 11      # 1-DoF segment and intent
+RESIST, RING_I, RING_N, HAND_F1, HAND_A1 = 12, 13, 14, 15, 16
+# parameters (set once): tick, insertion speed, position scale, the intent's largest lead, yield rate,
+# wiggle omega, amplitude (master), half duration, rocking angle; workspace; the arm
+DT, V_INS, PSCALE, CAP, YIELD, OMEGA, AMP, HALF, ANGLE = 17, 18, 19, 20, 21, 22, 23, 24, 25
+WS_SHAPE, WS, MARGIN = 26, 27, 30                         # shape (0 box, 1 sphere, 2 cylinder, 3 range), sizes (3)
+ARM_K, ARM_B, ARM_M, ARM_LIM, ARM_RB = 31, 32, 33, 34, 35
+# vectors (row-major 3x3)
+P_INT, V_INT, A_INT, R_INT, W_INT = 36, 39, 42, 45, 54
+SEG_P0, SEG_DP, SEG_R0, SEG_PHI, SEG_W, E = 57, 60, 63, 72, 75, 78
+AXIS, LAT1, LAT2, BASE_P, BASE_R, TURN = 87, 90, 93, 96, 99, 108
+HF, HT, ANCHOR = 111, 114, 117
+W = 36                                                     # one delayed row: video (30) + felt wrench (6)
+V_SEEN, V_INS_SEEN, V_P, V_R, V_F = 16, 17, 18, 21, 30
+OUT = 120                                                  # the delayed row of the coming tick
+RING = OUT + W                                             # the ring, RING_N rows
+
+
+def arena_size(n_delay: int) -> int:
+    """Floats of an arena whose ring delays by ``n_delay`` ticks."""
+    return RING + (n_delay + 1) * W
+
+
+@njit(cache=True)
+def min_jerk(tau):  # pragma: no cover - compiled
+    """``(s, s', s'')`` of :func:`shared_control.operator.motion.min_jerk`, the same expressions."""
+    if tau <= 0.0:
+        return 0.0, 0.0, 0.0
+    if tau >= 1.0:
+        return 1.0, 0.0, 0.0
+    t2 = tau * tau
+    return (t2 * tau * (10.0 - 15.0 * tau + 6.0 * t2), 30.0 * t2 * (1.0 - 2.0 * tau + t2),
+            60.0 * tau * (1.0 - 3.0 * tau + 2.0 * t2))
+
+
+# ---------------------------------------------------------------- the delay line
+@njit(cache=True)
+def _observe6(S, r, p_m, R_m, f3, t3, T, seen, ins):  # pragma: no cover - compiled
+    for i in range(4):
+        for j in range(4):
+            S[r + 4 * i + j] = T[i, j]
+    S[r + V_SEEN] = 1.0 if seen else 0.0
+    S[r + V_INS_SEEN] = 1.0 if ins else 0.0
+    for i in range(3):
+        S[r + V_P + i] = p_m[i]
+        S[r + V_F + i] = f3[i]
+        S[r + V_F + 3 + i] = t3[i]
+        for j in range(3):
+            S[r + V_R + 3 * i + j] = R_m[i, j]
+
+
+@njit(cache=True)
+def _observe1(S, r, x_m, f, T, seen, ins):  # pragma: no cover - compiled
+    for i in range(4):
+        for j in range(4):
+            S[r + 4 * i + j] = T[i, j]
+    S[r + V_SEEN] = 1.0 if seen else 0.0
+    S[r + V_INS_SEEN] = 1.0 if ins else 0.0
+    S[r + V_P] = x_m
+    S[r + V_F] = f
+
+
+@njit(cache=True)
+def _fill(S):  # pragma: no cover - compiled
+    """Every ring row := the row at OUT (the first push of a DelayLine); the write index to 0."""
+    for r in range(int(S[RING_N])):
+        S[RING + r * W:RING + (r + 1) * W] = S[OUT:OUT + W]
+    S[RING_I] = 0.0
+
+
+@njit(cache=True)
+def _advance_ring(S, one):  # pragma: no cover - compiled
+    """After the row at RING_I was written and this tick's OUT was used: step the index; OUT := the
+    row the next tick reads, the one written n - 1 ticks ago (n = 1: this tick's)."""
+    size = int(S[RING_N])
+    i = (int(S[RING_I]) + 1) % size
+    S[RING_I] = i
+    j = RING + ((i + 1) % size) * W
+    S[OUT:OUT + W] = S[j:j + W]
+    return _delayed(S, one)
+
+
+@njit(cache=True)
+def _delayed(S, one):  # pragma: no cover - compiled
+    """``S[RESIST]`` and the flags of the delayed row at OUT."""
+    f = OUT + V_F
+    if one:
+        S[RESIST] = -S[f]
+    else:
+        S[RESIST] = -(S[f] * S[AXIS] + S[f + 1] * S[AXIS + 1] + S[f + 2] * S[AXIS + 2])
+    flags = 0
+    if S[OUT + V_SEEN] > 0.5:
+        flags |= F_SEEN
+    if S[OUT + V_INS_SEEN] > 0.5:
+        flags |= F_INSERTED
+    return flags
+
+
+@njit(cache=True)
+def prime6(S, p_m, R_m, f3, t3, T, seen, ins):  # pragma: no cover - compiled
+    """The first observation (6-DoF) fills the ring and is what the decisions of this tick read."""
+    _observe6(S, OUT, p_m, R_m, f3, t3, T, seen, ins)
+    _fill(S)
+    return _delayed(S, False)
+
+
+@njit(cache=True)
+def prime1(S, x_m, f, T, seen, ins):  # pragma: no cover - compiled
+    """The first observation (1-DoF) fills the ring and is what the decisions of this tick read."""
+    _observe1(S, OUT, x_m, f, T, seen, ins)
+    _fill(S)
+    return _delayed(S, True)
+
+
+# ---------------------------------------------------------------- 6-DoF
+@njit(cache=True)
+def _inside6(S, p):  # pragma: no cover - compiled
+    """Clip ``p`` into a box in place; for a sphere or cylinder True only when clearly inside."""
+    shape, m = int(S[WS_SHAPE]), S[MARGIN]
+    if shape == 0:  # np.clip(p, -(w - m), w - m): max with the low bound, then min with the high one
+        for i in range(3):
+            hi = S[WS + i] - m
+            lo = -hi
+            if p[i] < lo:
+                p[i] = lo
+            if p[i] > hi:
+                p[i] = hi
+        return True
+    r = S[WS] - m
+    n2 = p[0] * p[0] + p[1] * p[1]
+    if shape == 1:
+        n2 += p[2] * p[2]
+    elif abs(p[2]) > S[WS + 1] - m:
+        return False
+    return n2 < r * r * (1.0 - 1e-9)  # |p| < r by far more than any rounding of norm or hypot
+
+
+@njit(cache=True)
+def hand6(S, p_m):  # pragma: no cover - compiled
+    """The hand of :mod:`shared_control.operator.arm` from the intent: ``HF``, ``HT``, ``ANCHOR``."""
+    kk, b, ma, lim = S[ARM_K], S[ARM_B], S[ARM_M], S[ARM_LIM]
+    hx, hy, hz = p_m[0], p_m[1], p_m[2]
+    dx, dy, dz = S[P_INT] - hx, S[P_INT + 1] - hy, S[P_INT + 2] - hz
+    n2 = dx * dx + dy * dy + dz * dz
+    if kk * kk * n2 > lim * lim:  # the arm cannot pull harder than max_force_N
+        f = lim / (kk * math.sqrt(n2))
+        dx, dy, dz = f * dx, f * dy, f * dz
+    S[ANCHOR], S[ANCHOR + 1], S[ANCHOR + 2] = hx + dx, hy + dy, hz + dz
+    for i in range(3):
+        S[HF + i] = ma * S[A_INT + i] + b * S[V_INT + i]
+        S[HT + i] = S[ARM_RB] * S[W_INT + i]
+
+
+@njit(cache=True)
+def tick6(S, k, p_m, R_m, f3, t3, T, seen, ins):  # pragma: no cover - compiled
+    """Tick ``k`` (6-DoF): store the observation, move the intent one tick, the hand; see the module docstring.
+
+    ``p_m`` (3,), ``R_m`` (3, 3) the handle, ``f3``, ``t3`` (3,) the felt force and torque, ``T``
+    (4, 4) the video's ``T_peg_hole_seen``, ``seen``, ``ins`` its flags. Returns the flags of the
+    coming tick's delayed row, plus :data:`F_CLIP` when the strategy must clip ``p_int`` into the
+    workspace and then call :func:`hand6`.
+    """
+    _observe6(S, RING + int(S[RING_I]) * W, p_m, R_m, f3, t3, T, seen, ins)
+    ph, dt = int(S[PHASE]), S[DT]
+    p, v, a, w = S[P_INT:P_INT + 3], S[V_INT:V_INT + 3], S[A_INT:A_INT + 3], S[W_INT:W_INT + 3]
+    R_int, Em = S[R_INT:R_INT + 9].reshape((3, 3)), S[E:E + 9].reshape((3, 3))
+    if ph == SEGMENT:
+        n = S[SEG_N]
+        s, ds, dds = min_jerk((k + 1 - S[SEG_K0]) / n)
+        Td = n * dt
+        rate, acc = ds / Td, dds / (Td * Td)
+        for i in range(3):
+            dp = S[SEG_DP + i]
+            p[i] = dp * s + S[SEG_P0 + i]
+            v[i] = dp * rate
+            a[i] = dp * acc
+        if S[SEG_ROT] != 0.0:
+            rotvec_exp_into(s * S[SEG_PHI], s * S[SEG_PHI + 1], s * S[SEG_PHI + 2], Em)
+            mat3_mul(S[SEG_R0:SEG_R0 + 9].reshape((3, 3)), Em, R_int)
+            for i in range(3):
+                w[i] = S[SEG_W + i] * rate
+    elif ph == INSERT:
+        ramp = min(1.0, (k - S[INS_K0]) * dt / 0.2)  # 0.2 s to reach the insertion speed
+        speed = ramp * S[V_INS] / S[PSCALE]
+        a0, a1, a2 = S[AXIS], S[AXIS + 1], S[AXIS + 2]
+        px, py, pz = p[0], p[1], p[2]
+        h = OUT + V_P  # the handle as felt a reaction time ago
+        lead = (px - S[h]) * a0 + (py - S[h + 1]) * a1 + (pz - S[h + 2]) * a2 + speed * dt
+        cap = S[CAP]
+        step = speed * dt - (lead - cap if lead > cap else 0.0)
+        px, py, pz = px + step * a0, py + step * a1, pz + step * a2
+        y = S[YIELD]
+        if y > 0.0:  # the lateral intent drifts towards the handle: yielding to guidance
+            dx, dy, dz = p_m[0] - px, p_m[1] - py, p_m[2] - pz
+            along = dx * a0 + dy * a1 + dz * a2
+            g = y * dt
+            px, py, pz = px + g * (dx - along * a0), py + g * (dy - along * a1), pz + g * (dz - along * a2)
+        p[0], p[1], p[2] = px, py, pz
+        v[0], v[1], v[2] = speed * a0, speed * a1, speed * a2
+        for i in range(3):
+            a[i] = 0.0
+            w[i] = 0.0
+        if not _inside6(S, p):
+            return _advance_ring(S, False) | F_CLIP
+    elif ph == WIGGLE:  # a small lateral circle and a rocking about the first lateral axis
+        t = (k - S[PHASE_K]) * dt
+        om, A_ = S[OMEGA], S[AMP]
+        cs, sn = math.cos(om * t), math.sin(om * t)
+        l0, l1, l2 = S[LAT1], S[LAT1 + 1], S[LAT1 + 2]
+        m0, m1, m2 = S[LAT2], S[LAT2 + 1], S[LAT2 + 2]
+        bx, by, bz = S[BASE_P], S[BASE_P + 1], S[BASE_P + 2]
+        u, ww = A_ * (cs - 1.0), A_ * sn
+        p[0], p[1], p[2] = bx + u * l0 + ww * m0, by + u * l1 + ww * m1, bz + u * l2 + ww * m2
+        u, ww = -A_ * om * sn, A_ * om * cs
+        v[0], v[1], v[2] = u * l0 + ww * m0, u * l1 + ww * m1, u * l2 + ww * m2
+        u, ww = -A_ * om * om * cs, -A_ * om * om * sn
+        a[0], a[1], a[2] = u * l0 + ww * m0, u * l1 + ww * m1, u * l2 + ww * m2
+        # the orientation correction over the first half of the wiggle, plus the rocking
+        half = S[HALF]
+        sc, dsc, _ = min_jerk(t / half)
+        th = S[ANGLE] * sn
+        t0, t1, t2 = S[TURN], S[TURN + 1], S[TURN + 2]
+        rotvec_exp_into(th * l0 + sc * t0, th * l1 + sc * t1, th * l2 + sc * t2, Em)
+        mat3_mul(Em, S[BASE_R:BASE_R + 9].reshape((3, 3)), R_int)
+        u, ww = S[ANGLE] * om * cs, dsc / half
+        w[0], w[1], w[2] = u * l0 + ww * t0, u * l1 + ww * t1, u * l2 + ww * t2
+    else:  # wait, settle, done: hold still
+        for i in range(3):
+            v[i] = 0.0
+            a[i] = 0.0
+            w[i] = 0.0
+    hand6(S, p_m)
+    return _advance_ring(S, False)
+
+
+# ---------------------------------------------------------------- 1-DoF
+@njit(cache=True)
+def tick1(S, k, x_m, f, T, seen, ins):  # pragma: no cover - compiled
+    """Tick ``k`` (1-DoF joystick at ``x_m``, felt force ``f``): as :func:`tick6` on the axis.
+
+    Leaves the hand's feed-forward force ``b v + m a`` in ``S[HAND_F1]`` and its anchor (``x``
+    moved towards ``x_m`` until ``k |anchor - x_m| <= max_force``) in ``S[HAND_A1]``.
+    """
+    _observe1(S, RING + int(S[RING_I]) * W, x_m, f, T, seen, ins)
+    ph, dt = int(S[PHASE]), S[DT]
+    if ph == SEGMENT:
+        n = S[SEG_N]
+        s, ds, dds = min_jerk((k + 1 - S[SEG_K0]) / n)
+        Td = n * dt
+        rate, acc = ds / Td, dds / (Td * Td)
+        S[X] = S[SEG_X0] + s * S[SEG_DX]
+        S[V] = rate * S[SEG_DX]
+        S[A] = acc * S[SEG_DX]
+    elif ph == INSERT:  # the push is judged from the handle as felt a reaction time ago
+        ramp = min(1.0, (k - S[INS_K0]) * dt / 0.2)
+        speed = ramp * S[V_INS] / S[PSCALE]
+        S[X] = min(S[WS + 1] - S[MARGIN], min(S[X] + speed * dt, S[OUT + V_P] + S[CAP]))
+        S[V], S[A] = speed, 0.0
+    elif ph == WIGGLE:  # in and out along the axis: back by up to 2A, then push again
+        t = (k - S[PHASE_K]) * dt
+        om, A_ = S[OMEGA], S[AMP]
+        S[X] = S[BASE_X] - A_ * (1.0 - math.cos(om * t))
+        S[V] = -A_ * om * math.sin(om * t)
+        S[A] = -A_ * om * om * math.cos(om * t)
+    else:
+        S[V], S[A] = 0.0, 0.0
+    kk, lim = S[ARM_K], S[ARM_LIM]
+    anchor = S[X]
+    lead = anchor - x_m
+    if kk * abs(lead) > lim:  # the arm cannot pull harder than max_force_N
+        anchor = x_m + math.copysign(lim / kk, lead)
+    S[HAND_F1] = S[ARM_B] * S[V] + S[ARM_M] * S[A]
+    S[HAND_A1] = anchor
+    return _advance_ring(S, True)
