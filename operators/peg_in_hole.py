@@ -85,6 +85,8 @@ _EZ = np.array([0.0, 0.0, 1.0])
 _MOTION = {"wait": K.HOLD, "settle": K.HOLD, "done": K.HOLD, "reach": K.SEGMENT, "align": K.SEGMENT,
            "backoff": K.SEGMENT, "insert": K.INSERT, "wiggle": K.WIGGLE}
 _SHAPES = ("box", "sphere", "cylinder", "range")
+_F_SEEN, _F_INSERTED, _F_PUSHED, _F_CLIP = K.F_SEEN, K.F_INSERTED, K.F_PUSHED, K.F_CLIP
+_NEVER = 1 << 62
 
 
 def _slot(offset: int) -> property:
@@ -145,6 +147,7 @@ class PegInHole:
         S[K.WS:K.WS + len(c.workspace_m)] = c.workspace_m
         S[K.ARM_K], S[K.ARM_B], S[K.ARM_M] = a.stiffness_N_per_m, a.damping_Ns_per_m, a.mass_kg
         S[K.ARM_LIM], S[K.ARM_RB] = a.max_force_N, a.rot_damping_Nms_per_rad
+        S[K.FORCE_LIMIT] = P["force_limit_N"]
 
         def view(offset: int, shape: tuple[int, ...] = (3,)) -> np.ndarray:
             return S[offset:offset + math.prod(shape)].reshape(shape)
@@ -173,6 +176,10 @@ class PegInHole:
         self._vdT = view(K.OUT, (4, 4))
         self._flags = 0
         self._prime = True
+        self._glance_at = 0  # the first tick the next glance may be taken (when the hole is seen)
+        self._wake = _NEVER  # the first tick a decision can be due without a glance or a push (_wake_tick)
+        self._hand_items: tuple = (self._hf, self._ht, self._anchor, self.R_int, a.stiffness_N_per_m,
+                                   a.damping_Ns_per_m, a.rot_stiffness_Nm_per_rad, a.rot_damping_Nms_per_rad)
         self.done, self.status = False, "running"
         self._enter("wait", 0)
         self.retries = self.wiggles = self.corrections = 0
@@ -201,30 +208,30 @@ class PegInHole:
                 self._flags = K.prime6(S, obs.p_m, obs.R_master, obs.force_felt3_N, obs.torque_felt_Nm,
                                        obs.T_peg_hole_seen, obs.seen, obs.inserted_seen)
             self._prime = self.n_react == 0
-        fl, perc = self._flags, self.perc
+        fl = self._flags
         new = False
-        if fl & K.F_SEEN and (not perc.have or k - perc.glance_tick >= perc.period_ticks):
-            new = perc.update(k, self._vdT, True)
+        if fl & _F_SEEN and k >= self._glance_at:  # a period after the last glance (any tick before the first)
+            new = self.perc.update(k, self._vdT, True)
+            self._glance_at = self.perc.glance_tick + self.perc.period_ticks
         if not self.done:
-            if fl & K.F_INSERTED:
+            if fl & _F_INSERTED:
                 self._finish("inserted", obs)
             elif k >= self.limit_ticks:
                 self._finish("time_out", obs)
-            else:
+            elif new or fl & _F_PUSHED or k >= self._wake:  # on the other ticks _decide does nothing
                 self._decide(k, obs, new)
-        a = self.arm
+                self._wake = self._wake_tick()
         if self.one:
             self._flags = K.tick1(S, k, obs.x_m, obs.force_felt_N, obs.T_peg_hole_seen, obs.seen, obs.inserted_seen)
-            return Hand(float(S[K.HAND_F1]), float(S[K.HAND_A1]), a.stiffness_N_per_m, a.damping_Ns_per_m)
+            return Hand(float(S[K.HAND_F1]), float(S[K.HAND_A1]), self.arm.stiffness_N_per_m, self.arm.damping_Ns_per_m)
         fl = self._flags = K.tick6(S, k, obs.p_m, obs.R_master, obs.force_felt3_N, obs.torque_felt_Nm,
                                    obs.T_peg_hole_seen, obs.seen, obs.inserted_seen)
-        if fl & K.F_CLIP:  # near a round workspace's edge: clipped as the plan is, then the hand
+        if fl & _F_CLIP:  # near a round workspace's edge: clipped as the plan is, then the hand
             self._clip_workspace(self.p_int)
             K.hand6(S, obs.p_m)
-        # a new Hand6 each tick (a master repacks a hand it has not seen); tuple.__new__ skips the
-        # NamedTuple's Python-level __new__
-        return tuple.__new__(Hand6, (self._hf, self._ht, self._anchor, self.R_int, a.stiffness_N_per_m,
-                                     a.damping_Ns_per_m, a.rot_stiffness_Nm_per_rad, a.rot_damping_Nms_per_rad))
+        # a new Hand6 each tick (a master repacks a hand object it has not seen) of the same arrays and
+        # gains; tuple.__new__ skips the NamedTuple's Python-level __new__
+        return tuple.__new__(Hand6, self._hand_items)
 
     # ---------------------------------------------------------------- decisions
     def _decide(self, k: int, obs: OperatorObservation, new: bool) -> None:
@@ -274,6 +281,21 @@ class PegInHole:
         elif ph == "wiggle" and k - self._phase_k >= self.wiggle_ticks:
             self._progress_k = k
             self._enter("insert", k)
+
+    def _wake_tick(self) -> int:
+        """The first tick at which :meth:`_decide` can act without a new percept or a felt push.
+
+        Its time-outs: the end of a sub-movement, ``stuck_time_s`` without progress while inserting,
+        the end of a wiggle. Waiting and settling end only on a glance, an insertion on a push too.
+        """
+        ph = self.phase
+        if ph in ("reach", "align", "backoff"):
+            return self._seg_k0 + self._seg_n
+        if ph == "insert":
+            return self._progress_k + self.stuck_ticks + 1
+        if ph == "wiggle":
+            return self._phase_k + self.wiggle_ticks
+        return _NEVER
 
     def _enter(self, phase: str, k: int) -> None:
         self.phase, self._phase_k = phase, k

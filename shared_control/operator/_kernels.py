@@ -53,8 +53,9 @@ from shared_control.teleop._kernels import mat3_mul, rotvec_exp_into
 
 # ---- phases of the per-tick motion
 HOLD, SEGMENT, INSERT, WIGGLE = 0, 1, 2, 3
-# ---- returned flags: what the delayed observation of the coming tick says, and a clip left to Python
-F_SEEN, F_INSERTED, F_CLIP = 1, 2, 4
+# ---- returned flags: what the delayed observation of the coming tick says (the hole seen, the peg
+# seen inserted, the felt force against the insertion over force_limit_N), and a clip left to Python
+F_SEEN, F_INSERTED, F_PUSHED, F_CLIP = 1, 2, 4, 8
 
 # ---- arena layout: scalars
 PHASE, SEG_K0, SEG_N, INS_K0, PHASE_K, SEG_ROT = 0, 1, 2, 3, 4, 5
@@ -65,14 +66,15 @@ RESIST, RING_I, RING_N, HAND_F1, HAND_A1 = 12, 13, 14, 15, 16
 DT, V_INS, PSCALE, CAP, YIELD, OMEGA, AMP, HALF, ANGLE = 17, 18, 19, 20, 21, 22, 23, 24, 25
 WS_SHAPE, WS, MARGIN = 26, 27, 30                         # shape (0 box, 1 sphere, 2 cylinder, 3 range), sizes (3)
 ARM_K, ARM_B, ARM_M, ARM_LIM, ARM_RB = 31, 32, 33, 34, 35
+FORCE_LIMIT = 36                                           # force_limit_N: F_PUSHED above it
 # vectors (row-major 3x3)
-P_INT, V_INT, A_INT, R_INT, W_INT = 36, 39, 42, 45, 54
-SEG_P0, SEG_DP, SEG_R0, SEG_PHI, SEG_W, E = 57, 60, 63, 72, 75, 78
-AXIS, LAT1, LAT2, BASE_P, BASE_R, TURN = 87, 90, 93, 96, 99, 108
-HF, HT, ANCHOR = 111, 114, 117
+P_INT, V_INT, A_INT, R_INT, W_INT = 40, 43, 46, 49, 58
+SEG_P0, SEG_DP, SEG_R0, SEG_PHI, SEG_W, E = 61, 64, 67, 76, 79, 82
+AXIS, LAT1, LAT2, BASE_P, BASE_R, TURN = 91, 94, 97, 100, 103, 112
+HF, HT, ANCHOR = 115, 118, 121
 W = 36                                                     # one delayed row: video (30) + felt wrench (6)
 V_SEEN, V_INS_SEEN, V_P, V_R, V_F = 16, 17, 18, 21, 30
-OUT = 120                                                  # the delayed row of the coming tick
+OUT = 124                                                  # the delayed row of the coming tick
 RING = OUT + W                                             # the ring, RING_N rows
 
 
@@ -148,7 +150,7 @@ def _delayed(S, one):  # pragma: no cover - compiled
         S[RESIST] = -S[f]
     else:
         S[RESIST] = -(S[f] * S[AXIS] + S[f + 1] * S[AXIS + 1] + S[f + 2] * S[AXIS + 2])
-    flags = 0
+    flags = F_PUSHED if S[RESIST] > S[FORCE_LIMIT] else 0
     if S[OUT + V_SEEN] > 0.5:
         flags |= F_SEEN
     if S[OUT + V_INS_SEEN] > 0.5:
