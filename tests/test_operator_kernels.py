@@ -1,0 +1,125 @@
+"""The scripted operator's compiled per-tick path (shared_control.operator._kernels).
+
+Its delay line against :class:`DelayLine`, its minimum-jerk profile against
+:func:`shared_control.operator.motion.min_jerk` bit for bit, its workspace clip against the
+strategy's, the hand's force limit, and the arena's layout. (That whole trials are unchanged bit
+for bit by the compiled path was checked against the Python implementation it replaced.)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from shared_control.operator import OPERATORS_DIR, OperatorContext
+from shared_control.operator import _kernels as K
+from shared_control.operator.delay import DelayLine
+from shared_control.operator.motion import min_jerk
+from shared_control.operator.profile import draw_operator, strategy_module
+
+
+def _arena(n: int) -> np.ndarray:
+    S = np.zeros(K.arena_size(n))
+    S[K.RING_N] = n + 1
+    S[K.DT], S[K.ARM_K], S[K.ARM_B], S[K.ARM_M], S[K.ARM_LIM] = 1e-3, 300.0, 10.0, 1.0, 20.0
+    S[K.FORCE_LIMIT] = 4.0
+    S[K.AXIS:K.AXIS + 3] = (0.0, 0.6, 0.8)
+    return S
+
+
+@pytest.mark.parametrize("n", [0, 1, 4])
+def test_compiled_delay_line_is_a_delay_line_6dof(n: int) -> None:
+    g = np.random.default_rng(n)
+    S, ref = _arena(n), DelayLine(n, K.W)
+    for k in range(12):
+        p, R, f3, t3, T = g.normal(size=3), g.normal(size=(3, 3)), g.normal(size=3) * 5, g.normal(size=3), g.normal(size=(4, 4))
+        seen, ins = bool(g.random() < 0.7), bool(g.random() < 0.3)
+        row = np.concatenate([T.ravel(), [float(seen), float(ins)], p, R.ravel(), f3, t3])
+        want = ref.push(row).copy()
+        flags = K.prime6(S, p, R, f3, t3, T, seen, ins) if k == 0 or n == 0 else flags
+        # what the decisions of tick k read: the observation of tick max(0, k - n)
+        np.testing.assert_array_equal(S[K.OUT:K.OUT + K.W], want)
+        resist = -(want[30] * 0.0 + want[31] * 0.6 + want[32] * 0.8)
+        assert S[K.RESIST] == resist
+        assert flags == ((K.F_SEEN if want[16] else 0) | (K.F_INSERTED if want[17] else 0)
+                         | (K.F_PUSHED if resist > 4.0 else 0))
+        flags = K.tick6(S, k, p, R, f3, t3, T, seen, ins)
+
+
+@pytest.mark.parametrize("n", [0, 3])
+def test_compiled_delay_line_is_a_delay_line_1dof(n: int) -> None:
+    g = np.random.default_rng(10 + n)
+    S, ref = _arena(n), DelayLine(n, 2)
+    for k in range(10):
+        x, f, T = float(g.normal()), float(g.normal()) * 5, g.normal(size=(4, 4))
+        want = ref.push(np.array([x, f])).copy()
+        if k == 0 or n == 0:
+            K.prime1(S, x, f, T, True, False)
+        assert (S[K.OUT + K.V_P], S[K.OUT + K.V_F], S[K.RESIST]) == (want[0], want[1], -want[1])
+        K.tick1(S, k, x, f, T, True, False)
+
+
+def test_compiled_min_jerk_is_the_python_one_bit_for_bit() -> None:
+    taus = np.concatenate([np.linspace(-0.1, 1.1, 1201), np.random.default_rng(0).random(2000)])
+    for tau in taus:
+        assert K.min_jerk(float(tau)) == min_jerk(float(tau))
+
+
+def _operator(shape: str, ws: tuple[float, ...]):
+    path = OPERATORS_DIR / "careful_expert.toml"
+    op = strategy_module(path, "peg_in_hole").make_operator(draw_operator(path, np.random.default_rng(0)),
+                                                            np.random.default_rng(1))
+    op.reset(OperatorContext("6dof", workspace_shape=shape, workspace_m=ws))
+    return op
+
+
+@pytest.mark.parametrize("shape, ws", [("box", (0.03, 0.02, 0.01)), ("sphere", (0.03,)), ("cylinder", (0.03, 0.01))])
+def test_compiled_workspace_clip_agrees_with_the_strategy(shape: str, ws: tuple[float, ...]) -> None:
+    op = _operator(shape, ws)
+    g = np.random.default_rng(3)
+    # around the edges: the margin is 2 mm, so the limits are 0.028, 0.018, 0.008
+    pts = g.uniform(-1.3, 1.3, size=(4000, 3)) * np.resize(np.asarray(ws), 3)
+    edge = np.array([[0.028, 0.0, 0.0], [0.0, 0.0, 0.008], [0.028 * (1 - 1e-12), 0.0, 0.0], [0.0198, 0.0198, 0.0]])
+    inside = 0
+    for p0 in np.vstack([pts, edge, -edge]):
+        p_kernel, p_python = p0.copy(), op._clip_workspace(p0.copy())
+        ok = K._inside6(op._S, p_kernel)
+        if shape == "box":  # clipped in the kernel, exactly as np.clip
+            assert ok
+            np.testing.assert_array_equal(p_kernel, p_python)
+        elif ok:  # clearly inside: the strategy would not have clipped either
+            inside += 1
+            np.testing.assert_array_equal(p_python, p0)
+            np.testing.assert_array_equal(p_kernel, p0)
+        else:  # left to the strategy: near or beyond the edge
+            r = np.linalg.norm(p0) if shape == "sphere" else np.hypot(p0[0], p0[1])
+            assert r >= 0.028 * (1 - 1e-9) or abs(p0[2]) > 0.008
+    assert shape == "box" or inside > 500
+
+
+def test_compiled_hand_pulls_at_most_max_force() -> None:
+    S = _arena(1)
+    S[K.P_INT:K.P_INT + 3] = (0.3, -0.4, 0.0)  # 0.5 m ahead of the handle: 150 N unlimited
+    S[K.V_INT:K.V_INT + 3] = (0.1, 0.0, 0.0)
+    S[K.A_INT:K.A_INT + 3] = (0.0, 2.0, 0.0)
+    K.hand6(S, np.zeros(3))
+    anchor = S[K.ANCHOR:K.ANCHOR + 3]
+    assert 300.0 * np.linalg.norm(anchor) == pytest.approx(20.0, rel=1e-12)
+    np.testing.assert_allclose(anchor / np.linalg.norm(anchor), [0.6, -0.8, 0.0], rtol=1e-12)
+    np.testing.assert_array_equal(S[K.HF:K.HF + 3], [1.0, 2.0, 0.0])  # m a + b v
+
+
+def test_arena_slots_do_not_overlap() -> None:
+    scalars = [getattr(K, name) for name in ("PHASE", "SEG_K0", "SEG_N", "INS_K0", "PHASE_K", "SEG_ROT", "SEG_X0",
+                                             "SEG_DX", "X", "V", "A", "BASE_X", "RESIST", "RING_I", "RING_N",
+                                             "HAND_F1", "HAND_A1", "DT", "V_INS", "PSCALE", "CAP", "YIELD", "OMEGA",
+                                             "AMP", "HALF", "ANGLE", "WS_SHAPE", "MARGIN", "ARM_K", "ARM_B",
+                                             "ARM_M", "ARM_LIM", "ARM_RB", "FORCE_LIMIT")]
+    slots = [(o, 1) for o in scalars] + [(K.WS, 3)]
+    slots += [(getattr(K, n), 3) for n in ("P_INT", "V_INT", "A_INT", "W_INT", "SEG_P0", "SEG_DP", "SEG_PHI", "SEG_W",
+                                          "AXIS", "LAT1", "LAT2", "BASE_P", "TURN", "HF", "HT", "ANCHOR")]
+    slots += [(getattr(K, n), 9) for n in ("R_INT", "SEG_R0", "E", "BASE_R")] + [(K.OUT, K.W)]
+    used = np.zeros(K.RING, dtype=int)
+    for o, size in slots:
+        used[o:o + size] += 1
+    assert used.max() == 1 and K.RING == K.OUT + K.W
