@@ -123,3 +123,19 @@ def test_arena_slots_do_not_overlap() -> None:
     for o, size in slots:
         used[o:o + size] += 1
     assert used.max() == 1 and K.RING == K.OUT + K.W
+
+
+def test_compiled_glance_is_se3_exp_after_the_seen_pose() -> None:
+    from shared_control.uncertainty import se3
+
+    g = np.random.default_rng(7)
+    out, exact = np.empty((4, 4)), 0
+    for n in range(600):  # angles from 1e-5 to 0.3 rad: both sides of se3's series threshold (0.01)
+        xi = g.normal(size=6) * np.array([5e-4, 5e-4, 1e-3, 1e-2, 1e-2, 1e-2]) * 10.0 ** g.uniform(-3, 1.5)
+        T = se3.exp(g.normal(size=6) * [0.05, 0.05, 0.05, 0.3, 0.3, 0.3])
+        theta = np.linalg.norm(xi[3:])
+        K.glance_pose(T, xi, float(np.sin(theta)), float(np.cos(theta)), out)
+        want = T @ se3.exp(xi)
+        np.testing.assert_allclose(out, want, rtol=0.0, atol=1e-15)
+        exact += np.array_equal(out, want)
+    assert exact > 0  # bit for bit on an AVX-512 machine (numpy's einsum reduction), see glance_pose

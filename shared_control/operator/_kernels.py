@@ -49,7 +49,7 @@ import math
 import numpy as np
 from numba import njit
 
-from shared_control.teleop._kernels import mat3_mul, rotvec_exp_into
+from shared_control.teleop._kernels import fma, mat3_mul, rotvec_exp_into
 
 # ---- phases of the per-tick motion
 HOLD, SEGMENT, INSERT, WIGGLE = 0, 1, 2, 3
@@ -93,6 +93,54 @@ def min_jerk(tau):  # pragma: no cover - compiled
     t2 = tau * tau
     return (t2 * tau * (10.0 - 15.0 * tau + 6.0 * t2), 30.0 * t2 * (1.0 - 2.0 * tau + t2),
             60.0 * tau * (1.0 - 3.0 * tau + 2.0 * t2))
+
+
+# ---------------------------------------------------------------- a glance
+@njit(cache=True)
+def glance_pose(T, xi, sin_t, cos_t, out):  # pragma: no cover - compiled
+    """``out = T @ se3.exp(xi)`` (4, 4), as :func:`shared_control.uncertainty.se3.exp` rounds it here.
+
+    ``xi`` (6,) ``[rho, phi]``, ``theta = |phi|``; ``sin_t``, ``cos_t`` numpy's ``sin`` and ``cos`` of
+    ``theta`` (numpy's own SIMD maths, which ``math.sin`` need not match bit for bit; ignored below
+    ``theta = 0.01``, where se3's series are used)::
+
+        exp(xi) = [[I + a K + b K^2, (I + b K + c K^2) rho], [0, 1]],   K = hat(phi),
+        a = sin t / t, b = (1 - cos t) / t^2, c = (t - sin t) / t^3
+
+    Rounded as numpy does on this machine (AVX-512): ``K^2`` and ``T @ exp`` as BLAS dgemm's FMA chains,
+    the translation as ``einsum``'s 8-lane reduction, ``(J0 rho0 + J2 rho2) + J1 rho1``. (On a CPU
+    without AVX-512 numpy's einsum sums in order instead; this kernel then differs from se3 in the
+    last bit, and a trial stays deterministic.)
+    """
+    p0, p1, p2 = xi[3], xi[4], xi[5]
+    theta = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
+    if theta < 0.01:  # se3._SMALL
+        t2 = theta * theta
+        a = 1.0 - t2 / 6.0 + t2 * t2 / 120.0
+        b = 0.5 - t2 / 24.0 + t2 * t2 / 720.0
+        c = 1.0 / 6.0 - t2 / 120.0 + t2 * t2 / 5040.0
+    else:
+        a = sin_t / theta
+        b = (1.0 - cos_t) / (theta * theta)
+        c = (theta - sin_t) / (theta * theta * theta)
+    Km = np.zeros((3, 3))
+    Km[0, 1], Km[0, 2], Km[1, 0], Km[1, 2], Km[2, 0], Km[2, 1] = -p2, p1, p2, -p0, -p1, p0
+    K2 = np.empty((3, 3))
+    mat3_mul(Km, Km, K2)
+    E = np.zeros((4, 4))
+    for i in range(3):
+        Ji = np.empty(3)
+        for j in range(3):
+            e = 1.0 if i == j else 0.0
+            E[i, j] = e + a * Km[i, j] + b * K2[i, j]
+            Ji[j] = e + b * Km[i, j] + c * K2[i, j]
+        E[i, 3] = 0.0 + ((Ji[0] * xi[0] + Ji[2] * xi[2]) + Ji[1] * xi[1])
+    E[3, 3] = 1.0
+    TE = np.empty((4, 4))  # out may be T
+    for i in range(4):
+        for j in range(4):
+            TE[i, j] = fma(T[i, 3], E[3, j], fma(T[i, 2], E[2, j], fma(T[i, 1], E[1, j], T[i, 0] * E[0, j])))
+    out[:, :] = TE
 
 
 # ---------------------------------------------------------------- the delay line

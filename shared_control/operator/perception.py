@@ -26,7 +26,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shared_control.checks import check_within_bounds
-from shared_control.uncertainty import se3
 
 Array = NDArray[np.float64]
 
@@ -80,6 +79,9 @@ class OperatorPerception:
         self.have = False
         self.glance_tick = -1
         self._xi = np.zeros(6)
+        from shared_control.operator._kernels import glance_pose  # numba: imported when an operator is built
+
+        self._glance_pose = glance_pose
 
     def update(self, tick: int, T_peg_hole_seen: Array, seen: bool) -> bool:
         """Glance if a period has passed and the hole is visible; ``True`` when a new percept formed."""
@@ -89,7 +91,11 @@ class OperatorPerception:
         self.rng.standard_normal(out=xi)
         xi *= self._sigma
         xi += self.bias
-        self.T_peg_hole[:] = T_peg_hole_seen @ se3.exp(xi)  # a glance (a few Hz): allocation is fine here
+        # T_peg_hole_seen @ se3.exp(xi), compiled; numpy's sin and cos of the angle, as se3 takes them
+        x, y, z = xi[3:].tolist()
+        theta = math.sqrt(x * x + y * y + z * z)
+        s, c = (float(np.sin(theta)), float(np.cos(theta))) if theta >= 0.01 else (0.0, 1.0)
+        self._glance_pose(np.asarray(T_peg_hole_seen, dtype=float), xi, s, c, self.T_peg_hole)
         self.have = True
         self.glance_tick = tick
         return True
