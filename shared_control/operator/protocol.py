@@ -18,7 +18,9 @@ trial's record). ``operator.status`` says why it stopped (``"running"``, ``"inse
 (6-DoF), i.e. a spring-damper towards an anchor plus a feed-forward force. The arm model
 (:mod:`shared_control.operator.arm`) turns an intended motion into that hand. A ``Hand6``'s arrays
 may be the operator's own buffers, reused next tick: the caller uses them within the tick (the
-master's ``step`` does) and copies what it records. The observation is likewise filled in place by
+master's ``step`` does) and copies what it records; the ``Hand6`` itself should be a new object each
+tick (:meth:`~shared_control.teleop.masters.Impedance6Dof.step` repacks a hand only when handed
+a different object). The observation is likewise filled in place by
 the caller; an operator copies what it keeps. Scripted operators also expose ``phase`` (a word,
 for recording) and counters (``retries``, ``wiggles``, ``corrections``); nothing requires them.
 
