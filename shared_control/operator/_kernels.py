@@ -67,14 +67,16 @@ DT, V_INS, PSCALE, CAP, YIELD, OMEGA, AMP, HALF, ANGLE = 17, 18, 19, 20, 21, 22,
 WS_SHAPE, WS, MARGIN = 26, 27, 30                         # shape (0 box, 1 sphere, 2 cylinder, 3 range), sizes (3)
 ARM_K, ARM_B, ARM_M, ARM_LIM, ARM_RB = 31, 32, 33, 34, 35
 FORCE_LIMIT = 36                                           # force_limit_N: F_PUSHED above it
+OBS_P, OBS_R, OBS_F, OBS_T = 37, 38, 39, 40                # offsets of p_m, R_master, felt force, torque in
+#                                                            the buffer of tick6_in (set by the strategy)
 # vectors (row-major 3x3)
-P_INT, V_INT, A_INT, R_INT, W_INT = 40, 43, 46, 49, 58
-SEG_P0, SEG_DP, SEG_R0, SEG_PHI, SEG_W, E = 61, 64, 67, 76, 79, 82
-AXIS, LAT1, LAT2, BASE_P, BASE_R, TURN = 91, 94, 97, 100, 103, 112
-HF, HT, ANCHOR = 115, 118, 121
+P_INT, V_INT, A_INT, R_INT, W_INT = 44, 47, 50, 53, 62
+SEG_P0, SEG_DP, SEG_R0, SEG_PHI, SEG_W, E = 65, 68, 71, 80, 83, 86
+AXIS, LAT1, LAT2, BASE_P, BASE_R, TURN = 95, 98, 101, 104, 107, 116
+HF, HT, ANCHOR = 119, 122, 125
 W = 36                                                     # one delayed row: video (30) + felt wrench (6)
 V_SEEN, V_INS_SEEN, V_P, V_R, V_F = 16, 17, 18, 21, 30
-OUT = 124                                                  # the delayed row of the coming tick
+OUT = 128                                                  # the delayed row of the coming tick
 RING = OUT + W                                             # the ring, RING_N rows
 
 
@@ -270,6 +272,22 @@ def tick6(S, k, p_m, R_m, f3, t3, T, seen, ins):  # pragma: no cover - compiled
     coming tick's delayed row, plus :data:`F_CLIP` when the strategy must clip ``p_int`` into the
     workspace and then call :func:`hand6`.
     """
+    return _tick6(S, k, p_m, R_m, f3, t3, T, seen, ins)
+
+
+@njit(cache=True)
+def tick6_in(S, k, buf, T, seen, ins):  # pragma: no cover - compiled
+    """:func:`tick6` with ``p_m``, ``R_m``, ``f3``, ``t3`` read from one buffer ``buf`` at ``S[OBS_*]``.
+
+    The trial's loop fills the four in one array: three arrays fewer to unbox a tick (~0.15 us each).
+    """
+    o = int(S[OBS_R])
+    p, f, t = int(S[OBS_P]), int(S[OBS_F]), int(S[OBS_T])
+    return _tick6(S, k, buf[p:p + 3], buf[o:o + 9].reshape((3, 3)), buf[f:f + 3], buf[t:t + 3], T, seen, ins)
+
+
+@njit(cache=True)
+def _tick6(S, k, p_m, R_m, f3, t3, T, seen, ins):  # pragma: no cover - compiled
     _observe6(S, RING + int(S[RING_I]) * W, p_m, R_m, f3, t3, T, seen, ins)
     ph, dt = int(S[PHASE]), S[DT]
     p, v, a, w = S[P_INT:P_INT + 3], S[V_INT:V_INT + 3], S[A_INT:A_INT + 3], S[W_INT:W_INT + 3]
