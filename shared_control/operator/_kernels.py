@@ -2,10 +2,13 @@
 
 A scripted operator decides rarely (a phase change, a glance at the video) but moves its intent,
 delays what it feels and sees, and computes the hand every 1 ms tick. Those per-tick parts are
-here, in one call a tick (:func:`tick6` or :func:`tick1`); the decisions stay in the strategy's
-Python. Numba unboxes each array argument at every call, so the operator's state lives in one
-flat float64 arena ``S`` (offsets below; integers such as ticks are stored as exact floats) and the
-strategy's arrays (``p_int``, ``R_int``, the segment, the hand's buffers, ...) are views into it.
+here, in one call a tick (:func:`tick6`, :func:`tick6_in` or :func:`tick1`); the decisions stay in
+the strategy's Python. Numba unboxes each array argument at every call (~0.15 us each), so the
+operator's state lives in one flat float64 arena ``S`` (offsets below; integers such as ticks are
+stored as exact floats) and the strategy's arrays (``p_int``, ``R_int``, the segment, the hand's
+buffers, ...) are views into it. The call returns flags of what the coming tick's decisions will
+see (:data:`F_SEEN`, :data:`F_INSERTED`, :data:`F_PUSHED`), so the strategy runs them only when
+they can act. :func:`glance_pose` is the perception's glance (a few Hz).
 
 The reaction delay is one ring of ``n + 1`` rows of ``W`` values, the video part (layout of the
 strategy's ``_vd``: ``T_peg_hole_seen`` (16, row-major), seen, inserted, handle position (3; 1-DoF:
@@ -36,8 +39,9 @@ Flash & Hogan 1985)::
 
 and the hand (:mod:`shared_control.operator.arm`): anchor ``h + d`` with ``d = p - h`` shortened
 to ``|d| = max_force / k`` when longer, force ``m a + b v``, torque ``b_r w``. Every expression is
-written in the order the strategy's numpy code evaluated it (products as ``teleop._kernels.mat3_mul``,
-which rounds as numpy's ``@``), so a trial is the same bit for bit. A workspace clip the arena
+written in the order the strategy's numpy code evaluated it before it moved here (products as
+``teleop._kernels.mat3_mul``, which rounds as numpy's ``@``), so a trial is the same bit for bit as
+with that code (checked on 12 trials, both masters, every profile). A workspace clip the arena
 cannot reproduce exactly (sphere and cylinder near their edge, where numpy's norm and Python's
 ``math.hypot`` decide) is left to the strategy: the call then returns :data:`F_CLIP` without the hand.
 """
