@@ -113,6 +113,7 @@ class PegInHole:
         for k in ("max_corrections", "max_retries"):
             self.p[k] = float(round(self.p[k]))
         self.ctx: OperatorContext | None = None
+        self._prime = True  # act checks the context on its first tick
         self.done = False
         self.status = "running"
         self.phase = "wait"
@@ -180,7 +181,7 @@ class PegInHole:
         self._obs: tuple = (None,) * 4  # the observation's arrays last seen (_bind)
         self._obs_buf: np.ndarray | None = None
         self._glance_at = 0  # the first tick the next glance may be taken (when the hole is seen)
-        self._wake = _NEVER  # the first tick a decision can be due without a glance or a push (_wake_tick)
+        self._wake = self.limit_ticks  # the first tick a decision or the time-out can be due without a glance or a push
         self._hand_items: tuple = (self._hf, self._ht, self._anchor, self.R_int, a.stiffness_N_per_m,
                                    a.damping_Ns_per_m, a.rot_stiffness_Nm_per_rad, a.rot_damping_Nms_per_rad)
         self.done, self.status = False, "running"
@@ -196,10 +197,10 @@ class PegInHole:
         """The hand for tick ``obs.tick``: decide (Python) on what was felt and seen a reaction time ago,
         then one compiled call stores this tick's observation in the delay line, moves the intent
         and computes the hand (:func:`shared_control.operator._kernels.tick6` / ``tick1``)."""
-        if self.ctx is None:
-            raise InputError("act: call reset(context) first")
-        k, S = obs.tick, self._S
         if self._prime:  # the first tick (every tick without a reaction delay): the delay line's first value
+            if self.ctx is None:
+                raise InputError("act: call reset(context) first")
+            S = self._S
             if not self._started:
                 self._started = True
                 self.x_int = obs.x_m
@@ -211,7 +212,7 @@ class PegInHole:
                 self._flags = K.prime6(S, obs.p_m, obs.R_master, obs.force_felt3_N, obs.torque_felt_Nm,
                                        obs.T_peg_hole_seen, obs.seen, obs.inserted_seen)
             self._prime = self.n_react == 0
-        fl = self._flags
+        k, S, fl = obs.tick, self._S, self._flags
         new = False
         if fl & _F_SEEN and k >= self._glance_at:  # a period after the last glance (any tick before the first)
             new = self.perc.update(k, self._vdT, True)
@@ -219,11 +220,12 @@ class PegInHole:
         if not self.done:
             if fl & _F_INSERTED:
                 self._finish("inserted", obs)
-            elif k >= self.limit_ticks:
-                self._finish("time_out", obs)
             elif new or fl & _F_PUSHED or k >= self._wake:  # on the other ticks _decide does nothing
-                self._decide(k, obs, new)
-                self._wake = self._wake_tick()
+                if k >= self.limit_ticks:
+                    self._finish("time_out", obs)
+                else:
+                    self._decide(k, obs, new)
+                    self._wake = min(self._wake_tick(), self.limit_ticks)
         if self.one:
             self._flags = K.tick1(S, k, obs.x_m, obs.force_felt_N, obs.T_peg_hole_seen, obs.seen, obs.inserted_seen)
             return Hand(float(S[K.HAND_F1]), float(S[K.HAND_A1]), self.arm.stiffness_N_per_m, self.arm.damping_Ns_per_m)

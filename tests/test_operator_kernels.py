@@ -162,3 +162,14 @@ def test_observation_in_one_buffer_is_read_as_from_separate_arrays() -> None:
     assert ops[0]._obs_buf is None and ops[1]._obs_buf is buf
     np.testing.assert_array_equal(ops[0]._S[K.P_INT:K.OUT], ops[1]._S[K.P_INT:K.OUT])
     assert ops[1].phase != "wait"  # the hole was perceived and acted on
+
+
+def test_act_before_reset_is_refused() -> None:
+    from shared_control.errors import InputError
+    from shared_control.operator.protocol import OperatorObservation
+
+    path = OPERATORS_DIR / "careful_expert.toml"
+    op = strategy_module(path, "peg_in_hole").make_operator(draw_operator(path, np.random.default_rng(0)),
+                                                            np.random.default_rng(1))
+    with pytest.raises(InputError, match=r"act: call reset\(context\) first"):
+        op.act(OperatorObservation())
