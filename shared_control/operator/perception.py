@@ -94,7 +94,7 @@ class OperatorPerception:
         # T_peg_hole_seen @ se3.exp(xi), compiled; numpy's sin and cos of the angle, as se3 takes them
         x, y, z = xi[3:].tolist()
         theta = math.sqrt(x * x + y * y + z * z)
-        s, c = (float(np.sin(theta)), float(np.cos(theta))) if theta >= 0.01 else (0.0, 1.0)
+        s, c = float(np.sin(theta)), float(np.cos(theta))
         self._glance_pose(np.asarray(T_peg_hole_seen, dtype=float), xi, s, c, self.T_peg_hole)
         self.have = True
         self.glance_tick = tick
