@@ -392,27 +392,23 @@ class TrialLoop:
         self.guidance.adopt_state(Fa[Ia[TRK.T_G]:Ia[TRK.T_G] + GK.G_SIZE])
         return Fa, Ia
 
-    def _hand6_args(self, hand: Any, last: tuple) -> tuple:
+    def _hand6_args(self, hand: Any) -> tuple:
         """The hand's arguments of ``tick6``: its arrays, packed in the compiled tick, when they are
         float64 of the right shapes (the step coefficients packed here when the gains change), else
-        the hand packed here. ``last`` is the previous tick's answer: the same arrays need no check."""
+        the hand packed here (and ``pack`` False)."""
         from shared_control.teleop.masters import Hand6
 
         m = self.master
         if type(hand) is Hand6:
             f, t, p, R = hand[0], hand[1], hand[2], hand[3]
-            if not (last[0] and f is last[1] and t is last[2] and p is last[3] and R is last[4]):
-                nd, f64 = np.ndarray, np.float64
-                if not (type(f) is nd and type(t) is nd and type(p) is nd and type(R) is nd and f.dtype == f64
-                        and t.dtype == f64 and p.dtype == f64 and R.dtype == f64 and f.shape == (3,)
-                        and t.shape == (3,) and p.shape == (3,) and R.shape == (3, 3)):
+            nd, f64 = np.ndarray, np.float64
+            if (type(f) is nd and type(t) is nd and type(p) is nd and type(R) is nd and f.dtype == f64
+                    and t.dtype == f64 and p.dtype == f64 and R.dtype == f64 and f.shape == (3,)
+                    and t.shape == (3,) and p.shape == (3,) and R.shape == (3, 3)):
+                if (hand[4], hand[5], hand[7]) != m._coef_key:  # stiffness, damping, rotational damping
                     m._pack_hand(hand)
-                    return self._no_hand
-            if (hand[4], hand[5], hand[7]) != m._coef_key:  # stiffness, damping, rotational damping
-                m._pack_hand(hand)
-            m._hand_b = hand[5]
-            kr = hand[6]
-            return True, f, t, p, R, kr if type(kr) is float else float(kr)
+                m._hand_b = hand[5]
+                return True, f, t, p, R, float(hand[6])
         m._pack_hand(hand)
         return self._no_hand
 
@@ -421,6 +417,7 @@ class TrialLoop:
         (:func:`shared_control._trial_kernels.tick6`) for everything else; Python only for what is rare."""
         from shared_control import _trial_kernels as TRK
         from shared_control.teleop import _kernels as TK
+        from shared_control.teleop.masters import Hand6
 
         w, m, op, perc, guid, obs = self.world, self.master, self.operator, self.perception, self.guidance, self.obs
         n, bias_T, fwd, bwd = self.signals.n, self.bias_T, self.fwd, self.bwd
@@ -459,7 +456,11 @@ class TrialLoop:
             if refused:
                 w.set_setpoint(self._T_set, self._tw)  # raises with the reason
             if hand is not last_hand:
-                last_hand, h_args = hand, self._hand6_args(hand, h_args)
+                # a new Hand6 of the same arrays and gains (the operator refills its arrays in place): as before
+                v, last_hand = last_hand, hand
+                if not (h_args[0] and type(hand) is Hand6 and hand[0] is v[0] and hand[1] is v[1] and hand[2] is v[2]
+                        and hand[3] is v[3] and hand[4:] == v[4:]):
+                    h_args = self._hand6_args(hand)
             w.step()
             perc.tick(w.tick)
             est = perc.estimate

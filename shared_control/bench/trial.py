@@ -46,7 +46,7 @@ def _wrap(comp, clock, totals: dict) -> None:
             if fn is None:
                 continue
             key = f"{attr}.{name}"
-            totals[key] = 0.0
+            totals.setdefault(key, 0.0)
 
             def timed(*a, _fn=fn, _key=key, **kw):
                 t = clock()
