@@ -65,7 +65,7 @@ F_REFILL_B = 16    # channel s->m used up its uniforms: refill before the next t
 F_OUT = 32         # channel m->s needs uniforms: the next tick's outgoing half was not done (refill, outgoing6)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _f(Fa, Ia, slot, n):  # pragma: no cover - compiled
     """The ``n`` floats of slot ``slot`` (a view)."""
     return Fa[Ia[slot]:Ia[slot] + n]
@@ -487,3 +487,59 @@ def tick1(tick, Fa, Ia, sd, site_xpos, site_xmat, xipos, cvel, subtree_com, qpos
     if not outgoing1(tick + 1, Fa, Ia, P):
         flags |= F_REFUSED
     return flags
+
+
+# ---- the lengths the kernels assume for each slot (checked by check_layout when the arenas are built: numba
+# does not check bounds, so a slot of another length would be read or written past its end)
+def _layout6():
+    sizes = {T_FB: FB_LEN, T_FF: 4, T_FHELD: FB_LEN, T_BB: BB_LEN, T_BF: 4, T_BHELD: BB_LEN, T_S: TK.M_SIZE,
+             T_C: TK.C_SIZE, T_H: TK.H_SIZE, T_A: TK.A_SIZE, T_EM: TK.E_SIZE, T_ES: TK.E_SIZE, T_TSET: 16, T_TW: 6,
+             T_IO: SK.IO_SIZE, T_TPEG: 16, T_ENV: 6, T_FLAST: 3, T_XLAST: 3, T_OB: N_OB, T_G: GK.G_SIZE,
+             T_Q: SK.Q_SIZE, T_K: K_SIZE}
+    rings = ((T_FVALS, T_FU, TI_FSENT, TI_FI, FB_LEN), (T_BVALS, T_BU, TI_BSENT, TI_BI, BB_LEN))
+    return sizes, rings, {TI_K: KI_SIZE}, T_K + 1, KI_BLOCK
+
+
+def _layout1():
+    sizes = {T1_FB: FB1_LEN, T1_FF: 4, T1_FHELD: FB1_LEN, T1_BB: BB1_LEN, T1_BF: 4, T1_BHELD: BB1_LEN,
+             T1_EM: TK.E_SIZE, T1_ES: TK.E_SIZE, T1_TSET: 16, T1_TW: 6, T1_IO: SK.IO_SIZE, T1_TPEG: 16, T1_ENV: 6,
+             T1_TREF: 16, T1_J: J_SIZE, T1_OB: N_OB1, T1_KAL: 6, T1_KSET: 6, T1_LAST: 2, T1_G: GK.G_SIZE,
+             T1_Q: SK.Q_SIZE, T1_K: K1_SIZE}
+    rings = ((T1_FVALS, T1_FU, TI1_FSENT, TI1_FI, FB1_LEN), (T1_BVALS, T1_BU, TI1_BSENT, TI1_BI, BB1_LEN))
+    return sizes, rings, {TI1_K: KI1_SIZE}, T1_K + 1, KI1_BLOCK
+
+
+def check_layout(Fa, Ia, one_dof: bool) -> None:
+    """Raise ``SharedControlError`` unless every slot of the arenas has the length its kernels assume:
+    the fixed ones, each channel's ring (``size x packet`` values, ``size`` send ticks, ``I_LEN`` state)
+    and its uniforms (the channel's block)."""
+    from shared_control.errors import SharedControlError
+
+    sizes, rings, int_sizes, n_float, ki_block = _layout1() if one_dof else _layout6()
+    (k_slot,) = int_sizes
+    n_int = 2 * len(rings) + len(int_sizes)  # int slots: each ring's send ticks and state, then the constants
+
+    def f_len(r):
+        return (Ia[r + 1] if r + 1 < n_float else Fa.size) - Ia[r]
+
+    def i_len(r):
+        return (Ia[r + 1] if r + 1 < n_float + n_int else Ia.size) - Ia[r]
+
+    bad = [f"float slot {r}: {f_len(r)} values, the kernels assume {n}" for r, n in sizes.items() if f_len(r) != n]
+    ki = int_sizes.copy()
+    for vals, u, sent, state, width in rings:
+        ki[state] = TK.I_LEN
+        if i_len(state) == TK.I_LEN:
+            size = int(Ia[Ia[state] + TK.I_SIZE])
+            ki[sent] = size
+            if f_len(vals) != size * width:
+                bad.append(f"float slot {vals}: {f_len(vals)} values, the kernels assume {size} x {width}")
+    for r, n in ki.items():
+        if i_len(r) != n:
+            bad.append(f"int slot {r}: {i_len(r)} values, the kernels assume {n}")
+    if not bad:
+        block = int(Ia[Ia[k_slot] + ki_block])
+        bad = [f"float slot {u}: {f_len(u)} uniforms, the channel's block is {block}"
+               for _, u, _, _, _ in rings if f_len(u) != block]
+    if bad:
+        raise SharedControlError("the trial's arenas do not match the compiled tick's layout: " + "; ".join(bad))

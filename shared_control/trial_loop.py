@@ -389,6 +389,7 @@ class TrialLoop:
                   (self, "_ob"), GK.G_SIZE, (self, "_q"), (self, "_consts")]
         ints = [(fwd, "_sent"), (fwd, "_I"), (bwd, "_sent"), (bwd, "_I"), (self, "_iconsts")]
         Fa, Ia = pack_arrays(floats, ints, TRK.T_HEADER)
+        TRK.check_layout(Fa, Ia, one_dof=False)
         self.guidance.adopt_state(Fa[Ia[TRK.T_G]:Ia[TRK.T_G] + GK.G_SIZE])
         return Fa, Ia
 
@@ -546,6 +547,7 @@ class TrialLoop:
                   (self, "_q"), (self, "_consts")]
         ints = [(fwd, "_sent"), (fwd, "_I"), (bwd, "_sent"), (bwd, "_I"), (self, "_iconsts")]
         Fa, Ia = pack_arrays(floats, ints, TRK.T1_HEADER)
+        TRK.check_layout(Fa, Ia, one_dof=True)
         self.guidance.adopt_state(Fa[Ia[TRK.T1_G]:Ia[TRK.T1_G] + GK.G_SIZE])
         return Fa, Ia
 

@@ -265,3 +265,25 @@ def test_compiled_1dof_tick_equals_the_components_stepped_by_their_methods(case)
     if case == "tdpa_10ms_lossy_offset_axial":
         assert np.any(loop.signals["f_guid"] != 0.0)  # the axial guidance reached the joystick
         assert loop.fwd.lost > 0 and loop.bwd.lost > 0
+
+
+
+@pytest.mark.parametrize("name", ["lab_6dof", "interact_joystick"])
+def test_an_arena_slot_of_another_length_is_refused(name):
+    from shared_control import _trial_kernels as TRK
+    from shared_control.errors import SharedControlError
+
+    sc = dataclasses.replace(load_scenario(name), time_limit_s=0.05)
+    loop = TrialLoop(sc, build_components(sc))
+    Fa, Ia = loop._pack1() if loop.one_dof else loop._pack6()
+    TRK.check_layout(Fa, Ia, one_dof=loop.one_dof)  # as built: accepted
+    bad = Ia.copy()
+    bad[1] += 1  # the outgoing packet (slot 0) one value longer, the channel's ring one shorter
+    with pytest.raises(SharedControlError, match="do not match the compiled tick's layout: float slot 0: "):
+        TRK.check_layout(Fa, bad, one_dof=loop.one_dof)
+    bad = Ia.copy()
+    from shared_control.teleop import _kernels as TK
+
+    bad[bad[TRK.TI1_FI if loop.one_dof else TRK.TI_FI] + TK.I_SIZE] += 1  # a ring size its slots do not have
+    with pytest.raises(SharedControlError, match="the kernels assume"):
+        TRK.check_layout(Fa, bad, one_dof=loop.one_dof)

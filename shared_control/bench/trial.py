@@ -28,7 +28,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--repeats", type=int, default=1, help="trials (and physics blocks) to time (default: %(default)s)")
     parser.add_argument("--cpu-time", action="store_true", help="CPU time of this process instead of wall time")
     parser.add_argument("--breakdown", action="store_true",
-                        help="also time each component's per-tick calls (wrapped timers; the rest is the loop's own work)")
+                        help="also time each component's per-tick calls and the trial's own mj_step1/mj_step2 (wrapped "
+                             "timers, which add their own cost; the rest is the loop's own work)")
     parser.add_argument("--json", action="store_true", help="print the results as JSON")
     parser.add_argument("--out", default="logs/bench", help="folder for trial.json (default: %(default)s)")
 
@@ -36,6 +37,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 #: The per-tick calls timed by --breakdown: (component attribute, method names).
 BREAKDOWN = (("operator", ("act",)), ("master", ("step", "pose_measured")), ("world", ("step", "set_setpoint")),
              ("perception", ("tick",)), ("guidance", ("update", "wrench", "axial_force", "alignment")))
+
+
+def _timed(fn, key: str, clock, totals: dict):
+    totals.setdefault(key, 0.0)
+
+    def timed(*a):
+        t = clock()
+        try:
+            return fn(*a)
+        finally:
+            totals[key] += clock() - t
+            totals["_calls"] += 1
+
+    return timed
 
 
 def _wrap(comp, clock, totals: dict) -> None:
@@ -54,6 +69,7 @@ def _wrap(comp, clock, totals: dict) -> None:
                     return _fn(*a, **kw)
                 finally:
                     totals[_key] += clock() - t
+                    totals["_calls"] += 1
 
             setattr(obj, name, timed)
 
@@ -74,14 +90,20 @@ def measure(scenario, repeats: int = 1, cpu: bool = False, breakdown: bool = Fal
     warm = dataclasses.replace(scenario, time_limit_s=0.3)
     TrialLoop(warm, build_components(warm)).run()
     rows = []
-    totals: dict[str, float] = {}
+    totals: dict[str, float] = {"_calls": 0}
     for _ in range(max(1, repeats)):
         comp = build_components(scenario)
         loop = TrialLoop(scenario, comp)
         if breakdown:
             _wrap(comp, clock, totals)
+            step1, step2 = mujoco.mj_step1, mujoco.mj_step2  # World.step looks them up at each call
+            mujoco.mj_step1, mujoco.mj_step2 = _timed(step1, "physics", clock, totals), _timed(step2, "physics", clock, totals)
         t = clock()
-        status, _ = loop.run()
+        try:
+            status, _ = loop.run()
+        finally:
+            if breakdown:
+                mujoco.mj_step1, mujoco.mj_step2 = step1, step2
         t_trial = clock() - t
         ticks = loop.signals.used
         w = World(scenario.scene)
@@ -102,7 +124,12 @@ def measure(scenario, repeats: int = 1, cpu: bool = False, breakdown: bool = Fal
     out["statuses"] = [r["status"] for r in rows]
     if breakdown:
         n_ticks = sum(r["ticks"] for r in rows)
+        calls = totals.pop("_calls")
         out["breakdown_us_per_tick"] = {k: 1e6 * v / n_ticks for k, v in totals.items()}
+        t = clock()
+        for _ in range(10000):
+            clock()
+        out["timer_us_per_tick"] = 2 * calls / n_ticks * 1e6 * (clock() - t) / 10000  # two reads a timed call
     out["clock"] = "cpu" if cpu else "wall"
     return out
 
@@ -137,8 +164,15 @@ def main(args: argparse.Namespace) -> int:
     print(f"  trial / bare   {res['ratio_trial_over_bare']:.2f}x the physics' cost (target: RTF >= 10)")
     if args.breakdown:
         rest = res["us_per_tick_trial"]
-        for k, v in res["breakdown_us_per_tick"].items():
+        b = dict(res["breakdown_us_per_tick"])
+        physics = b.pop("physics", 0.0)
+        for k, v in b.items():
+            if v == 0.0:
+                continue  # not called by this loop (the compiled tick does it)
             print(f"    {k:<24} {v:8.1f} us/tick")
+            if k == "world.step":
+                print(f"      {'of which mj_step1+2':<22} {physics:8.1f} us/tick  (the trial's own physics, in contact)")
             rest -= v
-        print(f"    {'loop (the rest)':<24} {rest:8.1f} us/tick")
+        print(f"    {'loop (the rest)':<24} {rest:8.1f} us/tick  (of the total, about {res['timer_us_per_tick']:.1f} us/tick "
+              "are the timers' own)")
     return 0
