@@ -190,6 +190,16 @@ def build_mjcf(scene: Scene) -> str:
     )
     mu = tb.friction
     board_com_z = -tb.depth_m / 2
+    board_geoms = _taskboard_geoms(scene)
+    pairs, peg_col = "", 'contype="1" conaffinity="1"'
+    if tuple(c.solreffriction) != (0.0, 0.0):
+        # explicit peg/board pairs carry solreffriction; the peg then takes no part in the dynamic collisions
+        peg_col = 'contype="0" conaffinity="0"'
+        names = [g.split('"')[1] for g in board_geoms if 'class="hole"' in g]
+        pairs = "<contact>\n" + "\n".join(
+            f'  <pair geom1="peg" geom2="{n}" condim="3" friction="{_f(mu)} {_f(mu)} 0.005 0.0001 0.0001" '
+            f'solref="{_v(c.solref)}" solimp="{_v(c.solimp)}" solreffriction="{_v(c.solreffriction)}" '
+            f'margin="{_f(c.margin_m)}"/>' for n in names) + "\n</contact>"
     xml = f"""<mujoco model="shared_control_remote_site">
 <compiler angle="degree" autolimits="true"/>
 <option timestep="{_f(c.timestep_s)}" integrator="{c.integrator}" cone="{c.cone}" impratio="{_f(c.impratio)}" noslip_iterations="{c.noslip_iterations}" gravity="0 0 {_f(-GRAVITY)}">
@@ -201,7 +211,7 @@ def build_mjcf(scene: Scene) -> str:
   <default class="visual"><geom contype="0" conaffinity="0" group="1" density="0"/></default>
   <default class="hole"><geom contype="1" conaffinity="1" condim="3" friction="{_f(mu)} 0.005 0.0001"
      solref="{_v(c.solref)}" solimp="{_v(c.solimp)}" margin="{_f(c.margin_m)}" density="0"/></default>
-  <default class="peg"><geom contype="1" conaffinity="1" condim="3" group="2" friction="{_f(mu)} 0.005 0.0001"
+  <default class="peg"><geom {peg_col} condim="3" group="2" friction="{_f(mu)} 0.005 0.0001"
      solref="{_v(c.solref)}" solimp="{_v(c.solimp)}" margin="{_f(c.margin_m)}" density="0"/></default>
 </default>
 <worldbody>
@@ -213,11 +223,12 @@ def build_mjcf(scene: Scene) -> str:
   <inertial pos="0 0 {_f(board_com_z)}" mass="{_f(tb.board_mass_kg)}" diaginertia="0.01 0.01 0.01"/>
   <site name="board_ft" size="0.004"/>
   <site name="hole" quat="0 1 0 0" size="0.003"/>
-  {chr(10).join(_taskboard_geoms(scene))}
+  {chr(10).join(board_geoms)}
   <geom type="box" class="visual" pos="0 0 {_f(-0.5 * (hole[2] + tb.depth_m + tb.floor_m))}"
      size="0.03 0.03 {_f(0.5 * (hole[2] - tb.depth_m - tb.floor_m))}" rgba="0.3 0.3 0.3 1"/>
 </body>
 </worldbody>
+{pairs}
 <actuator>
 {_actuators("a2", "motor")}
 {_actuators("a1", "position")}

@@ -119,6 +119,9 @@ class ContactSettings:
     timestep_s: float = 0.001
     solref: tuple[float, float] = (0.004, 1.0)
     solimp: tuple[float, float, float, float, float] = (0.95, 0.99, 0.001, 0.5, 2.0)
+    #: MuJoCo's ``solreffriction`` of the peg/board pairs (the reference of the friction rows);
+    #: ``(0, 0)``: the same as ``solref`` (the geoms then collide as any two geoms do, no explicit pairs).
+    solreffriction: tuple[float, float] = (0.0, 0.0)
     margin_m: float = 0.0
     impratio: float = 1.0
     noslip_iterations: int = 5
@@ -128,12 +131,28 @@ class ContactSettings:
 
     def __post_init__(self) -> None:
         _positive("ContactSettings.timestep_s", self.timestep_s)
-        if len(self.solref) != 2 or not 2 * self.timestep_s <= float(self.solref[0]):
+        direct = len(self.solref) == 2 and float(self.solref[0]) < 0.0
+        if direct:  # MuJoCo's direct form (-stiffness, -damping), per unit of constraint mass
+            if not (math.isfinite(float(self.solref[0])) and math.isfinite(float(self.solref[1]))
+                    and float(self.solref[1]) <= 0.0):
+                raise ModelBuildError(
+                    f"ContactSettings.solref: the direct form is (-stiffness, -damping) with stiffness > 0 "
+                    f"[1/s^2] and damping >= 0 [1/s], both finite, got {self.solref!r}"
+                )
+        else:
+            if len(self.solref) != 2 or not 2 * self.timestep_s <= float(self.solref[0]):
+                raise ModelBuildError(
+                    f"ContactSettings.solref: expected (timeconst, dampratio) with timeconst >= 2 * timestep_s "
+                    f"= {2 * self.timestep_s:g} s, or (-stiffness, -damping), got {self.solref!r}"
+                )
+            _positive("ContactSettings.solref[1]", self.solref[1])
+        srf = tuple(float(x) for x in self.solreffriction) if len(self.solreffriction) == 2 else None
+        if srf is None or not all(math.isfinite(x) for x in srf) or not (
+                srf == (0.0, 0.0) or 2 * self.timestep_s <= srf[0] and srf[1] > 0 or srf[0] < 0 and srf[1] <= 0):
             raise ModelBuildError(
-                f"ContactSettings.solref: expected (timeconst, dampratio) with timeconst >= 2 * timestep_s "
-                f"= {2 * self.timestep_s:g} s, got {self.solref!r}"
+                f"ContactSettings.solreffriction: expected (0, 0) (as solref), (timeconst, dampratio) with timeconst "
+                f">= 2 * timestep_s = {2 * self.timestep_s:g} s, or (-stiffness, -damping), got {self.solreffriction!r}"
             )
-        _positive("ContactSettings.solref[1]", self.solref[1])
         if len(self.solimp) != 5 or not (0.0 < self.solimp[0] <= self.solimp[1] < 1.0):
             raise ModelBuildError(
                 f"ContactSettings.solimp: expected (dmin, dmax, width, midpoint, power) with "

@@ -1,0 +1,342 @@
+"""Contact settings against chatter: flicker, penetration, force peaks, success and cost, per setting.
+
+For each contact setting (named ``--preset`` and/or ``--setting`` specs; the default
+:class:`~shared_control.sim.params.ContactSettings` first, as ``current``) the same checks run:
+
+- **press**: :func:`~shared_control.sim.insertion.run_insertion` of the 20 mm peg at 0.15 mm
+  clearance, setpoint 5 mm below the floor at 3000 N/m (as ``tests/test_world_contact.py``):
+  deepest penetration (the ~75 N impact on the floor), penetration and axial force at rest.
+- **slide**: the same insertion at 0.5 mm clearance with a 1 mm chamfer, 1 mm off the axis: the
+  chamfer guides the peg in and it slides 40 mm down a wall pressed by ~2 N (the setpoint 0.75 mm
+  beyond the wall); flicker fraction over the descent.
+- **trials**: :func:`~shared_control.trial.run_trial` on lab_6dof (careful_expert and fast_novice,
+  gains none and fixed) and interact_joystick (careful_expert, its own precision guidance: with none
+  the joystick cannot align the peg), seed 1, with the
+  scenario's ``scene.contact`` replaced.
+
+Flicker fraction: among the ticks in contact (``|f_env| > CONTACT_MIN_N`` = 0.1 N, the trial's own
+``contact`` signal), the fraction whose contact state differs from the previous tick's (a contact
+made anew); 1 when every contact lasts a single tick, 0 for one unbroken contact. Peaks: the largest
+and the 99th percentile (over the ticks in contact) of ``|f_env|`` per tick and over a centred 20 ms
+boxcar (:func:`shared_control.metrics.moving_average`). Penetration: ``-min(data.contact.dist)``
+after each tick. Cost: CPU time (``time.process_time``) of ``World.step`` per tick over the trials'
+ticks; the settings take turns trial by trial, so the machine's load hits them alike.
+
+Knobs of a ``--setting`` spec (space-separated ``key=value``; lists comma-separated): the fields of
+ContactSettings (``solref``, ``solimp``, ``margin``, ``impratio``, ``noslip``, ``integrator``,
+``cone``, ``timestep``) and, applied to the compiled model, ``gap`` (``geom_gap`` of every colliding
+geom [m]) and ``o_solref``/``o_solimp`` (MuJoCo's global contact override). ``name=`` labels it.
+Example: ``--setting "name=overdamped solref=0.004,3"``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+COMMAND = "bench contact"
+
+#: Named settings: overrides of ContactSettings' fields (``gap``/``o_*`` patch the compiled model).
+PRESETS: dict[str, dict] = {
+    "current": {},
+    "mujoco_default": {"solref": (0.02, 1.0), "solimp": (0.9, 0.95, 0.001, 0.5, 2.0)},
+    "overdamped3": {"solref": (0.004, 3.0)},
+    "no_noslip": {"noslip_iterations": 0},
+    "friction_ref_0.1": {"solreffriction": (0.1, 1.0)},
+    "friction_ref_0.2": {"solreffriction": (0.2, 1.0)},
+}
+
+_FIELDS = {"solref": "solref", "solimp": "solimp", "solreffriction": "solreffriction", "margin": "margin_m", "impratio": "impratio",
+           "noslip": "noslip_iterations", "integrator": "integrator", "cone": "cone", "timestep": "timestep_s"}
+_PATCHES = ("gap", "o_solref", "o_solimp")
+
+#: (scenario, operator, gains) of the trials, seed 1.
+TRIALS = (("lab_6dof", "careful_expert", "none"), ("lab_6dof", "careful_expert", "fixed"),
+          ("lab_6dof", "fast_novice", "none"), ("lab_6dof", "fast_novice", "fixed"),
+          ("interact_joystick", "careful_expert", "precision"))
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--preset", action="append", default=None,
+                        help=f"a named setting (repeatable; known: {', '.join(PRESETS)}; default: current)")
+    parser.add_argument("--setting", action="append", default=[],
+                        help='a setting spec, e.g. "name=od solref=0.004,3 solimp=0.95,0.99,0.001,0.5,2" (repeatable)')
+    parser.add_argument("--solref", help="one more setting: this solref on the default (with the other flags below)")
+    parser.add_argument("--solimp", help="... this solimp (dmin,dmax,width,midpoint,power)")
+    parser.add_argument("--margin", help="... this margin [m]")
+    parser.add_argument("--gap", help="... this gap [m] (patched into the compiled model)")
+    parser.add_argument("--impratio", help="... this impratio")
+    parser.add_argument("--noslip", help="... this number of noslip iterations")
+    parser.add_argument("--integrator", help="... this integrator")
+    parser.add_argument("--trials", default="all",
+                        help="'all', 'none' or comma-separated indices into the trial list 0-4 (default: %(default)s)")
+    parser.add_argument("--seed", type=int, default=1, help="trial seed (default: %(default)s)")
+    parser.add_argument("--json", action="store_true", help="print the results as JSON")
+    parser.add_argument("--out", default="logs/bench", help="folder for contact.json (default: %(default)s)")
+
+
+def _value(key: str, text: str):
+    from shared_control.errors import InputError
+
+    try:
+        if key in ("solref", "solimp", "solreffriction", "o_solref", "o_solimp"):
+            return tuple(float(x) for x in text.split(","))
+        if key == "noslip":
+            return int(text)
+        if key in ("integrator", "cone", "name"):
+            return text
+        return float(text)
+    except ValueError:
+        raise InputError(f"--setting {key}={text!r}: not a valid value") from None
+
+
+def parse_setting(spec: str) -> tuple[str, dict]:
+    """``"name=x solref=a,b ..."`` -> (name, overrides); unknown keys are refused with the allowed ones."""
+    from shared_control.errors import InputError
+
+    name, over = None, {}
+    for item in spec.split():
+        key, sep, text = item.partition("=")
+        if not sep or (key not in _FIELDS and key not in _PATCHES and key != "name"):
+            raise InputError(f"--setting {item!r}: expected key=value with key in "
+                             f"{', '.join(('name', *_FIELDS, *_PATCHES))}")
+        v = _value(key, text)
+        if key == "name":
+            name = v
+        else:
+            over[_FIELDS.get(key, key)] = v
+    return name or spec, over
+
+
+def make_settings(over: dict):
+    """(ContactSettings, model patches) for one setting's overrides."""
+    from shared_control.sim.params import ContactSettings
+
+    fields = {k: v for k, v in over.items() if k not in _PATCHES}
+    patches = {k: v for k, v in over.items() if k in _PATCHES}
+    return ContactSettings(**fields), patches
+
+
+def patch_model(model, patches: dict) -> None:
+    """Apply ``gap``/``o_solref``/``o_solimp`` to a compiled model (colliding geoms only)."""
+    import mujoco
+
+    if "gap" in patches:
+        model.geom_gap[:] = patches["gap"]
+        model.pair_gap[:] = patches["gap"]
+    if "o_solref" in patches or "o_solimp" in patches:
+        model.opt.enableflags |= mujoco.mjtEnableBit.mjENBL_OVERRIDE
+        if "o_solref" in patches:
+            model.opt.o_solref[:] = patches["o_solref"]
+        if "o_solimp" in patches:
+            model.opt.o_solimp[:] = patches["o_solimp"]
+        model.opt.o_margin = float(model.geom_margin.max())
+
+
+def flicker_fraction(contact) -> float:
+    """Among the ticks in contact, the fraction whose contact state differs from the previous tick's."""
+    import numpy as np
+
+    c = np.asarray(contact, dtype=bool)
+    n = int(c.sum())
+    if n == 0:
+        return 0.0
+    made = c[1:] & ~c[:-1]
+    return float((int(made.sum()) + int(c[0])) / n)
+
+
+def force_stats(f_env, dt: float) -> dict:
+    """Peak and 99th percentile of |f_env| per tick and over a 20 ms boxcar, the flicker fraction."""
+    import numpy as np
+
+    from shared_control.metrics import HIDDEN_WINDOW_S, moving_average
+    from shared_control.trial_loop import CONTACT_MIN_N
+
+    mag = np.linalg.norm(f_env, axis=1)
+    c = mag > CONTACT_MIN_N
+    mag_s = np.linalg.norm(moving_average(f_env, max(1, int(round(HIDDEN_WINDOW_S / dt)))), axis=1)
+    c_s = mag_s > CONTACT_MIN_N
+    return {"flicker": flicker_fraction(c), "contact_ticks": int(c.sum()),
+            "peak_N": float(mag.max()) if len(mag) else 0.0,
+            "p99_N": float(np.percentile(mag[c], 99)) if c.any() else 0.0,
+            "peak_smoothed_N": float(mag_s.max()) if len(mag) else 0.0,
+            "p99_smoothed_N": float(np.percentile(mag_s[c_s], 99)) if c_s.any() else 0.0}
+
+
+class _Probe:
+    """Wraps ``world.step``: CPU time per call, deepest penetration and contact state after each tick."""
+
+    def __init__(self, world) -> None:
+        self.world, self._step = world, world.step
+        self.cpu_s, self.ticks, self.max_pen_m = 0.0, 0, 0.0
+        world.step = self.step
+
+    def step(self, n: int = 1) -> None:
+        t = time.process_time()
+        self._step(n)
+        self.cpu_s += time.process_time() - t
+        self.ticks += n
+        d = self.world.data
+        if d.ncon:
+            self.max_pen_m = max(self.max_pen_m, -float(d.contact.dist[: d.ncon].min()))
+
+
+def press(settings, patches: dict) -> dict:
+    """The 0.15 mm pressing test: deepest penetration (impact), penetration and force at rest."""
+    from shared_control.sim.insertion import run_insertion
+    from shared_control.sim.params import Scene, Taskboard
+    from shared_control.sim.world import World
+
+    scene = Scene(taskboard=Taskboard(clearance_m=0.00015), contact=settings, start_height_m=0.005)
+    w = World(scene)
+    patch_model(w.model, patches)
+    r = run_insertion(scene, 0.0, world=w)
+    return {"outcome": r.outcome, "impact_pen_um": 1e6 * r.max_penetration_m, "rest_pen_um": 1e6 * w.penetration_m(),
+            "impact_peak_N": r.peak_force_N, "rest_force_N": r.axial_force_N, "noise_N": r.force_noise_N}
+
+
+def slide(settings, patches: dict, offset_m: float = 0.001) -> dict:
+    """The peg guided in by the 1 mm chamfer from ``offset_m`` off the axis, sliding down a wall."""
+    import numpy as np
+
+    from shared_control.sim.insertion import run_insertion
+    from shared_control.sim.params import Scene, Taskboard
+    from shared_control.sim.world import World
+
+    scene = Scene(taskboard=Taskboard(clearance_m=0.0005, chamfer_m=0.001), contact=settings, start_height_m=0.005)
+    w = World(scene)
+    patch_model(w.model, patches)
+    rec: list = []
+    step = w.step
+
+    def recording_step(n: int = 1) -> None:
+        for _ in range(n):
+            step()
+            rec.append(w.environment_wrench()[:3])
+
+    w.step = recording_step
+    r = run_insertion(scene, offset_m, world=w, settle_s=0.1, window_s=0.05)
+    f = np.array(rec)
+    depth_ok = r.outcome == "inserted"
+    out = force_stats(f, w.dt_s)
+    out["outcome"] = r.outcome
+    out["ok"] = depth_ok
+    return out
+
+
+def trial(settings, patches: dict, scenario: str, operator: str, gains: str, seed: int) -> dict:
+    """One trial with the scenario's contact replaced; flicker, peaks, penetration, step cost."""
+    from shared_control.scenario import load_scenario
+    from shared_control.trial import build_components, run_trial
+
+    sc = load_scenario(scenario).with_gains(gains).with_seed(seed)
+    from shared_control.paths import OPERATORS_DIR
+
+    sc = sc.with_operator(OPERATORS_DIR / f"{operator}.toml")
+    sc = dataclasses.replace(sc, scene=dataclasses.replace(sc.scene, contact=settings))
+    comp = build_components(sc)
+    patch_model(comp.world.model, patches)
+    probe = _Probe(comp.world)
+    res = run_trial(sc, components=comp)
+    sig = res.signals
+    out = force_stats(sig["f_env"], sc.tick_s)
+    m = res.metrics
+    out.update({"status": res.status, "task_time_s": m.get("task_time_s"), "max_pen_um": 1e6 * probe.max_pen_m,
+                "step_cpu_us": 1e6 * probe.cpu_s / max(1, probe.ticks), "ticks": probe.ticks,
+                "hidden_mean_N": m.get("hidden_mean_N"), "hidden_smoothed_mean_N": m.get("hidden_smoothed_mean_N")})
+    return out
+
+
+def _settings_list(args) -> list[tuple[str, dict]]:
+    from shared_control.errors import InputError
+
+    out = []
+    for name in args.preset or (["current"] if not args.setting and not args.solref and not args.solimp else []):
+        if name not in PRESETS:
+            raise InputError(f"--preset {name!r}: unknown; known: {', '.join(PRESETS)}")
+        out.append((name, dict(PRESETS[name])))
+    out += [parse_setting(s) for s in args.setting]
+    flags = {k: getattr(args, k) for k in ("solref", "solimp", "margin", "gap", "impratio", "noslip", "integrator")}
+    if any(v is not None for v in flags.values()):
+        spec = " ".join(f"{k}={v}" for k, v in flags.items() if v is not None)
+        out.append(parse_setting(f"name=custom {spec}"))
+    if "current" not in [n for n, _ in out]:
+        out.insert(0, ("current", {}))
+    return out
+
+
+def main(args: argparse.Namespace) -> int:
+    import mujoco
+    import numpy as np
+
+    from shared_control.errors import InputError
+
+    settings = [(name, *make_settings(over), over) for name, over in _settings_list(args)]
+    if args.trials == "all":
+        cases = list(TRIALS)
+    elif args.trials == "none":
+        cases = []
+    else:
+        try:
+            cases = [TRIALS[int(i)] for i in args.trials.split(",")]
+        except (ValueError, IndexError):
+            raise InputError(f"--trials {args.trials!r}: expected all, none or indices in 0..{len(TRIALS) - 1}") from None
+    results = {"mujoco": mujoco.__version__, "seed": args.seed, "clock": "process CPU time",
+               "settings": {n: {"overrides": {k: list(v) if isinstance(v, tuple) else v for k, v in o.items()},
+                                "contact": dataclasses.asdict(cs), "patches": p} for n, cs, p, o in settings}}
+    rows = {n: {"press": press(cs, p), "slide": slide(cs, p), "trials": []} for n, cs, p, _ in settings}
+    for case in cases:  # settings take turns, trial by trial
+        for n, cs, p, _ in settings:
+            r = trial(cs, p, *case, args.seed)
+            r["case"] = "/".join(case)
+            rows[n]["trials"].append(r)
+    for n, row in rows.items():
+        tr = row["trials"]
+        if tr:
+            row["summary"] = {
+                "flicker_max": max(t["flicker"] for t in tr), "flicker_mean": float(np.mean([t["flicker"] for t in tr])),
+                "max_pen_um": max(t["max_pen_um"] for t in tr), "peak_N": max(t["peak_N"] for t in tr),
+                "peak_smoothed_N": max(t["peak_smoothed_N"] for t in tr),
+                "successes": sum(t["status"] == "success" for t in tr), "trials": len(tr),
+                "step_cpu_us": float(np.sum([t["step_cpu_us"] * t["ticks"] for t in tr]) / np.sum([t["ticks"] for t in tr])),
+            }
+    results["rows"] = rows
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "contact.json").write_text(json.dumps(results, indent=1))
+    if args.json:
+        print(json.dumps(results, indent=1))
+    else:
+        _print_table(results)
+    return 0
+
+
+def _print_table(results: dict) -> None:
+    rows = results["rows"]
+    base = rows.get("current", {}).get("summary", {}).get("step_cpu_us")
+    print(f"bench contact: MuJoCo {results['mujoco']}, seed {results['seed']}, cost = CPU time of World.step")
+    print(f"{'setting':<18} {'press: impact/rest um, F N':>27} {'slide flick':>11} | "
+          f"{'trials: flicker max/mean':>24} {'pen um':>7} {'peak N':>7} {'20ms N':>7} {'succ':>5} {'us/tick':>8} {'x cur':>6}")
+    for n, row in rows.items():
+        pr, sl, s = row["press"], row["slide"], row.get("summary")
+        left = (f"{n:<18} {pr['impact_pen_um']:8.1f} {pr['rest_pen_um']:6.2f} {pr['rest_force_N']:6.2f} {pr['outcome'][:4]:>4}"
+                f" {sl['flicker']:6.3f} {sl['outcome'][:4]:>4} |")
+        if s is None:
+            print(left)
+            continue
+        rel = s["step_cpu_us"] / base if base else float("nan")
+        print(f"{left} {s['flicker_max']:11.3f} {s['flicker_mean']:11.3f} {s['max_pen_um']:7.1f} {s['peak_N']:7.1f} "
+              f"{s['peak_smoothed_N']:7.1f} {s['successes']:>2}/{s['trials']:<2} {s['step_cpu_us']:8.1f} {rel:6.2f}")
+    cases = [t["case"] for t in next(iter(rows.values()))["trials"]]
+    for i, case in enumerate(cases):
+        print(f"\n{case}: {'setting':<16} {'flicker':>7} {'peak N':>7} {'p99 N':>7} {'20ms pk':>7} {'20ms p99':>8} "
+              f"{'pen um':>7} {'status':>8} {'time s':>7} {'hidden/smooth N':>16} {'us/tick':>8}")
+        for n, row in rows.items():
+            t = row["trials"][i]
+            tt = "-" if t["task_time_s"] is None else f"{t['task_time_s']:.2f}"
+            print(f"{'':<{len(case) + 1}} {n:<16} {t['flicker']:7.3f} {t['peak_N']:7.1f} {t['p99_N']:7.1f} "
+                  f"{t['peak_smoothed_N']:7.1f} {t['p99_smoothed_N']:8.1f} {t['max_pen_um']:7.1f} {t['status']:>8} {tt:>7} "
+                  f"{t['hidden_mean_N']:7.3f}/{t['hidden_smoothed_mean_N']:<8.3f} {t['step_cpu_us']:8.1f}")
