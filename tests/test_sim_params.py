@@ -42,6 +42,10 @@ def test_a_margin_above_the_side_gap_is_refused():
     [
         (lambda: ContactSettings(solref=(0.001, 1.0)), r"solref: .*timeconst >= 2 \* timestep_s = 0.002 s"),
         (lambda: ContactSettings(solimp=(0.99, 0.95, 0.001, 0.5, 2.0)), r"solimp: .*0 < dmin <= dmax < 1"),
+        (lambda: ContactSettings(solref=(-2e5, 900.0)), r"solref: the direct form is \(-stiffness, -damping\) .* got \(-200000.0, 900.0\)"),
+        (lambda: ContactSettings(solreffriction=(0.001, 1.0)),
+         r"solreffriction: expected \(0, 0\) \(as solref\), \(timeconst, dampratio\) with timeconst >= 2 \* timestep_s = 0.002 s"),
+        (lambda: ContactSettings(solreffriction=(0.2,)), r"solreffriction: .* got \(0.2,\)"),
         (lambda: ContactSettings(integrator="leapfrog"), r"integrator: 'leapfrog'; allowed: implicitfast"),
         (lambda: ContactSettings(cone="round"), r"cone: 'round'; allowed: elliptic, pyramidal"),
         (lambda: CameraIntrinsics(width_px=10), r"CameraIntrinsics.width_px: expected an integer in \[16, 4096\], got 10"),

@@ -19,8 +19,10 @@ Flicker fraction: among the ticks in contact (``|f_env| > CONTACT_MIN_N`` = 0.1 
 made anew); 1 when every contact lasts a single tick, 0 for one unbroken contact. Peaks: the largest
 and the 99th percentile (over the ticks in contact) of ``|f_env|`` per tick and over a centred 20 ms
 boxcar (:func:`shared_control.metrics.moving_average`). Penetration: ``-min(data.contact.dist)``
-after each tick. Cost: CPU time (``time.process_time``) of ``World.step`` per tick over the trials'
-ticks; the settings take turns trial by trial, so the machine's load hits them alike.
+after each tick. Cost: CPU time (``time.process_time``) of ``World.step`` per tick, (1) pressed on
+the floor (the press test's end state, 15 blocks of 500 ticks from the same state, the settings taking
+turns block by block; the median) and (2) over the trials' ticks (the settings take turns trial by
+trial), so the machine's load hits them alike.
 
 Knobs of a ``--setting`` spec (space-separated ``key=value``; lists comma-separated): the fields of
 ContactSettings (``solref``, ``solimp``, ``margin``, ``impratio``, ``noslip``, ``integrator``,
@@ -42,11 +44,13 @@ COMMAND = "bench contact"
 #: Named settings: overrides of ContactSettings' fields (``gap``/``o_*`` patch the compiled model).
 PRESETS: dict[str, dict] = {
     "current": {},
-    "mujoco_default": {"solref": (0.02, 1.0), "solimp": (0.9, 0.95, 0.001, 0.5, 2.0)},
-    "overdamped3": {"solref": (0.004, 3.0)},
-    "no_noslip": {"noslip_iterations": 0},
-    "friction_ref_0.1": {"solreffriction": (0.1, 1.0)},
-    "friction_ref_0.2": {"solreffriction": (0.2, 1.0)},
+    # the default until 2026-12-13: stiff onset, friction rows at the normal's reference (it chatters)
+    "stiff_2026": {"solref": (0.004, 1.0), "solimp": (0.95, 0.99, 0.001, 0.5, 2.0), "solreffriction": (0.0, 0.0)},
+    "mujoco_default": {"solref": (0.02, 1.0), "solimp": (0.9, 0.95, 0.001, 0.5, 2.0), "solreffriction": (0.0, 0.0)},
+    "stiff_overdamped3": {"solref": (0.004, 3.0), "solimp": (0.95, 0.99, 0.001, 0.5, 2.0), "solreffriction": (0.0, 0.0)},
+    "stiff_friction_ref_0.2": {"solref": (0.004, 1.0), "solimp": (0.95, 0.99, 0.001, 0.5, 2.0)},
+    "soft_onset_tc4": {"solref": (0.004, 1.0), "solimp": (0.7, 0.99, 1e-5, 0.5, 2.0)},
+    "direct_k2e5": {"solref": (-2e5, -900.0)},
 }
 
 _FIELDS = {"solref": "solref", "solimp": "solimp", "solreffriction": "solreffriction", "margin": "margin_m", "impratio": "impratio",
@@ -198,6 +202,41 @@ def press(settings, patches: dict) -> dict:
             "impact_peak_N": r.peak_force_N, "rest_force_N": r.axial_force_N, "noise_N": r.force_noise_N}
 
 
+def pressed_world(settings, patches: dict):
+    """A World of the pressing test, after the insertion: the peg at rest on the floor, 15 N."""
+    from shared_control.sim.insertion import run_insertion
+    from shared_control.sim.params import Scene, Taskboard
+    from shared_control.sim.world import World
+
+    scene = Scene(taskboard=Taskboard(clearance_m=0.00015), contact=settings, start_height_m=0.005)
+    w = World(scene)
+    patch_model(w.model, patches)
+    run_insertion(scene, 0.0, world=w, settle_s=0.2, window_s=0.05)
+    return w
+
+
+def time_pressed(worlds: dict, ticks: int = 500, repeats: int = 15) -> dict:
+    """Median CPU time [us] of one ``World.step`` pressed on the floor, the settings taking turns block by block."""
+    import mujoco
+    import numpy as np
+
+    kind = mujoco.mjtState.mjSTATE_INTEGRATION
+    saved = {}
+    for n, w in worlds.items():
+        st = np.empty(mujoco.mj_stateSize(w.model, kind))
+        mujoco.mj_getState(w.model, w.data, st, kind)
+        saved[n] = st
+    times: dict = {n: [] for n in worlds}
+    for _ in range(repeats):
+        for n, w in worlds.items():
+            mujoco.mj_setState(w.model, w.data, saved[n], kind)
+            mujoco.mj_forward(w.model, w.data)
+            t = time.process_time()
+            w.step(ticks)
+            times[n].append((time.process_time() - t) / ticks)
+    return {n: 1e6 * float(np.median(v)) for n, v in times.items()}
+
+
 def slide(settings, patches: dict, offset_m: float = 0.001) -> dict:
     """The peg guided in by the 1 mm chamfer from ``offset_m`` off the axis, sliding down a wall."""
     import numpy as np
@@ -288,6 +327,9 @@ def main(args: argparse.Namespace) -> int:
                "settings": {n: {"overrides": {k: list(v) if isinstance(v, tuple) else v for k, v in o.items()},
                                 "contact": dataclasses.asdict(cs), "patches": p} for n, cs, p, o in settings}}
     rows = {n: {"press": press(cs, p), "slide": slide(cs, p), "trials": []} for n, cs, p, _ in settings}
+    worlds = {n: pressed_world(cs, p) for n, cs, p, _ in settings}
+    for n, us in time_pressed(worlds).items():
+        rows[n]["press"]["step_cpu_us"] = us
     for case in cases:  # settings take turns, trial by trial
         for n, cs, p, _ in settings:
             r = trial(cs, p, *case, args.seed)
@@ -318,11 +360,13 @@ def _print_table(results: dict) -> None:
     rows = results["rows"]
     base = rows.get("current", {}).get("summary", {}).get("step_cpu_us")
     print(f"bench contact: MuJoCo {results['mujoco']}, seed {results['seed']}, cost = CPU time of World.step")
-    print(f"{'setting':<18} {'press: impact/rest um, F N':>27} {'slide flick':>11} | "
+    base_p = rows.get("current", {}).get("press", {}).get("step_cpu_us")
+    print(f"{'setting':<22} {'press: impact/rest um, F N':>27} {'us/tick':>8} {'x cur':>5} {'slide flick':>11} | "
           f"{'trials: flicker max/mean':>24} {'pen um':>7} {'peak N':>7} {'20ms N':>7} {'succ':>5} {'us/tick':>8} {'x cur':>6}")
     for n, row in rows.items():
         pr, sl, s = row["press"], row["slide"], row.get("summary")
-        left = (f"{n:<18} {pr['impact_pen_um']:8.1f} {pr['rest_pen_um']:6.2f} {pr['rest_force_N']:6.2f} {pr['outcome'][:4]:>4}"
+        left = (f"{n:<22} {pr['impact_pen_um']:8.1f} {pr['rest_pen_um']:6.2f} {pr['rest_force_N']:6.2f} {pr['outcome'][:4]:>4}"
+                f" {pr['step_cpu_us']:8.1f} {pr['step_cpu_us'] / base_p:5.2f}"
                 f" {sl['flicker']:6.3f} {sl['outcome'][:4]:>4} |")
         if s is None:
             print(left)
@@ -332,11 +376,11 @@ def _print_table(results: dict) -> None:
               f"{s['peak_smoothed_N']:7.1f} {s['successes']:>2}/{s['trials']:<2} {s['step_cpu_us']:8.1f} {rel:6.2f}")
     cases = [t["case"] for t in next(iter(rows.values()))["trials"]]
     for i, case in enumerate(cases):
-        print(f"\n{case}: {'setting':<16} {'flicker':>7} {'peak N':>7} {'p99 N':>7} {'20ms pk':>7} {'20ms p99':>8} "
+        print(f"\n{case}: {'setting':<22} {'flicker':>7} {'peak N':>7} {'p99 N':>7} {'20ms pk':>7} {'20ms p99':>8} "
               f"{'pen um':>7} {'status':>8} {'time s':>7} {'hidden/smooth N':>16} {'us/tick':>8}")
         for n, row in rows.items():
             t = row["trials"][i]
             tt = "-" if t["task_time_s"] is None else f"{t['task_time_s']:.2f}"
-            print(f"{'':<{len(case) + 1}} {n:<16} {t['flicker']:7.3f} {t['peak_N']:7.1f} {t['p99_N']:7.1f} "
+            print(f"{'':<{len(case) + 1}} {n:<22} {t['flicker']:7.3f} {t['peak_N']:7.1f} {t['p99_N']:7.1f} "
                   f"{t['peak_smoothed_N']:7.1f} {t['p99_smoothed_N']:8.1f} {t['max_pen_um']:7.1f} {t['status']:>8} {tt:>7} "
                   f"{t['hidden_mean_N']:7.3f}/{t['hidden_smoothed_mean_N']:<8.3f} {t['step_cpu_us']:8.1f}")

@@ -1,0 +1,31 @@
+"""The pure parts of ``bench contact``: the flicker fraction and the setting specs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from shared_control.bench.contact import flicker_fraction, make_settings, parse_setting
+from shared_control.errors import InputError
+
+
+def test_flicker_fraction_counts_contacts_made_anew_among_the_contact_ticks():
+    assert flicker_fraction([0, 1, 1, 1, 1, 0]) == pytest.approx(1 / 4)  # one unbroken contact
+    assert flicker_fraction([1, 0, 1, 0, 1, 0]) == pytest.approx(1.0)  # every contact a single tick
+    assert flicker_fraction([0, 1, 1, 0, 1, 1]) == pytest.approx(2 / 4)
+    assert flicker_fraction(np.zeros(5)) == 0.0
+
+
+def test_a_setting_spec_becomes_contact_settings_and_model_patches():
+    name, over = parse_setting("name=x solref=-2e5,-900 solimp=0.3,0.99,1e-5,0.5,2 solreffriction=0.2,1 gap=1e-6")
+    cs, patches = make_settings(over)
+    assert name == "x"
+    assert cs.solref == (-2e5, -900.0) and cs.solimp == (0.3, 0.99, 1e-5, 0.5, 2.0) and cs.solreffriction == (0.2, 1.0)
+    assert patches == {"gap": 1e-6}
+
+
+def test_an_unknown_key_is_refused_with_the_allowed_ones():
+    with pytest.raises(InputError, match=r"--setting 'damping=3': expected key=value with key in name, solref, solimp"):
+        parse_setting("damping=3")
+    with pytest.raises(InputError, match=r"--setting solref='a,b': not a valid value"):
+        parse_setting("solref=a,b")
