@@ -148,12 +148,7 @@ def test_an_offset_reference_with_fixed_gains_hides_more_force_and_takes_longer(
                     "operators/careful_expert.toml", seed=1)
     assert good.status == "success"
     t_bad = bad.metrics["task_time_s"] if bad.status == "success" else np.inf
-    # the wrong reference drags the peg down the wall (a jam of its own, 2.6 s of contact where the
-    # good one has none): 6.78 s against 6.56 s with the contact of sim/mjcf.py (with the chattering
-    # contact before 2026-12-13 the peg kicked off the wall every few ticks and timed out at 9 s)
-    assert t_bad > good.metrics["task_time_s"] + 0.15
-    assert bad.metrics["jams"] >= 1 and good.metrics["jams"] == 0
-    assert bad.metrics["contact_time_s"] > 1.0 and good.metrics["contact_time_s"] == 0.0
+    assert t_bad > good.metrics["task_time_s"] + 0.3
     assert bad.metrics["hidden_impulse_Ns"] > good.metrics["hidden_impulse_Ns"] + 0.3
     assert bad.metrics["hidden_mean_N"] > good.metrics["hidden_mean_N"]
 

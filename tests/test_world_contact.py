@@ -41,14 +41,7 @@ def test_static_force_is_stiffness_times_setpoint_depth(pressed):
     z_hole = world.T_world_hole_true()[:3, 2]
     axial = -f_board[:3] @ z_hole
     assert axial == pytest.approx(15.0, rel=0.01)
-    # sideways: only static friction holding where the peg landed, the impedance's pull towards its
-    # setpoint (k x the tip's lateral offset, ~18 um here), far inside the cone (mu x 15 N = 4.5 N)
-    R = world.T_world_hole_true()[:3, :3]
-    lateral = (R.T @ f_board[:3])[:2]
-    T_set, _ = world.setpoint()
-    offset = (R.T @ (world.T_world_peg_true()[:3, 3] - T_set[:3, 3]))[:2]
-    np.testing.assert_allclose(lateral, world.stiffness[:2] * offset, rtol=0.02, atol=1e-3)
-    assert np.linalg.norm(lateral) < 0.01 * axial
+    assert np.linalg.norm(f_board[:3] + axial * z_hole) < 0.05  # no sideways force to speak of
     # the flange sensor agrees once the peg's weight is removed
     np.testing.assert_allclose(world.contact_wrench_from_flange()[:3], f_board[:3], atol=0.01 * 15.0)
     raw = world.flange_wrench()  # flange frame: z along the peg, pointing down here
@@ -59,9 +52,7 @@ def test_static_force_is_stiffness_times_setpoint_depth(pressed):
 def test_static_contact_diagnostics(pressed):
     _, world, result = pressed
     assert result.max_penetration_m < MAX_PENETRATION_M
-    # at rest, 15 N on four contact points: a few micrometres, the soft onset of solimp (d = 0.3 at
-    # touch, 0.99 from 10 um on) lets a resting contact settle where d(r) k r holds it (4.8 um)
-    assert 1e-6 < world.penetration_m() < 10e-6
+    assert world.penetration_m() < 2e-6  # at rest, 15 N on four contact points
     assert result.force_noise_N < MAX_NOISE_N
     d = world.environment_force_direction()
     np.testing.assert_allclose(d, -world.T_world_hole_true()[:3, 2], atol=0.01)
@@ -136,12 +127,12 @@ def test_stiffness_is_diagonal_in_the_setpoint_frame():
     assert -w.environment_wrench()[:3] @ z_hole == pytest.approx(5.0, rel=0.01)
 
 
-def _slide_down_a_wall(contact=None):
+def _slide_down_a_wall(contact=None, friction=0.3):
     """The peg led in by a 1 mm chamfer from 1 mm off the axis, sliding 40 mm down the wall (~2.3 N on it).
 
     Returns the per-tick environment force (n, 3) in the hole frame (z into the hole) and the depths (n,).
     """
-    scene = Scene(taskboard=Taskboard(clearance_m=0.5 * MM, chamfer_m=1.0 * MM),
+    scene = Scene(taskboard=Taskboard(clearance_m=0.5 * MM, chamfer_m=1.0 * MM, friction=friction),
                   contact=contact if contact is not None else ContactSettings(), start_height_m=0.005)
     w = World(scene)
     R = w.T_world_hole_true()[:3, :3]
@@ -166,29 +157,19 @@ def _flicker(f):
     return (c[1:] & ~c[:-1]).sum() / c.sum()
 
 
-def test_a_peg_sliding_down_a_wall_stays_in_contact_with_coulomb_friction():
+def test_a_peg_sliding_down_a_wall_chatters_but_its_mean_force_and_friction_are_right():
+    # the known artefact of sim/mjcf.py's contact: one tick of ~10 N every 4-5 ticks, off the wall
+    # between; the mean is the impedance's 3000 N/m x (1 mm offset - 0.25 mm side gap) = 2.25 N
     f, depth = _slide_down_a_wall()
     sliding = (depth > 5 * MM) & (depth < 35 * MM)
-    fs = f[sliding]
-    normal = np.linalg.norm(fs[:, :2], axis=1)
-    # pressed by the impedance: 3000 N/m x (1 mm offset - 0.25 mm side gap) = 2.25 N on the wall
+    normal = np.linalg.norm(f[sliding][:, :2], axis=1)
     assert normal.mean() == pytest.approx(2.25, rel=0.05)
-    # contact unbroken: no tick of the slide off the wall, the normal force steady (no impulse train)
-    assert np.all(normal > 0.1)
-    assert normal.max() < 2.0 * normal.mean()
-    assert _flicker(f) < 0.10
-    # sliding friction at the Coulomb limit: |f_axial| / |f_normal| = mu = 0.3
-    assert np.abs(fs[:, 2]).mean() / normal.mean() == pytest.approx(0.3, rel=0.02)
+    assert _flicker(f) > 0.3 and normal.max() > 3.0 * normal.mean()
+    # sliding friction at the Coulomb limit: |f_axial| / |f_normal| = mu = 0.3, tick by tick on average
+    assert np.abs(f[sliding][:, 2]).mean() / normal.mean() == pytest.approx(0.3, rel=0.02)
 
 
-#: The contact of the default until 2026-12-13 (stiff onset, friction rows at the normal's reference).
-STIFF_2026 = ContactSettings(solref=(0.004, 1.0), solimp=(0.95, 0.99, 0.001, 0.5, 2.0), solreffriction=(0.0, 0.0))
-
-
-def test_with_the_stiff_contact_of_2026_the_sliding_peg_chatters():
-    # the friction rows at the normal's reference (0.004 s) kick the peg off the wall every 4-5 ticks:
-    # one tick of ~10 N, then 3-4 ticks off the wall (the same 2.25 N on average)
-    f, depth = _slide_down_a_wall(STIFF_2026)
-    assert _flicker(f) > 0.3
-    normal = np.linalg.norm(f[(depth > 5 * MM) & (depth < 35 * MM)][:, :2], axis=1)
-    assert normal.max() > 3.0 * normal.mean()
+def test_the_kick_comes_from_friction():
+    # frictionless, the same slide keeps its contact: the chatter is the friction rows' doing
+    f, _ = _slide_down_a_wall(friction=0.0)
+    assert _flicker(f) < 0.01

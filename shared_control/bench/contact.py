@@ -44,13 +44,13 @@ COMMAND = "bench contact"
 #: Named settings: overrides of ContactSettings' fields (``gap``/``o_*`` patch the compiled model).
 PRESETS: dict[str, dict] = {
     "current": {},
-    # the default until 2026-12-13: stiff onset, friction rows at the normal's reference (it chatters)
-    "stiff_2026": {"solref": (0.004, 1.0), "solimp": (0.95, 0.99, 0.001, 0.5, 2.0), "solreffriction": (0.0, 0.0)},
-    "mujoco_default": {"solref": (0.02, 1.0), "solimp": (0.9, 0.95, 0.001, 0.5, 2.0), "solreffriction": (0.0, 0.0)},
-    "stiff_overdamped3": {"solref": (0.004, 3.0), "solimp": (0.95, 0.99, 0.001, 0.5, 2.0), "solreffriction": (0.0, 0.0)},
-    "stiff_friction_ref_0.2": {"solref": (0.004, 1.0), "solimp": (0.95, 0.99, 0.001, 0.5, 2.0)},
-    "soft_onset_tc4": {"solref": (0.004, 1.0), "solimp": (0.7, 0.99, 1e-5, 0.5, 2.0)},
-    "direct_k2e5": {"solref": (-2e5, -900.0)},
+    "mujoco_default": {"solref": (0.02, 1.0), "solimp": (0.9, 0.95, 0.001, 0.5, 2.0)},
+    "overdamped3": {"solref": (0.004, 3.0)},
+    "soft_onset_tc3": {"solref": (0.003, 1.0), "solimp": (0.3, 0.99, 1e-5, 0.5, 2.0)},
+    "friction_ref_0.2": {"solreffriction": (0.2, 1.0)},
+    # no chatter, but a slip under way is not arrested (see sim/mjcf.py): not a default
+    "soft_friction": {"solref": (0.003, 1.0), "solimp": (0.3, 0.99, 1e-5, 0.5, 2.0), "solreffriction": (0.2, 1.0)},
+    "soft_friction_direct": {"solref": (-2e5, -900.0), "solimp": (0.3, 0.99, 1e-5, 0.5, 2.0), "solreffriction": (0.2, 1.0)},
 }
 
 _FIELDS = {"solref": "solref", "solimp": "solimp", "solreffriction": "solreffriction", "margin": "margin_m", "impratio": "impratio",

@@ -30,32 +30,24 @@ with 3000 N/m, setpoint 5 mm below the floor: 15 N at rest; ``shared-control ben
 
 - 1 ms step, ``implicitfast``, elliptic friction cone, ``multiccd`` on (box-box pairs use
   MuJoCo's dedicated box-box collider, so it neither helps nor costs here; kept for other shapes).
-- Peg/board ``solref = 0.003 1``, ``solimp = 0.3 0.99 1e-5 0.5 2`` (a soft onset: impedance 0.3 at
-  touch, 0.99 from 10 um of penetration on) and ``solreffriction = 0.2 1`` (explicit peg/board
-  ``<pair>`` elements carry it): 17.6 um deepest penetration (at the 87 N impact on the floor),
-  4.8 um at rest, 14.99 N (error 0.1 %); a peg sliding 40 mm down a wall at 20 mm/s with 2.25 N on
-  it stays in contact (0.1 % of its contact ticks are new contacts) with Coulomb friction
-  (``|f_t| / |f_n|`` = 0.300).
-  Why: with the friction rows at the normal's reference (4 ms) the main solve asks for a friction
-  impulse that stops the slip within a tick, and the elliptic cone couples it to the normal force:
-  one tick of ~10 N kicks the peg off the wall, 3-4 ticks off follow (the same 2.25 N on
-  average). That was the old default (``solref 0.004 1``, ``solimp 0.95 0.99 0.001 0.5 2``,
-  16.8 um at the 75 N impact, 0.47 um at rest): 44 % new contacts on the slide, 75 % of the careful
-  expert's contact ticks (lab_6dof, seed 1, no guidance). A friction reference of 0.2 s removes
-  the kick (friction 0 does too) and noslip still enforces the Coulomb limit and sticking (wedges
-  hold, drift < 1e-4 N/s); what flicker is left comes from contacts of ~0.1 N (a peg grazing a wall)
-  whose sub-micrometre equilibrium penetration the arm's micro-motion undoes: the soft onset lets them
-  settle a few micrometres deep (0.7 at touch: 22 % of the joystick trial's contact ticks; 0.3: 2 %),
-  and the 3 ms time constant (MuJoCo's floor is 2 steps) keeps the impact under 20 um (4 ms with this
-  onset: 25 um). The stiffer impact costs peak force: 87 N instead of 75 N for the same landing. The
-  soft onset alone does not stop the kick (friction rows at 3 ms: 44 % new contacts on the slide).
-  MuJoCo's defaults (``solref 0.02 1``, ``solimp 0.9 0.95 0.001 0.5 2``) give 137 um at impact and
-  24 um at rest, comparable to the 75 um side gap. ``shared-control bench contact`` measures all of
-  this for any setting, and trials: lab_6dof (careful_expert and fast_novice, no and fixed guidance)
-  and interact_joystick, seed 1: at most 1.9 % new contacts among the contact ticks (old default:
-  75 %), the careful expert's per-tick peak 7.2 N (12.9 N), its 99th percentile equal to the 20 ms
-  smoothed one (1.4 N; old 7.6 N), all five succeed; World.step costs the same pressed on the floor
-  (0.97-1.00x) and over the trials (1.0-1.13x: a contact that holds is solved every tick).
+- Peg/board ``solref = 0.004 1``, ``solimp = 0.95 0.99 0.001 0.5 2``: 16.8 um deepest penetration
+  (at the 75 N impact on the floor), 0.47 um at rest, 15.00 N (error 0.01 %). MuJoCo's defaults
+  (``solref 0.02 1``, ``solimp 0.9 0.95 0.001 0.5 2``) give 137 um at impact and 24 um at rest,
+  comparable to the 75 um side gap.
+  Known artefact: a peg sliding along a wall chatters (``shared-control bench contact``: 44 % of
+  the contact ticks of a 40 mm slide at 20 mm/s with 2.25 N on the wall are new contacts, one tick
+  of ~10 N then 3-4 ticks off the wall; 75 % of the careful expert's contact ticks in lab_6dof,
+  seed 1, no guidance). The friction rows, at the normal's reference, ask the main solve to stop
+  the slip within a tick and the elliptic cone turns that into a normal kick (friction 0: no
+  flicker). A slower friction reference (``ContactSettings.solreffriction``, explicit pairs)
+  removes the kick (0.2 s, with ``solimp 0.3 0.99 1e-5 0.5 2`` and ``solref 0.003 1``: 0.1 % on
+  the slide, <= 1.9 % in the trials, 17.6 um at impact, 4.8 um at rest) but not as a default: the
+  friction then no longer arrests a slip already under way (noslip enforces the same slow
+  reference), so a peg that lands sliding skates on the board's top at 50 mm/s under a lateral
+  force below mu x normal, and the joystick pressing on the board (tests/test_teleop_transparency.py)
+  ends in a limit cycle of 700-900 N impacts. The solimp/solref knobs alone (damping ratio 3-5,
+  soft onset, 3 ms), impratio 10, noslip 0, the pyramidal cone and ``implicit`` leave the slide's
+  flicker at 36-46 % (MuJoCo's default contact: 20 %, at 137 um of impact).
 - ``noslip_iterations = 5``: without it a peg wedged at 3 deg creeps into the hole at 0.4 mm/s
   under 120 N (the soft friction constraint slips); with it the wedge holds (drift < 1e-4 N/s).
   It costs about 10 % of ``mj_step`` in contact.

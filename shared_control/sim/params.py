@@ -117,11 +117,11 @@ class ContactSettings:
     """
 
     timestep_s: float = 0.001
-    solref: tuple[float, float] = (0.003, 1.0)
-    solimp: tuple[float, float, float, float, float] = (0.3, 0.99, 1e-5, 0.5, 2.0)
+    solref: tuple[float, float] = (0.004, 1.0)
+    solimp: tuple[float, float, float, float, float] = (0.95, 0.99, 0.001, 0.5, 2.0)
     #: MuJoCo's ``solreffriction`` of the peg/board pairs (the reference of the friction rows);
     #: ``(0, 0)``: the same as ``solref`` (the geoms then collide as any two geoms do, no explicit pairs).
-    solreffriction: tuple[float, float] = (0.2, 1.0)
+    solreffriction: tuple[float, float] = (0.0, 0.0)
     margin_m: float = 0.0
     impratio: float = 1.0
     noslip_iterations: int = 5
