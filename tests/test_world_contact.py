@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from shared_control.sim.insertion import expected_outcome, run_insertion
-from shared_control.sim.params import Scene, Taskboard
+from shared_control.sim.params import ContactSettings, Scene, Taskboard
 from shared_control.sim.world import World
 
 MM = 1e-3
@@ -125,3 +125,51 @@ def test_stiffness_is_diagonal_in_the_setpoint_frame():
     w.set_stiffness([3000.0, 3000.0, 1000.0, 250.0, 250.0, 250.0], damping=[100.0] * 3 + [5.0] * 3)
     w.step(300)
     assert -w.environment_wrench()[:3] @ z_hole == pytest.approx(5.0, rel=0.01)
+
+
+def _slide_down_a_wall(contact=None, friction=0.3):
+    """The peg led in by a 1 mm chamfer from 1 mm off the axis, sliding 40 mm down the wall (~2.3 N on it).
+
+    Returns the per-tick environment force (n, 3) in the hole frame (z into the hole) and the depths (n,).
+    """
+    scene = Scene(taskboard=Taskboard(clearance_m=0.5 * MM, chamfer_m=1.0 * MM, friction=friction),
+                  contact=contact if contact is not None else ContactSettings(), start_height_m=0.005)
+    w = World(scene)
+    R = w.T_world_hole_true()[:3, :3]
+    forces, depths = [], []
+    step = w.step
+
+    def recording_step(n=1):
+        for _ in range(n):
+            step()
+            forces.append(R.T @ w.environment_wrench()[:3])
+            depths.append(w.insertion_depth_m())
+
+    w.step = recording_step
+    r = run_insertion(scene, 1.0 * MM, world=w, settle_s=0.05, window_s=0.05)
+    assert r.outcome == "inserted"
+    return np.array(forces), np.array(depths)
+
+
+def _flicker(f):
+    """Among the ticks in contact (|f| > 0.1 N), the fraction that were out of contact the tick before."""
+    c = np.linalg.norm(f, axis=1) > 0.1
+    return (c[1:] & ~c[:-1]).sum() / c.sum()
+
+
+def test_a_peg_sliding_down_a_wall_chatters_but_its_mean_force_and_friction_are_right():
+    # the known artefact of sim/mjcf.py's contact: one tick of ~10 N every 4-5 ticks, off the wall
+    # between; the mean is the impedance's 3000 N/m x (1 mm offset - 0.25 mm side gap) = 2.25 N
+    f, depth = _slide_down_a_wall()
+    sliding = (depth > 5 * MM) & (depth < 35 * MM)
+    normal = np.linalg.norm(f[sliding][:, :2], axis=1)
+    assert normal.mean() == pytest.approx(2.25, rel=0.05)
+    assert _flicker(f) > 0.3 and normal.max() > 3.0 * normal.mean()
+    # sliding friction at the Coulomb limit: |f_axial| / |f_normal| = mu = 0.3, tick by tick on average
+    assert np.abs(f[sliding][:, 2]).mean() / normal.mean() == pytest.approx(0.3, rel=0.02)
+
+
+def test_the_kick_comes_from_friction():
+    # frictionless, the same slide keeps its contact: the chatter is the friction rows' doing
+    f, _ = _slide_down_a_wall(friction=0.0)
+    assert _flicker(f) < 0.01
