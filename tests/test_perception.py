@@ -95,6 +95,53 @@ def test_checked_delivery_gives_the_same_estimates(world):
     assert fast.frames == slow.frames and fast.frames["found"] > 0
 
 
+def test_checked_delivery_same_estimates_while_the_camera_moves():
+    """The compiled frame and feedback paths equal the public, validated one bit for bit on a moving world."""
+    wf, ws = World(Scene(camera_path=APPROACH)), World(Scene(camera_path=APPROACH))
+    cfg = PerceptionConfig(drop_probability=0.2)
+    fast = Perception(wf, cfg, np.random.default_rng(3))
+    slow = Perception(ws, cfg, np.random.default_rng(3), checked_delivery=True)
+    fast.tick(0)
+    slow.tick(0)
+    estimates = 0
+    for _ in range(1000):
+        wf.step()
+        ws.step()
+        fast.tick(wf.tick)
+        slow.tick(ws.tick)
+        if wf.tick % 10 == 0:
+            for k in ("robot1", "robot2", "camera"):
+                a, b = fast.estimator.sources[k], slow.estimator.sources[k]
+                assert np.array_equal(a.T, b.T) and np.array_equal(a.cov, b.cov) and np.array_equal(a.state, b.state)
+            assert (fast.estimate is None) == (slow.estimate is None)
+            if fast.estimate is not None:
+                estimates += 1
+                assert np.array_equal(fast.estimate.T_peg_hole_est, slow.estimate.T_peg_hole_est)
+                assert np.array_equal(fast.estimate.precision, slow.estimate.precision)
+    assert fast.frames == slow.frames and fast.frames["found"] > 5 and estimates > 50
+
+
+def test_ticks_with_nothing_due_can_be_skipped(world):
+    """A loop that calls tick only where due() says so gets the same estimates; a tick called twice
+    (or out of order) still does its work, as before the one-comparison fast path."""
+    a = Perception(world, PerceptionConfig(), np.random.default_rng(4))
+    b = Perception(world, PerceptionConfig(), np.random.default_rng(4))
+    due = []
+    for t in range(400):
+        a.tick(t)
+        if b.due(t):
+            due.append(t)
+            b.tick(t)
+        if t % 10 == 0:
+            assert a.estimate.tick == b.estimate.tick == t
+            assert np.array_equal(a.estimate.cov_hole, b.estimate.cov_hole)
+    assert due == list(range(0, 400, 10))
+    total = a.frames["total"]
+    a.tick(320)  # a frame tick again, and an earlier one: both run
+    a.tick(160)
+    assert a.frames["total"] == total + 2 and a.estimate.tick == 160
+
+
 def test_estimate_fields(world):
     p = Perception(world, PerceptionConfig(), np.random.default_rng(1))
     assert p.estimate is None and p.last_vision is None

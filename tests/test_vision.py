@@ -16,7 +16,8 @@ from shared_control.models.object_pose import ObjectPoseModel
 from shared_control.models.vision import VisionModel
 from shared_control.sim.params import Taskboard
 from shared_control.uncertainty import se3
-from shared_control.vision._kernels import hole_fit_covariance, perturb, stereo_position_covariance
+from shared_control.estimation._kernels import mat_mul, mat_t_vec
+from shared_control.vision._kernels import camera_poses, hole_fit_covariance, perturb, stereo_position_covariance
 from shared_control.vision.calibration import COMPONENTS, CalibrationErrors, draw_local_error
 from shared_control.vision.config import ErrorScales, PerceptionConfig, rate_period_ticks
 from shared_control.vision.hole_model import HoleSurface
@@ -276,3 +277,37 @@ def test_perturb_is_T_exp_minus_xi():
     np.testing.assert_allclose(out, T @ se3.exp(-xi), atol=1e-14)
     perturb(T, np.zeros((6, 6)), z, out)  # zero covariance: exact (and the small-angle series)
     np.testing.assert_allclose(out, T, atol=1e-15)
+
+
+def test_small_products_round_as_numpy_matmul():
+    """The compiled products that replaced ``@`` give its results bit for bit (the trials depend on it):
+    n x n products for n = 3, 4, 6, and ``R^T p`` on the views of a (4, 4) pose, as numpy evaluates them."""
+    rng = np.random.default_rng(3)
+    for n in (3, 4, 6):
+        out = np.empty((n, n))
+        for _ in range(300):
+            A, B = rng.normal(size=(n, n)), rng.normal(size=(n, n)) * 10.0 ** rng.integers(-6, 6)
+            mat_mul(A, B, out)
+            assert np.array_equal(out, A @ B)
+    v = np.empty(3)
+    for _ in range(300):
+        T = se3.exp(rng.normal(size=6) * 3.0)
+        mat_t_vec(np.ascontiguousarray(T[:3, :3]), np.ascontiguousarray(T[:3, 3]), v)
+        assert np.array_equal(v, T[:3, :3].T @ T[:3, 3])
+
+
+def test_camera_poses_equal_the_world_bit_for_bit():
+    from shared_control.sim.params import CameraPath, Scene
+    from shared_control.sim.world import World
+    from shared_control.vision.perception import _RX180
+
+    path = CameraPath(kind="approach", start_distance_m=0.9, end_distance_m=0.5, start_s=0.0, duration_s=0.2)
+    w = World(Scene(camera_path=path))
+    i = w.model.camera("camera").id
+    T_wc, T_ch = np.empty((4, 4)), np.empty((4, 4))
+    T_wh = w.T_world_hole_true()
+    for _ in range(5):
+        w.step(40)
+        camera_poses(w.data.cam_xpos[i], w.data.cam_xmat[i], _RX180, T_wh, T_wc, T_ch)
+        assert np.array_equal(T_wc, w.T_world_camera_true())
+        assert np.array_equal(T_ch, w.T_camera_hole_true())

@@ -1,7 +1,9 @@
-"""Compiled tick of the estimator: covariance growth, first-order chain compound, safeguarded precision.
+"""Compiled tick of the estimator: the sources' ages and flags, covariance growth, first-order chain
+compound, safeguarded precision.
 
 The same maths as :func:`shared_control.estimation.estimator._compound_first_order` and
-:meth:`ChainEstimator.precision`, in one numba function so a tick costs a few microseconds and the
+:meth:`ChainEstimator.precision`, and the bookkeeping of :meth:`ChainEstimator.tick` over the
+sources' state rows (:mod:`.sources`), in one numba call so a tick costs a few microseconds and the
 same number of operations whatever the inputs. Compiled with ``cache=True`` on first use.
 """
 
@@ -9,6 +11,88 @@ from __future__ import annotations
 
 import numba as nb
 import numpy as np
+from numba import types
+from numba.core.extending import intrinsic
+
+from shared_control.estimation.sources import EVENTS, NONE, NOT_FOUND, STAMP
+
+
+@intrinsic
+def fma(typingctx, a, b, c):
+    """``a * b + c`` rounded once (LLVM's ``llvm.fma.f64``; a libm call where the CPU has no FMA)."""
+    sig = types.float64(types.float64, types.float64, types.float64)
+
+    def codegen(context, builder, signature, args):
+        return builder.fma(*args)
+
+    return sig, codegen
+
+
+# The small products below replace numba's ``@`` (a BLAS call and a fresh array, ~0.3 us each warm and
+# several times that in a trial, where the BLAS code and buffers are out of cache). They round as the
+# BLAS kernels ``@`` reaches on this machine (scipy's OpenBLAS dgemm: an FMA chain over k from the
+# first product; for ``R^T p``, dgemv transposed: the same chain), so the results are the same bit
+# for bit (tests/test_estimator.py and tests/test_vision_kernels.py check it against ``@``).
+@nb.njit(cache=True, nogil=True)
+def mat_mul(A, B, out):  # pragma: no cover - compiled
+    """``out = A @ B`` (n, m) @ (m, p), m >= 1; ``out`` must not alias ``A`` or ``B``."""
+    for i in range(A.shape[0]):
+        for j in range(B.shape[1]):
+            s = A[i, 0] * B[0, j]
+            for k in range(1, A.shape[1]):
+                s = fma(A[i, k], B[k, j], s)
+            out[i, j] = s
+
+
+@nb.njit(cache=True, nogil=True)
+def mat_t_vec(A, x, out):  # pragma: no cover - compiled
+    """``out = A^T @ x`` for A (m, n), x (m,); ``out`` must not alias ``x``."""
+    for i in range(A.shape[1]):
+        s = A[0, i] * x[0]
+        for k in range(1, A.shape[0]):
+            s = fma(A[k, i], x[k], s)
+        out[i] = s
+
+# Flag bits (sources.Flag), as plain ints for the compiled code
+_MISSING, _STALE, _NOT_FOUND = 1, 2, 4
+
+
+@nb.njit(cache=True, nogil=True)
+def read_sources(state, max_age, now, ages, ages_out):  # pragma: no cover - compiled
+    """The bookkeeping of one estimator tick over the sources' state rows ``state`` (L, STATE_WIDTH).
+
+    Returns the flag bits: the event bits of every source (then cleared), ``MISSING`` when a source
+    never had a valid pose, ``STALE`` when a source's age ``now - stamp`` exceeds ``max_age[k]``
+    (-1: never stale), ``NOT_FOUND`` when a source with a pose reports not found. Writes each age to
+    ``ages_out`` (L,) int64 (-1 when missing) and, for the sources with a pose, to ``ages`` (L,) float.
+    """
+    bits = 0
+    for k in range(state.shape[0]):
+        bits |= state[k, EVENTS]
+        state[k, EVENTS] = 0
+        if state[k, STAMP] == NONE:
+            bits |= _MISSING
+            ages_out[k] = -1
+            continue
+        age = now - state[k, STAMP]
+        ages_out[k] = age
+        ages[k] = age
+        if max_age[k] >= 0 and age > max_age[k]:
+            bits |= _STALE
+        if state[k, NOT_FOUND] != 0:
+            bits |= _NOT_FOUND
+    return bits
+
+
+@nb.njit(cache=True, nogil=True)
+def tick_chain(Ts, covs, state, max_age, now, ages, ages_out, growth, floor, first, T_out, SP_out):  # pragma: no cover - compiled
+    """:func:`read_sources`, then, unless ``MISSING``, :func:`tick_first_order` into ``T_out`` and
+    ``SP_out`` (2, 6, 6) = (covariance, precision); returns the flag bits."""
+    bits = read_sources(state, max_age, now, ages, ages_out)
+    if bits & _MISSING:
+        return bits
+    tick_first_order(Ts, covs, ages, growth, floor, first, T_out, SP_out[0], SP_out[1])
+    return bits
 
 
 @nb.njit(cache=True, nogil=True)
@@ -20,6 +104,7 @@ def tick_first_order(Ts, covs, ages, growth, floor, first, T_out, S_out, P_out):
     """
     L = Ts.shape[0]
     M = np.eye(4)  # suffix product T_{k+1} ... T_{L-1}
+    Mn = np.empty((4, 4))
     A = np.zeros((6, 6))
     G = np.empty((6, 6))
     AG = np.empty((6, 6))
@@ -57,7 +142,7 @@ def tick_first_order(Ts, covs, ages, growth, floor, first, T_out, S_out, P_out):
                     s += AG[i, m] * A[j, m]
                 S_out[i, j] += s
         # M <- T_k M
-        Mn = Ts[k] @ M
+        mat_mul(Ts[k], M, Mn)
         M[:, :] = Mn
     for i in range(4):
         for j in range(4):

@@ -43,12 +43,14 @@ from numpy.typing import ArrayLike, NDArray
 from shared_control import checks
 from shared_control.errors import InputError
 from shared_control.estimation.clock import CLOCK_HZ, period_ticks
-from shared_control.estimation.sources import Flag, Sample, Source
+from shared_control.estimation.sources import STATE_WIDTH, Flag, Sample, Source
 from shared_control.uncertainty.compound import compound_chain_fourth_order
 from shared_control.uncertainty.pose import UncertainPose
 
 Array = NDArray[np.float64]
 _MISSING, _STALE, _NOT_FOUND = int(Flag.MISSING), int(Flag.STALE), int(Flag.NOT_FOUND)
+#: Every combination of the flag bits as a Flag (``Flag(bits)`` costs a microsecond a call).
+_FLAGS = tuple(Flag(b) for b in range(2 * max(int(f) for f in Flag)))
 
 
 @dataclass(frozen=True, eq=False)
@@ -103,6 +105,16 @@ class EstimatorOutput:
         for a in (self.T, self.cov, self.precision):
             if a is not None:
                 a.setflags(write=False)
+
+    @classmethod
+    def _trusted(cls, tick: int, T: Array | None, cov: Array | None, precision: Array, flags: Flag,
+                 ages: tuple[int, ...], frame: str, object_frame: str) -> EstimatorOutput:
+        """The same output without the dataclass machinery (a few us a call on the 100 Hz path), for
+        read-only arrays the estimator has just made and shares with nobody."""
+        out = object.__new__(cls)
+        out.__dict__.update(tick=tick, T=T, cov=cov, precision=precision, flags=flags, ages=ages, frame=frame,
+                            object_frame=object_frame)
+        return out
 
     @property
     def valid(self) -> bool:
@@ -199,16 +211,21 @@ class ChainEstimator:
         self._Ts = np.tile(np.eye(4), (n, 1, 1))
         self._covs = np.zeros((n, 6, 6))
         self._ages = np.zeros(n)
-        self._src = [Source(lk.name, lk.parent, lk.child, self._Ts[k], self._covs[k]) for k, lk in enumerate(links)]
+        self._ages_i = np.zeros(n, dtype=np.int64)
+        self._state = np.zeros((n, STATE_WIDTH), dtype=np.int64)  # the sources' state rows (views)
+        self._src = [Source(lk.name, lk.parent, lk.child, self._Ts[k], self._covs[k], self._state[k])
+                     for k, lk in enumerate(links)]
         self.sources = {s.name: s for s in self._src}
         self._growth = np.ascontiguousarray(np.stack([lk.growth for lk in links]) / CLOCK_HZ)  # per tick
-        self._max_age = [None if lk.max_age_ticks is None else int(lk.max_age_ticks) for lk in links]
+        self._max_age = np.array([-1 if lk.max_age_ticks is None else int(lk.max_age_ticks) for lk in links],
+                                 dtype=np.int64)
         self._floor = np.diag([floor_translation**2] * 3 + [floor_rotation**2] * 3)
+        from shared_control.estimation import _kernels as EK
+
+        self._read = EK.read_sources
         self._kernel = None
         if backend == "numba" and method == "first_order":
-            from shared_control.estimation._kernels import tick_first_order
-
-            self._kernel = tick_first_order
+            self._kernel = EK.tick_chain
         elif backend == "numba":
             from shared_control.uncertainty import _kernels
 
@@ -228,43 +245,32 @@ class ChainEstimator:
 
     def tick(self, now: int) -> EstimatorOutput:
         """Compound the latest samples as of tick ``now`` (call on :meth:`due` ticks)."""
-        bits = 0  # plain int in the loop: IntFlag arithmetic is slow
-        ages = []
-        ages_arr = self._ages
-        for k, src in enumerate(self._src):
-            bits |= src.events
-            src.events = 0
-            if src.stamp is None:
-                bits |= _MISSING
-                ages.append(-1)
-                continue
-            age = now - src.stamp
-            ages.append(age)
-            ages_arr[k] = age
-            lim = self._max_age[k]
-            if lim is not None and age > lim:
-                bits |= _STALE
-            if src.not_found:
-                bits |= _NOT_FOUND
-        flags = Flag(bits)
-        if bits & _MISSING:
-            return EstimatorOutput(now, None, None, np.zeros((6, 6)), flags, tuple(ages), self.output_frame, self.object_frame)
         T = np.empty((4, 4))
-        cov = np.empty((6, 6))
-        if self._kernel is not None:
-            P = np.empty((6, 6))
-            self._kernel(self._Ts, self._covs, self._ages, self._growth, self._floor, self.first, T, cov, P)
+        blk = np.empty((2, 6, 6))  # cov and P, made read-only together (a flag costs ~0.7 us to set)
+        if self._kernel is not None:  # the sources' bookkeeping and the compound in one compiled call
+            bits = self._kernel(self._Ts, self._covs, self._state, self._max_age, now, self._ages, self._ages_i,
+                                self._growth, self._floor, self.first, T, blk)
         else:
-            f = self.first
-            grown = self._covs[f:] + self._ages[f:, None, None] * self._growth[f:]
-            if self.method == "first_order":
-                T, cov = _compound_first_order(self._Ts[f:], grown)
-            elif self.backend == "numba":
-                T, cov = self._chain4(self._Ts[f:], grown, "fourth_order")
-            else:
-                T, cov = compound_chain_fourth_order(self._Ts[f:], grown)
-            P = self.precision(cov)
-        return EstimatorOutput(now, T, cov, P, flags, tuple(ages), self.output_frame, self.object_frame)
+            bits = self._read(self._state, self._max_age, now, self._ages, self._ages_i)
+            if not bits & _MISSING:
+                f = self.first
+                grown = self._covs[f:] + self._ages[f:, None, None] * self._growth[f:]
+                if self.method == "first_order":
+                    T[...], blk[0] = _compound_first_order(self._Ts[f:], grown)
+                elif self.backend == "numba":
+                    T[...], blk[0] = self._chain4(self._Ts[f:], grown, "fourth_order")
+                else:
+                    T[...], blk[0] = compound_chain_fourth_order(self._Ts[f:], grown)
+                blk[1] = self.precision(blk[0])
+        ages = tuple(self._ages_i.tolist())
+        if bits & _MISSING:
+            P = np.zeros((6, 6))
+            P.flags.writeable = False
+            return EstimatorOutput._trusted(now, None, None, P, _FLAGS[bits], ages, self.output_frame, self.object_frame)
+        T.flags.writeable = False
+        blk.flags.writeable = False
+        cov, P = blk[0], blk[1]  # read-only views
+        return EstimatorOutput._trusted(now, T, cov, P, _FLAGS[bits], ages, self.output_frame, self.object_frame)
 
     def precision(self, cov: ArrayLike) -> Array:
         """``(Sigma + Sigma_floor)^-1`` via Cholesky (see the module docstring)."""

@@ -73,27 +73,76 @@ class Sample:
             raise InputError("pose: a not-found sample carries no pose (give pose=None)")
 
 
+#: Columns of a source's state row (int64): the latest valid pose's stamp, the latest accepted
+#: delivery's stamp, its sequence number (each ``NONE`` until the first), the not-found condition
+#: (0/1), the event bits since the estimator last read them, then the delivery counts in ``COUNTS``
+#: order. The estimator keeps every source's row in one array so its compiled tick reads them all.
+STAMP, LAST_STAMP, SEQ, NOT_FOUND, EVENTS, COUNT0 = 0, 1, 2, 3, 4, 5
+COUNTS = ("accepted", "duplicate", "out_of_order", "future", "not_found")
+STATE_WIDTH = COUNT0 + len(COUNTS)
+NONE = np.iinfo(np.int64).min  # "never": no sample yet
+
+
+def new_state() -> NDArray[np.int64]:
+    """A fresh state row (nothing received)."""
+    st = np.zeros(STATE_WIDTH, dtype=np.int64)
+    st[STAMP] = st[LAST_STAMP] = st[SEQ] = NONE
+    return st
+
+
+def _opt(v: np.int64) -> int | None:
+    return None if v == NONE else int(v)
+
+
 class Source:
     """Latest-value mailbox of one link; classifies each delivery (see the module docstring).
 
-    Holds the latest valid ``(T, cov, stamp)`` as plain arrays so the estimator's tick does a fixed
-    amount of work, and the flags of deliveries since the estimator last read them.
+    Holds the latest valid ``(T, cov)`` as plain arrays and its bookkeeping as one int64 row
+    (columns ``STAMP`` ...; the attributes below read and write it), so the estimator's tick does a
+    fixed amount of compiled work; and the flags of deliveries since the estimator last read them.
     """
 
-    __slots__ = ("name", "parent", "child", "T", "cov", "stamp", "last_stamp", "seq", "not_found", "events", "counts")
+    __slots__ = ("name", "parent", "child", "T", "cov", "state")
 
     def __init__(self, name: str, parent: str, child: str, T_buffer: Array | None = None,
-                 cov_buffer: Array | None = None) -> None:
+                 cov_buffer: Array | None = None, state_buffer: NDArray[np.int64] | None = None) -> None:
         self.name, self.parent, self.child = name, parent, child
         # the estimator passes views of its own arrays, so a tick reads them without copying
         self.T: Array = np.eye(4) if T_buffer is None else T_buffer
         self.cov: Array = np.zeros((6, 6)) if cov_buffer is None else cov_buffer
-        self.stamp: int | None = None  # of the latest valid pose: its age is measured from here
-        self.last_stamp: int | None = None  # of the latest accepted delivery, valid or not found
-        self.seq: int | None = None
-        self.not_found = False
-        self.events = 0  # bits of Flag, as a plain int (read and cleared by the estimator each tick)
-        self.counts = {f: 0 for f in ("accepted", "duplicate", "out_of_order", "future", "not_found")}
+        self.state = new_state() if state_buffer is None else state_buffer
+        if state_buffer is not None:
+            self.state[:] = new_state()
+
+    @property
+    def stamp(self) -> int | None:
+        """Tick of the latest valid pose (its age is measured from here); None before the first."""
+        return _opt(self.state[STAMP])
+
+    @property
+    def last_stamp(self) -> int | None:
+        """Tick of the latest accepted delivery, valid or not found; None before the first."""
+        return _opt(self.state[LAST_STAMP])
+
+    @property
+    def seq(self) -> int | None:
+        """Sequence number of the latest accepted delivery; None before the first."""
+        return _opt(self.state[SEQ])
+
+    @property
+    def not_found(self) -> bool:
+        """True since a not-found delivery, until the next valid one."""
+        return bool(self.state[NOT_FOUND])
+
+    @property
+    def events(self) -> int:
+        """Bits of :class:`Flag` of rejected deliveries since the estimator last read them."""
+        return int(self.state[EVENTS])
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Deliveries so far by outcome (a fresh dict)."""
+        return {k: int(self.state[COUNT0 + i]) for i, k in enumerate(COUNTS)}
 
     def publish(self, sample: Sample, now: int) -> Flag:
         """Deliver ``sample`` at tick ``now``; returns how it was classified (``Flag.OK`` = accepted)."""
@@ -106,33 +155,35 @@ class Source:
                 raise InputError(
                     f"sample.pose: source {self.name!r} carries T_{self.parent}_{self.child}, got T_{p.parent}_{p.child}"
                 )
+        st = self.state
         if sample.stamp > now:
             return self._event(Flag.FUTURE, "future")
-        if self.seq is not None and (sample.seq == self.seq or sample.stamp == self.last_stamp):
+        if st[SEQ] != NONE and (sample.seq == st[SEQ] or sample.stamp == st[LAST_STAMP]):
             return self._event(Flag.DUPLICATE, "duplicate")
-        if self.last_stamp is not None and sample.stamp < self.last_stamp:
+        if st[LAST_STAMP] != NONE and sample.stamp < st[LAST_STAMP]:
             return self._event(Flag.OUT_OF_ORDER, "out_of_order")
-        self.seq = int(sample.seq)
-        self.last_stamp = int(sample.stamp)
+        st[SEQ] = int(sample.seq)
+        st[LAST_STAMP] = int(sample.stamp)
         if not sample.found:
             # the last valid pose stays, with its own (old) stamp, and keeps ageing
-            self.not_found = True
-            self.counts["not_found"] += 1
+            st[NOT_FOUND] = 1
+            st[COUNT0 + COUNTS.index("not_found")] += 1
             return Flag.NOT_FOUND
         assert sample.pose is not None
         self.T[...] = sample.pose.T
         self.cov[...] = sample.pose.cov
-        self.stamp = int(sample.stamp)
-        self.not_found = False
-        self.counts["accepted"] += 1
+        st[STAMP] = int(sample.stamp)
+        st[NOT_FOUND] = 0
+        st[COUNT0] += 1
         return Flag.OK
 
     def _event(self, flag: Flag, key: str) -> Flag:
-        self.events |= int(flag)
-        self.counts[key] += 1
+        self.state[EVENTS] |= int(flag)
+        self.state[COUNT0 + COUNTS.index(key)] += 1
         return flag
 
     def take_events(self) -> Flag:
         """Flags of rejected deliveries since the last call (then cleared)."""
-        e, self.events = self.events, 0
+        e = int(self.state[EVENTS])
+        self.state[EVENTS] = 0
         return Flag(e)

@@ -18,6 +18,8 @@ import math
 import numba as nb
 import numpy as np
 
+from shared_control.estimation._kernels import mat_mul, mat_t_vec
+from shared_control.estimation.sources import COUNT0, LAST_STAMP, NOT_FOUND, SEQ, STAMP
 from shared_control.uncertainty.se3 import _SMALL as SMALL_ANGLE
 
 
@@ -146,7 +148,9 @@ def hole_fit_covariance(T, geom, sp, corr_width, sin_graze, out):  # pragma: no 
     _skew_into(acc[_AQ], acc[_AQ + 1], acc[_AQ + 2], 1.0, SQ, 0, 0)
     K = np.zeros((3, 3))
     _skew_into(acc[_CQ], acc[_CQ + 1], acc[_CQ + 2], 1.0, K, 0, 0)
-    SQ += uu @ K
+    UK = np.empty((3, 3))
+    mat_mul(uu, K, UK)
+    SQ += UK
     for i in range(3):
         for j in range(3):
             M[i, 3 + j] = -SQ[i, j]
@@ -157,7 +161,10 @@ def hole_fit_covariance(T, geom, sp, corr_width, sin_graze, out):  # pragma: no 
                 out[i, j] = 0.0
         return -1 if count >= 3 else count
     Hi = np.linalg.inv(H)
-    C = Hi @ M @ Hi
+    HM = np.empty((6, 6))
+    C = np.empty((6, 6))
+    mat_mul(Hi, M, HM)
+    mat_mul(HM, Hi, C)
     for i in range(6):
         for j in range(6):
             out[i, j] = 0.5 * (C[i, j] + C[j, i])
@@ -211,7 +218,8 @@ def perturb(T, cov, z, out):  # pragma: no cover - compiled
         b = (1.0 - math.cos(th)) / th2
         c = (th - math.sin(th)) / (th2 * th)
     K = np.array([[0.0, -p2, p1], [p2, 0.0, -p0], [-p1, p0, 0.0]])
-    K2 = K @ K
+    K2 = np.empty((3, 3))
+    mat_mul(K, K, K2)
     E = np.eye(4)
     for i in range(3):
         for j in range(3):
@@ -223,10 +231,7 @@ def perturb(T, cov, z, out):  # pragma: no cover - compiled
             I = 1.0 if i == j else 0.0
             s += (I + b * K[i, j] + c * K2[i, j]) * xi[j]
         E[i, 3] = s
-    R = T @ E
-    for i in range(4):
-        for j in range(4):
-            out[i, j] = R[i, j]
+    mat_mul(T, E, out)
 
 
 @nb.njit(cache=True, nogil=True)
@@ -279,7 +284,100 @@ def inverse_site_link(pos, xmat, E_left, T_right, out):  # pragma: no cover - co
             S[i, j] = xmat[3 * j + i]
     for i in range(3):
         S[i, 3] = -(S[i, 0] * pos[0] + S[i, 1] * pos[1] + S[i, 2] * pos[2])
-    M = E_left @ S @ T_right
+    ES = np.empty((4, 4))
+    mat_mul(E_left, S, ES)
+    mat_mul(ES, T_right, out)
+
+
+# ---------------------------------------------------------------- fused per-tick paths of Perception
+# Each does what the step-by-step numpy code did (same operations in the same order: ``@`` is the
+# same BLAS call in numba as in numpy, so the products are bit for bit the same), in one call.
+
+
+@nb.njit(cache=True, nogil=True)
+def mark_delivered(state, tick, seq):  # pragma: no cover - compiled
+    """A source's state row after an accepted valid delivery (``Source.publish``'s bookkeeping)."""
+    state[STAMP] = tick
+    state[LAST_STAMP] = tick
+    state[SEQ] = seq
+    state[NOT_FOUND] = 0
+    state[COUNT0] += 1  # "accepted"
+
+
+@nb.njit(cache=True, nogil=True)
+def deliver_robot_link(pos, xmat, E_left, T_right, cov, T_src, cov_src, state, tick, seq):  # pragma: no cover - compiled
+    """:func:`inverse_site_link` into the source's ``T_src``, ``cov`` into ``cov_src``, the row marked."""
+    inverse_site_link(pos, xmat, E_left, T_right, T_src)
+    for i in range(6):
+        for j in range(6):
+            cov_src[i, j] = cov[i, j]
+    mark_delivered(state, tick, seq)
+
+
+@nb.njit(cache=True, nogil=True)
+def camera_poses(cam_xpos, cam_xmat, flip, T_world_hole, T_wc, T_ch):  # pragma: no cover - compiled
+    """``T_wc`` = the optical frame (MuJoCo's camera frame times ``flip``, World.T_world_camera_true)
+    and ``T_ch = T_wc^-1 T_world_hole`` (the true hole in the camera)."""
+    Rc = np.empty((3, 3))
+    mat_mul(cam_xmat.reshape(3, 3), flip, Rc)
     for i in range(4):
         for j in range(4):
-            out[i, j] = M[i, j]
+            T_wc[i, j] = 1.0 if i == j else 0.0
+    for i in range(3):
+        for j in range(3):
+            T_wc[i, j] = Rc[i, j]
+        T_wc[i, 3] = cam_xpos[i]
+    # -(R^T p), as numpy's matmul evaluates it on the (4, 4) pose's views (dgemv, R transposed)
+    p = np.empty(3)
+    mat_t_vec(Rc, cam_xpos, p)
+    Ti = np.eye(4)
+    for i in range(3):
+        for j in range(3):
+            Ti[i, j] = Rc[j, i]
+        Ti[i, 3] = -p[i]
+    mat_mul(Ti, T_world_hole, T_ch)
+
+
+@nb.njit(cache=True, nogil=True)
+def deliver_camera_frame(T_ch, cov, stereo, include_fit, geom, sp, corr_width, sin_graze, fit, factor, z,
+                         cam_T, cam_cov, cam_state, f1_pos, f1_xmat, T_base1_world, E1, cov_r1, r1_T, r1_cov,
+                         r1_state, tick, seq):  # pragma: no cover - compiled
+    """A found frame's covariance, measurement and deliveries; returns the fit's point count.
+
+    ``cov`` (6, 6) scratch: the stereo position covariance (``stereo``; else the caller filled it)
+    plus the fit covariance (``include_fit``, into ``fit``), times ``factor`` = ``G_s(S)`` times the
+    camera scale. With the fit and fewer than 3 points (or -1, ill-conditioned) nothing is delivered.
+    Otherwise the camera source gets ``perturb(T_ch, cov, z)`` and ``cov``, and arm 1's source its
+    reported pose at this tick, ``T_base1_world T_world_flange1 E1``, and ``cov_r1``; both rows marked.
+    """
+    if stereo:
+        stereo_position_covariance(T_ch, sp, cov)
+    n = 3
+    if include_fit:
+        n = hole_fit_covariance(T_ch, geom, sp, corr_width, sin_graze, fit)
+        if n < 3:
+            return n
+        for i in range(6):
+            for j in range(6):
+                cov[i, j] += fit[i, j]
+    for i in range(6):
+        for j in range(6):
+            cov[i, j] *= factor
+    perturb(T_ch, cov, z, cam_T)
+    for i in range(6):
+        for j in range(6):
+            cam_cov[i, j] = cov[i, j]
+    mark_delivered(cam_state, tick, seq)
+    S = np.eye(4)
+    for i in range(3):
+        for j in range(3):
+            S[i, j] = f1_xmat[3 * i + j]
+        S[i, 3] = f1_pos[i]
+    BS = np.empty((4, 4))
+    mat_mul(T_base1_world, S, BS)
+    mat_mul(BS, E1, r1_T)
+    for i in range(6):
+        for j in range(6):
+            r1_cov[i, j] = cov_r1[i, j]
+    mark_delivered(r1_state, tick, seq)
+    return n

@@ -63,13 +63,17 @@ from shared_control.models.vision import VisionModel
 from shared_control.uncertainty import se3
 from shared_control.uncertainty.pose import UncertainPose
 from shared_control.vision.calibration import CalibrationErrors, calibration_covariances
-from shared_control.vision._kernels import hole_fit_covariance, inverse_site_link, perturb, stereo_position_covariance
+from shared_control.vision._kernels import (camera_poses, deliver_camera_frame, deliver_robot_link, hole_fit_covariance,
+                                            inverse_site_link, mark_delivered, perturb, stereo_position_covariance)
 from shared_control.vision.config import PerceptionConfig
 from shared_control.vision.hole_model import HoleSurface
 from shared_control.vision.visibility import RayVisibility
 
 Array = NDArray[np.float64]
 _MISSING, _STALE = int(Flag.MISSING), int(Flag.STALE)
+#: MuJoCo's camera frame (x right, y up, looking along -z) to the optical frame (x right, y down,
+#: looking along +z): as :meth:`shared_control.sim.world.World.T_world_camera_true`.
+_RX180 = np.diag([1.0, -1.0, -1.0])
 
 
 @dataclass(frozen=True, eq=False)
@@ -89,6 +93,15 @@ class Estimate:
     flags: int
     tick: int
 
+    @classmethod
+    def _trusted(cls, T_peg_hole_est: Array, cov_hole: Array, precision: Array, valid: bool, flags: int,
+                 tick: int) -> Estimate:
+        """The same value without the dataclass machinery (the 100 Hz path), from an estimator output."""
+        out = object.__new__(cls)
+        out.__dict__.update(T_peg_hole_est=T_peg_hole_est, cov_hole=cov_hole, precision=precision, valid=valid,
+                            flags=flags, tick=tick)
+        return out
+
 
 @dataclass(frozen=True)
 class VisionFrame:
@@ -102,6 +115,14 @@ class VisionFrame:
     dropped: bool
     distance_m: float
     reason: str = ""
+
+    @classmethod
+    def _trusted(cls, tick: int, found: bool, score: float, dropped: bool, distance_m: float,
+                 reason: str = "") -> VisionFrame:
+        """The same value without the dataclass machinery (the per-frame path)."""
+        out = object.__new__(cls)
+        out.__dict__.update(tick=tick, found=found, score=score, dropped=dropped, distance_m=distance_m, reason=reason)
+        return out
 
 
 @dataclass(frozen=True)
@@ -231,6 +252,12 @@ class Perception:
         self._corr_width, self._sin_graze = float(params.correlation_width), math.sin(params.grazing_limit)
         self._fit = np.empty((6, 6))
         self._T_meas = np.eye(4)
+        self._stereo, self._include_fit = camera.method == "stereo", bool(self.vision_model.include_fit)
+        self._drop_p = float(config.drop_probability)
+        cid = m.camera("camera").id
+        self._cam_pos, self._cam_mat = d.cam_xpos[cid], d.cam_xmat[cid]  # live views into MjData
+        self._f1_pos, self._f1_mat = d.site_xpos[self._f1], d.site_xmat[self._f1]
+        self._T_wc, self._T_ch, self._cov_scratch = np.eye(4), np.eye(4), np.zeros((6, 6))
 
         # ---- the estimator and its links
         vp = self._vision_period
@@ -251,6 +278,9 @@ class Perception:
             self.estimator.publish(name, Sample(pose, now, 0), now)
         self._src = self.estimator.sources
         self._seq = {"robot2": 0, "camera": 0}
+        self._cov_r2_delivered = False  # the constant robot2 covariance is in its source
+        # the next tick on which anything is due (see due())
+        self._last, self._next = 0, 0  # after the last tick that ran, nothing is due before _next
         self.estimate: Estimate | None = None
         self.last_output: EstimatorOutput | None = None
         self.last_vision: VisionFrame | None = None
@@ -259,12 +289,21 @@ class Perception:
     # ------------------------------------------------------------------ the 1 kHz entry point
     def tick(self, tick: int) -> None:
         """Do whatever is due at ``tick`` (call once per tick, after ``World.step``)."""
-        if tick % self._robot_period == 0:
+        if self._last < tick < self._next:
+            return  # nothing due (no period divides tick): the common case, one comparison
+        rp, vp, ep = self._robot_period, self._vision_period, self._est_period
+        if tick % rp == 0:
             self._robot_feedback(tick)
-        if tick % self._vision_period == 0:
+        if tick % vp == 0:
             self._vision_frame(tick)
-        if tick % self._est_period == 0:
+        if tick % ep == 0:
             self._estimate(tick)
+        self._last = tick
+        self._next = min(rp * (tick // rp + 1), vp * (tick // vp + 1), ep * (tick // ep + 1))
+
+    def due(self, tick: int) -> bool:
+        """True when :meth:`tick` has something to do at ``tick``: a loop may skip the call otherwise."""
+        return not (tick % self._robot_period and tick % self._vision_period and tick % self._est_period)
 
     # ------------------------------------------------------------------ the blocks
     def _site(self, sid: int) -> Array:
@@ -280,29 +319,32 @@ class Perception:
         validation on a 100 Hz path). Only for samples this class built itself: stamped ``tick``
         (never in the future, later than the last), a fresh ``seq``, ``T`` a rigid transform by
         construction and ``cov`` symmetric PSD; ``tests/test_perception.py`` checks that the
-        estimates equal those of the public path."""
+        estimates equal those of the public path. The per-tick paths do the same inside their
+        compiled calls (:func:`~shared_control.vision._kernels.mark_delivered`)."""
         src = self._src[name]
         if self.checked_delivery:
             self.estimator.publish(name, Sample(UncertainPose(T, cov, src.parent, src.child), tick, seq), tick)
             return
         src.T[...] = T
         src.cov[...] = cov
-        src.stamp = src.last_stamp = tick
-        src.seq = seq
-        src.not_found = False
-        src.counts["accepted"] += 1
+        mark_delivered(src.state, tick, seq)
 
     def _robot_feedback(self, tick: int) -> None:
         # link T_flange2_base2 = (T_base2_flange2_true E2)^-1 = E2^-1 T_flange2_world T_world_base2
+        self._seq["robot2"] += 1
+        seq = self._seq["robot2"]
+        cov = self._cov_r2_link
+        if cov is not None and not self.checked_delivery:  # the link and its delivery in one compiled call
+            src = self._src["robot2"]
+            deliver_robot_link(self._f2_pos, self._f2_mat, self._E2_inv, self._T_world_base2, cov, src.T, src.cov,
+                               src.state, tick, seq)
+            return
         L = self._link_r2
         inverse_site_link(self._f2_pos, self._f2_mat, self._E2_inv, self._T_world_base2, L)
-        if self._cov_r2_link is None:  # a general covariance: Ad(T_rep) Sigma Ad(T_rep)^T, T_rep = L^-1
+        if cov is None:  # a general covariance: Ad(T_rep) Sigma Ad(T_rep)^T, T_rep = L^-1
             A = se3.adjoint(_inv(L))
             cov = A @ self._cov_r2 @ A.T
-        else:
-            cov = self._cov_r2_link
-        self._seq["robot2"] += 1
-        self._deliver("robot2", L, cov, tick, self._seq["robot2"])
+        self._deliver("robot2", L, cov, tick, seq)
 
     def _camera_covariance(self, T_camera_hole: Array, score: float) -> tuple[Array | None, str]:
         """``VisionModel.observe``'s covariance, from the same model parts without its wrappers:
@@ -333,31 +375,64 @@ class Perception:
 
     def _vision_frame(self, tick: int) -> None:
         rng = self._frame_rng
-        dropped = bool(rng.random() < self.config.drop_probability)
+        dropped = bool(rng.random() < self._drop_p)
         z = rng.standard_normal(6)
-        T_world_camera = self.world.T_world_camera_true()
-        T_camera_hole = _inv(T_world_camera) @ self._T_world_hole
+        T_world_camera, T_camera_hole = self._T_wc, self._T_ch  # reused: nothing keeps them
+        camera_poses(self._cam_pos, self._cam_mat, _RX180, self._T_world_hole, T_world_camera, T_camera_hole)
         dist = float(T_camera_hole[2, 3])
-        self.frames["total"] += 1
+        frames = self.frames
+        frames["total"] += 1
         if dropped:
-            self.frames["dropped"] += 1
-            self.last_vision = VisionFrame(tick, False, 0.0, True, dist, "dropped: the frame never arrived")
+            frames["dropped"] += 1
+            self.last_vision = VisionFrame._trusted(tick, False, 0.0, True, dist, "dropped: the frame never arrived")
             return
         score = self.visibility.score(T_world_camera)
-        cov, reason = self._camera_covariance(T_camera_hole, score)
         self._seq["camera"] += 1
         seq = self._seq["camera"]
+        if self.checked_delivery:
+            cov, reason = self._camera_covariance(T_camera_hole, score)
+            if cov is not None:
+                perturb(T_camera_hole, cov, z, self._T_meas)  # T_meas = T_true exp(-xi): T_true = T_meas exp(xi)
+                self._deliver("camera", self._T_meas, cov, tick, seq)
+                T_b1f1 = self._T_base1_world @ self._site(self._f1) @ self._E1  # arm 1 at the capture tick
+                self._deliver("robot1", T_b1f1, self._cov_r1, tick, seq)
+        else:
+            cov, reason = self._camera_deliver(T_camera_hole, score, z, tick, seq)
         if cov is None:
-            self.frames["not_found"] += 1
+            frames["not_found"] += 1
             self.estimator.publish("camera", Sample(None, tick, seq, found=False), tick)
-            self.last_vision = VisionFrame(tick, False, score, False, dist, reason)
+            self.last_vision = VisionFrame._trusted(tick, False, score, False, dist, reason)
             return
-        perturb(T_camera_hole, cov, z, self._T_meas)  # T_meas = T_true exp(-xi): T_true = T_meas exp(xi)
-        self._deliver("camera", self._T_meas, cov, tick, seq)
-        T_b1f1 = self._T_base1_world @ self._site(self._f1) @ self._E1  # arm 1 at the capture tick
-        self._deliver("robot1", T_b1f1, self._cov_r1, tick, seq)
-        self.frames["found"] += 1
-        self.last_vision = VisionFrame(tick, True, score, False, dist)
+        frames["found"] += 1
+        self.last_vision = VisionFrame._trusted(tick, True, score, False, dist)
+
+    def _camera_deliver(self, T_camera_hole: Array, score: float, z: Array, tick: int,
+                        seq: int) -> tuple[Array | None, str]:
+        """:meth:`_camera_covariance`, the measurement and both deliveries (camera, arm 1 at the capture
+        tick) in one compiled call (:func:`~shared_control.vision._kernels.deliver_camera_frame`);
+        returns the covariance delivered, or None and the reason the object is not found."""
+        vm = self.vision_model
+        if not vm.matching.found(score):
+            return None, "score 0: object not found (thesis 2.3.2)"
+        zc = float(T_camera_hole[2, 3])
+        cam = vm.object_pose.camera
+        if not cam.detectable(zc):
+            return None, f"distance {zc:.3f} m outside (0, {cam.params.range_limit} m]"
+        cov = self._cov_scratch
+        if not self._stereo:
+            R = T_camera_hole[:3, :3]
+            cov[...] = 0.0
+            cov[:3, :3] = R.T @ cam.covariance_camera(zc) @ R
+        factor = vm.matching.mapping.gain(score) * self._camera_scale
+        c, r1 = self._src["camera"], self._src["robot1"]
+        n = deliver_camera_frame(T_camera_hole, cov, self._stereo, self._include_fit, self._geom, self._sp,
+                                 self._corr_width, self._sin_graze, self._fit, factor, z, c.T, c.cov, c.state,
+                                 self._f1_pos, self._f1_mat, self._T_base1_world, self._E1, self._cov_r1, r1.T,
+                                 r1.cov, r1.state, tick, seq)
+        if self._include_fit and n < 3:
+            return None, (f"only {n} model points face the camera at this pose; the hole is not measurable"
+                          if n >= 0 else "the facing model points do not determine a pose")
+        return cov, ""
 
     def _estimate(self, tick: int) -> None:
         out = self.estimator.tick(tick)
@@ -365,5 +440,4 @@ class Perception:
         bits = int(out.flags)
         if bits & _MISSING:
             return  # no estimate until every link has had a valid sample (the first found frame)
-        assert out.T is not None and out.cov is not None
-        self.estimate = Estimate(out.T, out.cov, out.precision, not bits & _STALE, bits, tick)
+        self.estimate = Estimate._trusted(out.T, out.cov, out.precision, not bits & _STALE, bits, tick)
