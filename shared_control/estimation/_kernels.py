@@ -85,13 +85,15 @@ def read_sources(state, max_age, now, ages, ages_out):  # pragma: no cover - com
 
 
 @nb.njit(cache=True, nogil=True)
-def tick_chain(Ts, covs, state, max_age, now, ages, ages_out, growth, floor, first, T_out, SP_out):  # pragma: no cover - compiled
-    """:func:`read_sources`, then, unless ``MISSING``, :func:`tick_first_order` into ``T_out`` and
-    ``SP_out`` (2, 6, 6) = (covariance, precision); returns the flag bits."""
+def tick_chain(Ts, covs, state, max_age, ages, ages_out, growth, floor, first, now, block, row):  # pragma: no cover - compiled
+    """:func:`read_sources`, then, unless ``MISSING``, :func:`tick_first_order` into row ``row`` of
+    ``block`` (n, 88): T (16 values, row-major), covariance (36), precision (36); returns the flag bits."""
     bits = read_sources(state, max_age, now, ages, ages_out)
     if bits & _MISSING:
         return bits
-    tick_first_order(Ts, covs, ages, growth, floor, first, T_out, SP_out[0], SP_out[1])
+    w = block[row]
+    tick_first_order(Ts, covs, ages, growth, floor, first, w[:16].reshape((4, 4)), w[16:52].reshape((6, 6)),
+                     w[52:].reshape((6, 6)))
     return bits
 
 

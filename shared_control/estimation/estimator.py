@@ -49,6 +49,8 @@ from shared_control.uncertainty.pose import UncertainPose
 
 Array = NDArray[np.float64]
 _MISSING, _STALE, _NOT_FOUND = int(Flag.MISSING), int(Flag.STALE), int(Flag.NOT_FOUND)
+#: Outputs whose arrays are made at once (:meth:`ChainEstimator._new_block`).
+OUTPUT_BLOCK = 128
 #: Every combination of the flag bits as a Flag (``Flag(bits)`` costs a microsecond a call).
 _FLAGS = tuple(Flag(b) for b in range(2 * max(int(f) for f in Flag)))
 
@@ -220,12 +222,15 @@ class ChainEstimator:
         self._max_age = np.array([-1 if lk.max_age_ticks is None else int(lk.max_age_ticks) for lk in links],
                                  dtype=np.int64)
         self._floor = np.diag([floor_translation**2] * 3 + [floor_rotation**2] * 3)
+        self._new_block()
         from shared_control.estimation import _kernels as EK
 
         self._read = EK.read_sources
         self._kernel = None
         if backend == "numba" and method == "first_order":
             self._kernel = EK.tick_chain
+            self._kernel_args = (self._Ts, self._covs, self._state, self._max_age, self._ages, self._ages_i,
+                                 self._growth, self._floor, self.first)
         elif backend == "numba":
             from shared_control.uncertainty import _kernels
 
@@ -245,32 +250,46 @@ class ChainEstimator:
 
     def tick(self, now: int) -> EstimatorOutput:
         """Compound the latest samples as of tick ``now`` (call on :meth:`due` ticks)."""
-        T = np.empty((4, 4))
-        blk = np.empty((2, 6, 6))  # cov and P, made read-only together (a flag costs ~0.7 us to set)
+        i = self._slot
+        if i == OUTPUT_BLOCK:
+            self._new_block()
+            i = 0
+        self._slot = i + 1
         if self._kernel is not None:  # the sources' bookkeeping and the compound in one compiled call
-            bits = self._kernel(self._Ts, self._covs, self._state, self._max_age, now, self._ages, self._ages_i,
-                                self._growth, self._floor, self.first, T, blk)
+            bits = self._kernel(*self._kernel_args, now, self._block, i)
         else:
             bits = self._read(self._state, self._max_age, now, self._ages, self._ages_i)
             if not bits & _MISSING:
                 f = self.first
                 grown = self._covs[f:] + self._ages[f:, None, None] * self._growth[f:]
                 if self.method == "first_order":
-                    T[...], blk[0] = _compound_first_order(self._Ts[f:], grown)
+                    T, cov = _compound_first_order(self._Ts[f:], grown)
                 elif self.backend == "numba":
-                    T[...], blk[0] = self._chain4(self._Ts[f:], grown, "fourth_order")
+                    T, cov = self._chain4(self._Ts[f:], grown, "fourth_order")
                 else:
-                    T[...], blk[0] = compound_chain_fourth_order(self._Ts[f:], grown)
-                blk[1] = self.precision(blk[0])
+                    T, cov = compound_chain_fourth_order(self._Ts[f:], grown)
+                w = self._block[i]
+                w[:16], w[16:52], w[52:] = T.ravel(), cov.ravel(), self.precision(cov).ravel()
         ages = tuple(self._ages_i.tolist())
         if bits & _MISSING:
             P = np.zeros((6, 6))
-            P.flags.writeable = False
+            P.setflags(write=False)
             return EstimatorOutput._trusted(now, None, None, P, _FLAGS[bits], ages, self.output_frame, self.object_frame)
-        T.flags.writeable = False
-        blk.flags.writeable = False
-        cov, P = blk[0], blk[1]  # read-only views
-        return EstimatorOutput._trusted(now, T, cov, P, _FLAGS[bits], ages, self.output_frame, self.object_frame)
+        return EstimatorOutput._trusted(now, self._views_T[i], self._views_cov[i], self._views_P[i], _FLAGS[bits], ages,
+                                        self.output_frame, self.object_frame)
+
+    def _new_block(self) -> None:
+        """Room for the next OUTPUT_BLOCK outputs: one (OUTPUT_BLOCK, 88) array written only by
+        :meth:`tick`, each row once, and read-only views of each row's T (4, 4), cov and P (6, 6),
+        made here together rather than allocated and locked one by one on every tick. An output keeps
+        its block alive; a row is never written again once its views are handed out."""
+        W = np.empty((OUTPUT_BLOCK, 88))
+        R = W.view()
+        R.setflags(write=False)
+        self._block, self._slot = W, 0
+        self._views_T = [R[k, :16].reshape(4, 4) for k in range(OUTPUT_BLOCK)]
+        self._views_cov = [R[k, 16:52].reshape(6, 6) for k in range(OUTPUT_BLOCK)]
+        self._views_P = [R[k, 52:].reshape(6, 6) for k in range(OUTPUT_BLOCK)]
 
     def precision(self, cov: ArrayLike) -> Array:
         """``(Sigma + Sigma_floor)^-1`` via Cholesky (see the module docstring)."""

@@ -74,6 +74,8 @@ _MISSING, _STALE = int(Flag.MISSING), int(Flag.STALE)
 #: MuJoCo's camera frame (x right, y up, looking along -z) to the optical frame (x right, y down,
 #: looking along +z): as :meth:`shared_control.sim.world.World.T_world_camera_true`.
 _RX180 = np.diag([1.0, -1.0, -1.0])
+#: Frames whose random draws are made together (:meth:`Perception._next_draws`).
+FRAME_BLOCK = 32
 
 
 @dataclass(frozen=True, eq=False)
@@ -278,7 +280,11 @@ class Perception:
             self.estimator.publish(name, Sample(pose, now, 0), now)
         self._src = self.estimator.sources
         self._seq = {"robot2": 0, "camera": 0}
-        self._cov_r2_delivered = False  # the constant robot2 covariance is in its source
+        r2 = self._src["robot2"]
+        self._r2_args = (self._f2_pos, self._f2_mat, self._E2_inv, self._T_world_base2, self._cov_r2_link, r2.T, r2.cov,
+                         r2.state)
+        # the frame stream, drawn FRAME_BLOCK frames ahead in the same order (see _next_draws)
+        self._draws: list[tuple[float, Array]] = []
         # the next tick on which anything is due (see due())
         self._last, self._next = 0, 0  # after the last tick that ran, nothing is due before _next
         self.estimate: Estimate | None = None
@@ -331,13 +337,10 @@ class Perception:
 
     def _robot_feedback(self, tick: int) -> None:
         # link T_flange2_base2 = (T_base2_flange2_true E2)^-1 = E2^-1 T_flange2_world T_world_base2
-        self._seq["robot2"] += 1
-        seq = self._seq["robot2"]
+        seq = self._seq["robot2"] = self._seq["robot2"] + 1
         cov = self._cov_r2_link
         if cov is not None and not self.checked_delivery:  # the link and its delivery in one compiled call
-            src = self._src["robot2"]
-            deliver_robot_link(self._f2_pos, self._f2_mat, self._E2_inv, self._T_world_base2, cov, src.T, src.cov,
-                               src.state, tick, seq)
+            deliver_robot_link(*self._r2_args, tick, seq)
             return
         L = self._link_r2
         inverse_site_link(self._f2_pos, self._f2_mat, self._E2_inv, self._T_world_base2, L)
@@ -374,9 +377,10 @@ class Perception:
         return cov, ""
 
     def _vision_frame(self, tick: int) -> None:
-        rng = self._frame_rng
-        dropped = bool(rng.random() < self._drop_p)
-        z = rng.standard_normal(6)
+        if not self._draws:
+            self._next_draws()
+        u, z = self._draws.pop()
+        dropped = bool(u < self._drop_p)
         T_world_camera, T_camera_hole = self._T_wc, self._T_ch  # reused: nothing keeps them
         camera_poses(self._cam_pos, self._cam_mat, _RX180, self._T_world_hole, T_world_camera, T_camera_hole)
         dist = float(T_camera_hole[2, 3])
@@ -405,6 +409,15 @@ class Perception:
             return
         frames["found"] += 1
         self.last_vision = VisionFrame._trusted(tick, True, score, False, dist)
+
+    def _next_draws(self) -> None:
+        """The next FRAME_BLOCK frames' draws, each one uniform (the drop) then six normals (the error),
+        in that order from the frame stream, as a frame used to draw them itself: the same numbers,
+        and the generator's code stays in cache for the block (a lone draw costs ~10 us in a trial)."""
+        rng = self._frame_rng
+        block = [(rng.random(), rng.standard_normal(6)) for _ in range(FRAME_BLOCK)]
+        block.reverse()  # popped from the end
+        self._draws = block
 
     def _camera_deliver(self, T_camera_hole: Array, score: float, z: Array, tick: int,
                         seq: int) -> tuple[Array | None, str]:
@@ -437,7 +450,7 @@ class Perception:
     def _estimate(self, tick: int) -> None:
         out = self.estimator.tick(tick)
         self.last_output = out
-        bits = int(out.flags)
+        bits = out.flags._value_  # a plain int (int() of a Flag costs ~1 us in a trial)
         if bits & _MISSING:
             return  # no estimate until every link has had a valid sample (the first found frame)
         self.estimate = Estimate._trusted(out.T, out.cov, out.precision, not bits & _STALE, bits, tick)
