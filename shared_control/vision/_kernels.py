@@ -1,13 +1,17 @@
-"""Compiled vision covariance: the hole's least-squares fit covariance in one pass over its grid.
+"""Compiled vision maths: the hole's least-squares fit covariance, the camera error draw, the
+visibility tests, and the per-tick paths of :class:`~shared_control.vision.perception.Perception`.
 
-The same maths as :meth:`shared_control.models.object_pose.ObjectPoseModel.fit_covariance` with
+The fit covariance is the same maths as
+:meth:`shared_control.models.object_pose.ObjectPoseModel.fit_covariance` with
 :class:`~shared_control.vision.hole_model.HoleSurface` as its shape and
 :meth:`~shared_control.models.camera.StereoParameters.sigma_lateral` / ``sigma_depth`` as the point
-noise, without building the grid: each grid point (``HoleSurface.surface_grid``'s cell centres at
-the spacing ``correlation_width * Px(z)``) is generated, tested for facing the camera, and added
-to ``H = sum A_i^T A_i`` and ``M = sum A_i^T R^T S_i R A_i`` (``A_i = [I, -skew(q_i)]``); then
-``Sigma_fit = H^-1 M H^-1``. A frame costs tens of microseconds instead of a millisecond of numpy
-calls; ``tests/test_vision_kernels.py`` checks it against the model to round-off. Compiled with
+noise, without building the grid in numpy: each grid point (``HoleSurface.surface_grid``'s cell
+centres at the spacing ``correlation_width * Px(z)``) is generated and tested for facing the camera;
+the facing ones get their noise variances in elementwise (vectorised) loops, then are added in grid
+order to ``H = sum A_i^T A_i`` and ``M = sum A_i^T R^T S_i R A_i`` (``A_i = [I, -skew(q_i)]``);
+``Sigma_fit = H^-1 M H^-1``. A frame costs ~30-40 us at 0.45 m (420 facing points; ~90 us when each
+point was finished before the next was tested, same results bit for bit) instead of a millisecond
+of numpy calls; ``tests/test_vision.py`` checks it against the model to round-off. Compiled with
 ``cache=True`` on first use.
 """
 
@@ -35,8 +39,46 @@ _N, _Q, _QQ, _A, _C, _AQ, _CQ, _AQ2, _AQQ, _CWW = 0, 1, 4, 13, 14, 15, 18, 21, 2
 
 
 @nb.njit(cache=True, nogil=True)
-def _add_point(q0, q1, q2, nx, ny, nz, T, cam, sin_graze, sp, acc):  # pragma: no cover - compiled
-    """Add one model point (object frame) with outward normal n if it faces the camera; returns 1 if added.
+def _keep_if_facing(q0, q1, q2, nx, ny, nz, cam, sin_graze, Q, k):  # pragma: no cover - compiled
+    """Store model point q (object frame, outward normal n) as row k of Q if it faces the camera at more
+    than the grazing limit; returns the next free row."""
+    v0, v1, v2 = cam[0] - q0, cam[1] - q1, cam[2] - q2
+    r = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+    if (nx * v0 + ny * v1 + nz * v2) / r <= sin_graze:
+        return k
+    Q[k, 0], Q[k, 1], Q[k, 2] = q0, q1, q2
+    return k + 1
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def _point_variances(Q, k, T, sp, a_out, c_out):  # pragma: no cover - compiled
+    """The lateral variance ``a`` and ``c = b - a`` (``b`` the depth variance) of the first k points of Q
+    (object frame) at their depths in the camera: :meth:`StereoParameters.sigma_lateral` / ``sigma_depth``.
+
+    Elementwise loops the compiler vectorises (``error_model="numpy"``: no zero-division branches; a
+    point at depth 0 gives inf/nan instead of raising); ``math.hypot`` stays a scalar loop.
+    """
+    pitch, f, sd, zf, fn, lam, b = sp[0], sp[1], sp[2], sp[3], sp[4], sp[5], sp[6]
+    t0, t1, t2, t3 = T[2, 0], T[2, 1], T[2, 2], T[2, 3]
+    for i in range(k):  # depth of the point in the camera (row 2 of T applied to q), then the defocus blur
+        z = t0 * Q[i, 0] + t1 * Q[i, 1] + t2 * Q[i, 2] + t3
+        a_out[i] = z
+        c_out[i] = (f / fn) * abs(z - zf) / z * f / (zf - f)
+    airy = 2.44 * lam * fn
+    for i in range(k):
+        c_out[i] = math.hypot(c_out[i], airy) / pitch  # the blur B in pixels
+    for i in range(k):
+        z, B = a_out[i], c_out[i]
+        lat = z * pitch / f * math.sqrt(sd * sd + B * B / 12.0)
+        dep = z * z * sd * math.sqrt(1.0 + (0.5 * B) ** 2) / ((f / pitch) * b)
+        a = lat * lat
+        a_out[i] = a
+        c_out[i] = dep * dep - a
+
+
+@nb.njit(cache=True, nogil=True)
+def _accumulate(Q, k, T, a_arr, c_arr, acc):  # pragma: no cover - compiled
+    """Add the first k points of Q, with their variances, to the sums ``acc`` in order.
 
     The point noise in object axes is ``S = R^T diag(a, a, b) R = a I + c u u^T`` (``a`` the lateral
     variance, ``c = b - a``, ``u`` the line of sight in the object frame, row 2 of R), so with
@@ -44,37 +86,25 @@ def _add_point(q0, q1, q2, nx, ny, nz, T, cam, sin_graze, sp, acc):  # pragma: n
     ``A^T S A = [[S, -S Q], [Q S, Q^T S Q]]`` with ``Q^T S Q = a (|q|^2 I - q q^T) + c w w^T``,
     ``w = Q^T u = u x q``: a few sums per point instead of two 6x6 products.
     """
-    v0, v1, v2 = cam[0] - q0, cam[1] - q1, cam[2] - q2
-    r = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
-    if (nx * v0 + ny * v1 + nz * v2) / r <= sin_graze:
-        return 0
-    # depth of the point in the camera: row 2 of T applied to q
-    z = T[2, 0] * q0 + T[2, 1] * q1 + T[2, 2] * q2 + T[2, 3]
-    pitch, f, sd, zf, fn, lam, b = sp[0], sp[1], sp[2], sp[3], sp[4], sp[5], sp[6]
-    defocus = (f / fn) * abs(z - zf) / z * f / (zf - f)
-    airy = 2.44 * lam * fn
-    B = math.hypot(defocus, airy) / pitch
-    lat = z * pitch / f * math.sqrt(sd * sd + B * B / 12.0)
-    dep = z * z * sd * math.sqrt(1.0 + (0.5 * B) ** 2) / ((f / pitch) * b)
-    a = lat * lat
-    c = dep * dep - a
     u0, u1, u2 = T[2, 0], T[2, 1], T[2, 2]
-    w0, w1, w2 = u1 * q2 - u2 * q1, u2 * q0 - u0 * q2, u0 * q1 - u1 * q0
-    q = (q0, q1, q2)
-    w = (w0, w1, w2)
-    acc[_N] += 1.0
-    acc[_A] += a
-    acc[_C] += c
-    acc[_AQ2] += a * (q0 * q0 + q1 * q1 + q2 * q2)
-    for i in range(3):
-        acc[_Q + i] += q[i]
-        acc[_AQ + i] += a * q[i]
-        acc[_CQ + i] += c * q[i]
-        for j in range(3):
-            acc[_QQ + 3 * i + j] += q[i] * q[j]
-            acc[_AQQ + 3 * i + j] += a * q[i] * q[j]
-            acc[_CWW + 3 * i + j] += c * w[i] * w[j]
-    return 1
+    for p in range(k):
+        q0, q1, q2 = Q[p, 0], Q[p, 1], Q[p, 2]
+        a, c = a_arr[p], c_arr[p]
+        w0, w1, w2 = u1 * q2 - u2 * q1, u2 * q0 - u0 * q2, u0 * q1 - u1 * q0
+        q = (q0, q1, q2)
+        w = (w0, w1, w2)
+        acc[_N] += 1.0
+        acc[_A] += a
+        acc[_C] += c
+        acc[_AQ2] += a * (q0 * q0 + q1 * q1 + q2 * q2)
+        for i in range(3):
+            acc[_Q + i] += q[i]
+            acc[_AQ + i] += a * q[i]
+            acc[_CQ + i] += c * q[i]
+            for j in range(3):
+                acc[_QQ + 3 * i + j] += q[i] * q[j]
+                acc[_AQQ + 3 * i + j] += a * q[i] * q[j]
+                acc[_CWW + 3 * i + j] += c * w[i] * w[j]
 
 
 @nb.njit(cache=True, nogil=True)
@@ -102,29 +132,34 @@ def hole_fit_covariance(T, geom, sp, corr_width, sin_graze, out):  # pragma: no 
     cam = np.empty(3)
     for i in range(3):
         cam[i] = -(T[0, i] * T[0, 3] + T[1, i] * T[1, 3] + T[2, i] * T[2, 3])
-    acc = np.zeros(40)
-    count = 0
     lo, hi = -(w + t), w + t
     n = _n_cells(lo, hi, s)
+    nu = _n_cells(-w, w, s)
+    nz = _n_cells(c, Hd, s)
+    Q = np.empty((n * n + 4 * nu * nz, 3))  # the facing points, in grid order
+    k = 0
     for a in range(n):
         x = lo + (a + 0.5) * (hi - lo) / n
         for b in range(n):
             y = lo + (b + 0.5) * (hi - lo) / n
             if max(abs(x), abs(y)) >= w + c:
-                count += _add_point(x, y, 0.0, 0.0, 0.0, -1.0, T, cam, sin_graze, sp, acc)
-    nu = _n_cells(-w, w, s)
-    nz = _n_cells(c, Hd, s)
+                k = _keep_if_facing(x, y, 0.0, 0.0, 0.0, -1.0, cam, sin_graze, Q, k)
     for axis in range(2):
-        for k in range(2):
-            sign = 1.0 if k == 0 else -1.0
+        for kk in range(2):
+            sign = 1.0 if kk == 0 else -1.0
             for a in range(nu):
                 u = -w + (a + 0.5) * (2.0 * w) / nu
                 for b in range(nz):
                     zz = c + (b + 0.5) * (Hd - c) / nz
                     if axis == 0:
-                        count += _add_point(sign * w, u, zz, -sign, 0.0, 0.0, T, cam, sin_graze, sp, acc)
+                        k = _keep_if_facing(sign * w, u, zz, -sign, 0.0, 0.0, cam, sin_graze, Q, k)
                     else:
-                        count += _add_point(u, sign * w, zz, 0.0, -sign, 0.0, T, cam, sin_graze, sp, acc)
+                        k = _keep_if_facing(u, sign * w, zz, 0.0, -sign, 0.0, cam, sin_graze, Q, k)
+    count = k
+    va, vc = np.empty(k), np.empty(k)
+    _point_variances(Q, k, T, sp, va, vc)
+    acc = np.zeros(40)
+    _accumulate(Q, k, T, va, vc, acc)
     # assemble H = sum A^T A and M = sum A^T S A from the sums
     H = np.zeros((6, 6))
     M = np.zeros((6, 6))
