@@ -311,3 +311,23 @@ def test_camera_poses_equal_the_world_bit_for_bit():
         camera_poses(w.data.cam_xpos[i], w.data.cam_xmat[i], _RX180, T_wh, T_wc, T_ch)
         assert np.array_equal(T_wc, w.T_world_camera_true())
         assert np.array_equal(T_ch, w.T_camera_hole_true())
+
+
+def test_ill_conditioned_decides_as_the_svd():
+    """The fit's conditioning test (a norm bound first, the SVD only when it is inconclusive) decides
+    as ``np.linalg.cond(H) > 1e12`` across condition numbers 1 .. 1e16 and for a singular H."""
+    import numba
+
+    from shared_control.vision._kernels import _ill_conditioned
+
+    compiled_inv = numba.njit(lambda H: np.linalg.inv(H))  # the kernel's inverse (LAPACK getrf + getri)
+    rng = np.random.default_rng(0)
+    Hi = np.empty((6, 6))
+    for e in np.linspace(0.0, 16.0, 161):
+        U = np.linalg.qr(rng.normal(size=(6, 6)))[0]
+        H = U @ np.diag(np.logspace(0.0, -e, 6)) @ U.T
+        H = 0.5 * (H + H.T)
+        assert _ill_conditioned(H, Hi) == (np.linalg.cond(H) > 1e12)
+        if not np.linalg.cond(H) > 1e12:
+            assert np.array_equal(Hi, compiled_inv(H))
+    assert _ill_conditioned(np.zeros((6, 6)), Hi)

@@ -118,6 +118,34 @@ def _skew_into(v0, v1, v2, sign, M, r0, c0):  # pragma: no cover - compiled
     M[r0 + 2, c0 + 1] += sign * v0
 
 
+#: ``|H|_F |H^-1|_F`` below which ``cond_2(H) > 1e12`` cannot hold, even as SVD computes it: ten
+#: times below the limit, far more than the round-off of either (``|H|_F |H^-1|_F >= cond_2``).
+COND_SURELY_BELOW = 1e11
+
+
+@nb.njit(cache=True, nogil=True)
+def _ill_conditioned(H, Hi):  # pragma: no cover - compiled
+    """``np.linalg.cond(H) > 1e12`` for the symmetric H (6, 6), with ``H^-1`` into ``Hi`` when not.
+
+    The inverse is needed anyway; when ``|H|_F |H^-1|_F <= COND_SURELY_BELOW`` (every measurable
+    frame, cond ~1e4) the answer is no without the SVD (~8 us warm, ~20 in a trial); otherwise, or
+    when H is singular, the SVD decides, as it always did.
+    """
+    try:
+        Hi[:, :] = np.linalg.inv(H)
+    except Exception:  # singular: cond is inf
+        return True
+    h = 0.0
+    g = 0.0
+    for i in range(6):
+        for j in range(6):
+            h += H[i, j] * H[i, j]
+            g += Hi[i, j] * Hi[i, j]
+    if math.sqrt(h) * math.sqrt(g) <= COND_SURELY_BELOW:
+        return False
+    return np.linalg.cond(H) > 1e12
+
+
 @nb.njit(cache=True, nogil=True)
 def hole_fit_covariance(T, geom, sp, corr_width, sin_graze, out):  # pragma: no cover - compiled
     """``Sigma_fit`` (6, 6) of the hole at ``T`` = T_camera_hole (4, 4) into ``out``; returns the point count.
@@ -190,12 +218,12 @@ def hole_fit_covariance(T, geom, sp, corr_width, sin_graze, out):  # pragma: no 
         for j in range(3):
             M[i, 3 + j] = -SQ[i, j]
             M[3 + j, i] = -SQ[i, j]
-    if count < 3 or np.linalg.cond(H) > 1e12:
+    Hi = np.empty((6, 6))
+    if count < 3 or _ill_conditioned(H, Hi):
         for i in range(6):
             for j in range(6):
                 out[i, j] = 0.0
         return -1 if count >= 3 else count
-    Hi = np.linalg.inv(H)
     HM = np.empty((6, 6))
     C = np.empty((6, 6))
     mat_mul(Hi, M, HM)
