@@ -136,6 +136,12 @@ def test_ticks_with_nothing_due_can_be_skipped(world):
             assert a.estimate.tick == b.estimate.tick == t
             assert np.array_equal(a.estimate.cov_hole, b.estimate.cov_hole)
     assert due == list(range(0, 400, 10))
+    c = Perception(world, PerceptionConfig(), np.random.default_rng(4))
+    for t in range(400):  # the cheaper skip: one comparison against next_due in the caller
+        if t >= c.next_due:
+            c.tick(t)
+            assert c.next_due == t + 10
+    assert np.array_equal(c.estimate.cov_hole, a.estimate.cov_hole) and c.frames == a.frames
     total = a.frames["total"]
     a.tick(320)  # a frame tick again, and an earlier one: both run
     a.tick(160)

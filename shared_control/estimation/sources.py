@@ -13,6 +13,10 @@ is classified (:class:`Flag`):
   the last valid pose keeps growing.
 - A late sample (stamped well before now, but newer than the latest) is accepted; its age is what
   it is, and the estimator flags it ``STALE`` if that exceeds the link's limit.
+
+A source's bookkeeping (stamps, sequence number, not-found condition, pending event bits, counts)
+is one int64 row (:data:`STAMP` ...), a row of the estimator's array, so the estimator's compiled
+tick reads every source at once; the attributes (``stamp``, ``seq``, ``counts``, ...) read it.
 """
 
 from __future__ import annotations

@@ -31,15 +31,21 @@ consistent, so age adds no error); arm 2's feedback is stale after two of its pe
 :data:`~shared_control.estimation.chain.ROBOT_GROWTH` (an arm moving at ~cm/s); the calibrations
 are static. :attr:`Estimate.valid` is false while any link is stale.
 
-Cost (``shared-control bench perception --cpu-time``, a shared 2-core machine, so indicative): a
-camera frame ~85 us (the ray cast of ~60 rays 36 us, the compiled fit covariance, the draw), arm 2's
-feedback ~2 us, an estimator output ~11 us, a tick with nothing due 0.13 us: ~2.5-4 us per 1 kHz
-tick on average against ~18 us of ``World.step``.
+Cost (``shared-control bench perception --cpu-time``, a shared and loaded 2-core machine, so
+indicative): a camera frame ~100 us (the ray-cast score ~65 us, the rest one compiled call: the
+covariance, the draw, both deliveries), arm 2's feedback ~2.6 us (one compiled call), an estimator
+output ~14 us, a tick with nothing due 0.2 us (one comparison): ~3 us per 1 kHz tick from the parts.
+Inside the default trial (``shared-control bench trial --cpu-time --breakdown --repeats 1``) the
+same work costs ~8-9 us per tick (it was ~12 before the compiled paths), because between two due
+ticks the loop's other work evicts this code and its data from the caches: measured per call there,
+a camera frame ~290-330 us (the ray cast ~120, LAPACK's eigh and inverse ~10 us each against ~2
+warm), a feedback-plus-estimator tick ~45 us. Ticks with nothing due can be skipped by the caller
+(:meth:`due`, :attr:`next_due`), ~0.3 us per tick in a trial.
 
 Randomness: ``rng`` is split (``Generator.spawn``) into the calibration draw (at construction) and
 the frame stream (per frame: one uniform for the drop, six normals for the error, whether used or
-not), so the calibration does not depend on the frame settings. Same world calls, same seed: same
-estimates bit for bit.
+not, drawn :data:`FRAME_BLOCK` frames ahead in that order), so the calibration does not depend on
+the frame settings. Same world calls, same seed: same estimates bit for bit.
 """
 
 from __future__ import annotations
@@ -285,8 +291,10 @@ class Perception:
                          r2.state)
         # the frame stream, drawn FRAME_BLOCK frames ahead in the same order (see _next_draws)
         self._draws: list[tuple[float, Array]] = []
-        # the next tick on which anything is due (see due())
-        self._last, self._next = 0, 0  # after the last tick that ran, nothing is due before _next
+        #: The first tick after the last :meth:`tick` that did anything at which something is due
+        #: (read-only; 0 before the first): a loop may skip the calls before it.
+        self.next_due = 0
+        self._last = 0  # the last tick that did anything: ticks strictly between it and next_due have nothing due
         self.estimate: Estimate | None = None
         self.last_output: EstimatorOutput | None = None
         self.last_vision: VisionFrame | None = None
@@ -295,7 +303,7 @@ class Perception:
     # ------------------------------------------------------------------ the 1 kHz entry point
     def tick(self, tick: int) -> None:
         """Do whatever is due at ``tick`` (call once per tick, after ``World.step``)."""
-        if self._last < tick < self._next:
+        if self._last < tick < self.next_due:
             return  # nothing due (no period divides tick): the common case, one comparison
         rp, vp, ep = self._robot_period, self._vision_period, self._est_period
         if tick % rp == 0:
@@ -305,7 +313,7 @@ class Perception:
         if tick % ep == 0:
             self._estimate(tick)
         self._last = tick
-        self._next = min(rp * (tick // rp + 1), vp * (tick // vp + 1), ep * (tick // ep + 1))
+        self.next_due = min(rp * (tick // rp + 1), vp * (tick // vp + 1), ep * (tick // ep + 1))
 
     def due(self, tick: int) -> bool:
         """True when :meth:`tick` has something to do at ``tick``: a loop may skip the call otherwise."""
