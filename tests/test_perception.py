@@ -142,6 +142,17 @@ def test_ticks_with_nothing_due_can_be_skipped(world):
             c.tick(t)
             assert c.next_due == t + 10
     assert np.array_equal(c.estimate.cov_hole, a.estimate.cov_hole) and c.frames == a.frames
+    # periods that are not multiples of one another (robot 8, estimator 10, vision 25 ticks)
+    cfg = PerceptionConfig(robot_rate_hz=125.0, vision_rate_hz=40.0)
+    full, skip = (Perception(world, cfg, np.random.default_rng(6)) for _ in range(2))
+    ran = []
+    for t in range(200):
+        full.tick(t)
+        if t >= skip.next_due:
+            skip.tick(t)
+            ran.append(t)
+    assert ran == [t for t in range(200) if t % 8 == 0 or t % 10 == 0 or t % 25 == 0]
+    assert np.array_equal(full.estimate.cov_hole, skip.estimate.cov_hole) and full.frames == skip.frames
     total = a.frames["total"]
     a.tick(320)  # a frame tick again, and an earlier one: both run
     a.tick(160)

@@ -295,6 +295,8 @@ class Perception:
         #: (read-only; 0 before the first): a loop may skip the calls before it.
         self.next_due = 0
         self._last = 0  # the last tick that did anything: ticks strictly between it and next_due have nothing due
+        periods = (self._robot_period, self._vision_period, self._est_period)
+        self._every = min(periods) if all(p % min(periods) == 0 for p in periods) else 0
         self.estimate: Estimate | None = None
         self.last_output: EstimatorOutput | None = None
         self.last_vision: VisionFrame | None = None
@@ -313,7 +315,11 @@ class Perception:
         if tick % ep == 0:
             self._estimate(tick)
         self._last = tick
-        self.next_due = min(rp * (tick // rp + 1), vp * (tick // vp + 1), ep * (tick // ep + 1))
+        q = self._every
+        if q:  # every period a multiple of the shortest (the default: 10, 80, 10 ticks)
+            self.next_due = q * (tick // q + 1)
+        else:
+            self.next_due = min(rp * (tick // rp + 1), vp * (tick // vp + 1), ep * (tick // ep + 1))
 
     def due(self, tick: int) -> bool:
         """True when :meth:`tick` has something to do at ``tick``: a loop may skip the call otherwise."""
