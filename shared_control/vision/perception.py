@@ -36,11 +36,11 @@ indicative): a camera frame ~100 us (the ray-cast score ~65 us, the rest one com
 covariance, the draw, both deliveries), arm 2's feedback ~2.6 us (one compiled call), an estimator
 output ~14 us, a tick with nothing due 0.2 us (one comparison): ~3 us per 1 kHz tick from the parts.
 Inside the default trial (``shared-control bench trial --cpu-time --breakdown --repeats 1``) the
-same work costs ~8-9 us per tick (it was ~12 before the compiled paths), because between two due
-ticks the loop's other work evicts this code and its data from the caches: measured per call there,
-a camera frame ~290-330 us (the ray cast ~120, LAPACK's eigh and inverse ~10 us each against ~2
-warm), a feedback-plus-estimator tick ~45 us. Ticks with nothing due can be skipped by the caller
-(:meth:`due`, :attr:`next_due`), ~0.3 us per tick in a trial.
+same work costs ~8.5 us per tick (9.5 with the bench's timer; 12.8-13.4 before the compiled paths),
+because between two due ticks the loop's other work evicts this code and its data from the caches:
+measured per call there, a camera frame ~250-290 us (the ray cast ~120 us), a feedback-plus-estimator
+tick ~45 us (the estimator's LAPACK inverse ~10 us of it, ~2 us warm). Ticks with nothing due can be
+skipped by the caller (:meth:`due`, :attr:`next_due`): ~0.3 us per tick in a trial.
 
 Randomness: ``rng`` is split (``Generator.spawn``) into the calibration draw (at construction) and
 the frame stream (per frame: one uniform for the drop, six normals for the error, whether used or
