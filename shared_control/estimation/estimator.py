@@ -30,6 +30,13 @@ estimator returns
 ``1 / s^2``; for covariances well above the floor it equals ``Sigma^-1`` to relative ``s^2 / lambda``.
 
 Deterministic: the outputs are a function of the deliveries and their ticks only.
+
+Cost: with the numba backend a tick is one compiled call (:func:`._kernels.tick_chain`: the sources'
+ages and flags from their state rows, the compound, the precision), ~6 us of ~12 us warm; the arrays
+of the outputs are views of preallocated read-only blocks (:data:`OUTPUT_BLOCK` outputs each), so a
+tick allocates only the output object. Inside a trial the same tick costs ~30-40 us of CPU: between
+two outputs the loop's other work evicts this code and LAPACK's from the caches (measured; the
+inverse alone ~10 us there against ~2 us warm).
 """
 
 from __future__ import annotations
@@ -43,12 +50,16 @@ from numpy.typing import ArrayLike, NDArray
 from shared_control import checks
 from shared_control.errors import InputError
 from shared_control.estimation.clock import CLOCK_HZ, period_ticks
-from shared_control.estimation.sources import Flag, Sample, Source
+from shared_control.estimation.sources import STATE_WIDTH, Flag, Sample, Source
 from shared_control.uncertainty.compound import compound_chain_fourth_order
 from shared_control.uncertainty.pose import UncertainPose
 
 Array = NDArray[np.float64]
 _MISSING, _STALE, _NOT_FOUND = int(Flag.MISSING), int(Flag.STALE), int(Flag.NOT_FOUND)
+#: Outputs whose arrays are made at once (:meth:`ChainEstimator._new_block`).
+OUTPUT_BLOCK = 128
+#: Every combination of the flag bits as a Flag (``Flag(bits)`` costs a microsecond a call).
+_FLAGS = tuple(Flag(b) for b in range(2 * max(int(f) for f in Flag)))
 
 
 @dataclass(frozen=True, eq=False)
@@ -103,6 +114,16 @@ class EstimatorOutput:
         for a in (self.T, self.cov, self.precision):
             if a is not None:
                 a.setflags(write=False)
+
+    @classmethod
+    def _trusted(cls, tick: int, T: Array | None, cov: Array | None, precision: Array, flags: Flag,
+                 ages: tuple[int, ...], frame: str, object_frame: str) -> EstimatorOutput:
+        """The same output without the dataclass machinery (a few us a call on the 100 Hz path), for
+        read-only arrays the estimator has just made and shares with nobody."""
+        out = object.__new__(cls)
+        out.__dict__.update(tick=tick, T=T, cov=cov, precision=precision, flags=flags, ages=ages, frame=frame,
+                            object_frame=object_frame)
+        return out
 
     @property
     def valid(self) -> bool:
@@ -199,16 +220,24 @@ class ChainEstimator:
         self._Ts = np.tile(np.eye(4), (n, 1, 1))
         self._covs = np.zeros((n, 6, 6))
         self._ages = np.zeros(n)
-        self._src = [Source(lk.name, lk.parent, lk.child, self._Ts[k], self._covs[k]) for k, lk in enumerate(links)]
+        self._ages_i = np.zeros(n, dtype=np.int64)
+        self._state = np.zeros((n, STATE_WIDTH), dtype=np.int64)  # the sources' state rows (views)
+        self._src = [Source(lk.name, lk.parent, lk.child, self._Ts[k], self._covs[k], self._state[k])
+                     for k, lk in enumerate(links)]
         self.sources = {s.name: s for s in self._src}
         self._growth = np.ascontiguousarray(np.stack([lk.growth for lk in links]) / CLOCK_HZ)  # per tick
-        self._max_age = [None if lk.max_age_ticks is None else int(lk.max_age_ticks) for lk in links]
+        self._max_age = np.array([-1 if lk.max_age_ticks is None else int(lk.max_age_ticks) for lk in links],
+                                 dtype=np.int64)
         self._floor = np.diag([floor_translation**2] * 3 + [floor_rotation**2] * 3)
+        self._new_block()
+        from shared_control.estimation import _kernels as EK
+
+        self._read = EK.read_sources
         self._kernel = None
         if backend == "numba" and method == "first_order":
-            from shared_control.estimation._kernels import tick_first_order
-
-            self._kernel = tick_first_order
+            self._kernel = EK.tick_chain
+            self._kernel_args = (self._Ts, self._covs, self._state, self._max_age, self._ages, self._ages_i,
+                                 self._growth, self._floor, self.first)
         elif backend == "numba":
             from shared_control.uncertainty import _kernels
 
@@ -228,43 +257,46 @@ class ChainEstimator:
 
     def tick(self, now: int) -> EstimatorOutput:
         """Compound the latest samples as of tick ``now`` (call on :meth:`due` ticks)."""
-        bits = 0  # plain int in the loop: IntFlag arithmetic is slow
-        ages = []
-        ages_arr = self._ages
-        for k, src in enumerate(self._src):
-            bits |= src.events
-            src.events = 0
-            if src.stamp is None:
-                bits |= _MISSING
-                ages.append(-1)
-                continue
-            age = now - src.stamp
-            ages.append(age)
-            ages_arr[k] = age
-            lim = self._max_age[k]
-            if lim is not None and age > lim:
-                bits |= _STALE
-            if src.not_found:
-                bits |= _NOT_FOUND
-        flags = Flag(bits)
-        if bits & _MISSING:
-            return EstimatorOutput(now, None, None, np.zeros((6, 6)), flags, tuple(ages), self.output_frame, self.object_frame)
-        T = np.empty((4, 4))
-        cov = np.empty((6, 6))
-        if self._kernel is not None:
-            P = np.empty((6, 6))
-            self._kernel(self._Ts, self._covs, self._ages, self._growth, self._floor, self.first, T, cov, P)
+        i = self._slot
+        if i == OUTPUT_BLOCK:
+            self._new_block()
+            i = 0
+        self._slot = i + 1
+        if self._kernel is not None:  # the sources' bookkeeping and the compound in one compiled call
+            bits = self._kernel(*self._kernel_args, now, self._block, i)
         else:
-            f = self.first
-            grown = self._covs[f:] + self._ages[f:, None, None] * self._growth[f:]
-            if self.method == "first_order":
-                T, cov = _compound_first_order(self._Ts[f:], grown)
-            elif self.backend == "numba":
-                T, cov = self._chain4(self._Ts[f:], grown, "fourth_order")
-            else:
-                T, cov = compound_chain_fourth_order(self._Ts[f:], grown)
-            P = self.precision(cov)
-        return EstimatorOutput(now, T, cov, P, flags, tuple(ages), self.output_frame, self.object_frame)
+            bits = self._read(self._state, self._max_age, now, self._ages, self._ages_i)
+            if not bits & _MISSING:
+                f = self.first
+                grown = self._covs[f:] + self._ages[f:, None, None] * self._growth[f:]
+                if self.method == "first_order":
+                    T, cov = _compound_first_order(self._Ts[f:], grown)
+                elif self.backend == "numba":
+                    T, cov = self._chain4(self._Ts[f:], grown, "fourth_order")
+                else:
+                    T, cov = compound_chain_fourth_order(self._Ts[f:], grown)
+                w = self._block[i]
+                w[:16], w[16:52], w[52:] = T.ravel(), cov.ravel(), self.precision(cov).ravel()
+        ages = tuple(self._ages_i.tolist())
+        if bits & _MISSING:
+            P = np.zeros((6, 6))
+            P.setflags(write=False)
+            return EstimatorOutput._trusted(now, None, None, P, _FLAGS[bits], ages, self.output_frame, self.object_frame)
+        return EstimatorOutput._trusted(now, self._views_T[i], self._views_cov[i], self._views_P[i], _FLAGS[bits], ages,
+                                        self.output_frame, self.object_frame)
+
+    def _new_block(self) -> None:
+        """Room for the next OUTPUT_BLOCK outputs: one (OUTPUT_BLOCK, 88) array written only by
+        :meth:`tick`, each row once, and read-only views of each row's T (4, 4), cov and P (6, 6),
+        made here together rather than allocated and locked one by one on every tick. An output keeps
+        its block alive; a row is never written again once its views are handed out."""
+        W = np.empty((OUTPUT_BLOCK, 88))
+        R = W.view()
+        R.setflags(write=False)
+        self._block, self._slot = W, 0
+        self._views_T = [R[k, :16].reshape(4, 4) for k in range(OUTPUT_BLOCK)]
+        self._views_cov = [R[k, 16:52].reshape(6, 6) for k in range(OUTPUT_BLOCK)]
+        self._views_P = [R[k, 52:].reshape(6, 6) for k in range(OUTPUT_BLOCK)]
 
     def precision(self, cov: ArrayLike) -> Array:
         """``(Sigma + Sigma_floor)^-1`` via Cholesky (see the module docstring)."""

@@ -1,13 +1,17 @@
-"""Compiled vision covariance: the hole's least-squares fit covariance in one pass over its grid.
+"""Compiled vision maths: the hole's least-squares fit covariance, the camera error draw, the
+visibility tests, and the per-tick paths of :class:`~shared_control.vision.perception.Perception`.
 
-The same maths as :meth:`shared_control.models.object_pose.ObjectPoseModel.fit_covariance` with
+The fit covariance is the same maths as
+:meth:`shared_control.models.object_pose.ObjectPoseModel.fit_covariance` with
 :class:`~shared_control.vision.hole_model.HoleSurface` as its shape and
 :meth:`~shared_control.models.camera.StereoParameters.sigma_lateral` / ``sigma_depth`` as the point
-noise, without building the grid: each grid point (``HoleSurface.surface_grid``'s cell centres at
-the spacing ``correlation_width * Px(z)``) is generated, tested for facing the camera, and added
-to ``H = sum A_i^T A_i`` and ``M = sum A_i^T R^T S_i R A_i`` (``A_i = [I, -skew(q_i)]``); then
-``Sigma_fit = H^-1 M H^-1``. A frame costs tens of microseconds instead of a millisecond of numpy
-calls; ``tests/test_vision_kernels.py`` checks it against the model to round-off. Compiled with
+noise, without building the grid in numpy: each grid point (``HoleSurface.surface_grid``'s cell
+centres at the spacing ``correlation_width * Px(z)``) is generated and tested for facing the camera;
+the facing ones get their noise variances in elementwise (vectorised) loops, then are added in grid
+order to ``H = sum A_i^T A_i`` and ``M = sum A_i^T R^T S_i R A_i`` (``A_i = [I, -skew(q_i)]``);
+``Sigma_fit = H^-1 M H^-1``. A frame costs ~30-40 us at 0.45 m (420 facing points; ~90 us when each
+point was finished before the next was tested, same results bit for bit) instead of a millisecond
+of numpy calls; ``tests/test_vision.py`` checks it against the model to round-off. Compiled with
 ``cache=True`` on first use.
 """
 
@@ -18,6 +22,8 @@ import math
 import numba as nb
 import numpy as np
 
+from shared_control.estimation._kernels import mat_mul, mat_t_vec
+from shared_control.estimation.sources import COUNT0, LAST_STAMP, NOT_FOUND, SEQ, STAMP
 from shared_control.uncertainty.se3 import _SMALL as SMALL_ANGLE
 
 
@@ -33,8 +39,46 @@ _N, _Q, _QQ, _A, _C, _AQ, _CQ, _AQ2, _AQQ, _CWW = 0, 1, 4, 13, 14, 15, 18, 21, 2
 
 
 @nb.njit(cache=True, nogil=True)
-def _add_point(q0, q1, q2, nx, ny, nz, T, cam, sin_graze, sp, acc):  # pragma: no cover - compiled
-    """Add one model point (object frame) with outward normal n if it faces the camera; returns 1 if added.
+def _keep_if_facing(q0, q1, q2, nx, ny, nz, cam, sin_graze, Q, k):  # pragma: no cover - compiled
+    """Store model point q (object frame, outward normal n) as row k of Q if it faces the camera at more
+    than the grazing limit; returns the next free row."""
+    v0, v1, v2 = cam[0] - q0, cam[1] - q1, cam[2] - q2
+    r = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+    if (nx * v0 + ny * v1 + nz * v2) / r <= sin_graze:
+        return k
+    Q[k, 0], Q[k, 1], Q[k, 2] = q0, q1, q2
+    return k + 1
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def _point_variances(Q, k, T, sp, a_out, c_out):  # pragma: no cover - compiled
+    """The lateral variance ``a`` and ``c = b - a`` (``b`` the depth variance) of the first k points of Q
+    (object frame) at their depths in the camera: :meth:`StereoParameters.sigma_lateral` / ``sigma_depth``.
+
+    Elementwise loops the compiler vectorises (``error_model="numpy"``: no zero-division branches; a
+    point at depth 0 gives inf/nan instead of raising); ``math.hypot`` stays a scalar loop.
+    """
+    pitch, f, sd, zf, fn, lam, b = sp[0], sp[1], sp[2], sp[3], sp[4], sp[5], sp[6]
+    t0, t1, t2, t3 = T[2, 0], T[2, 1], T[2, 2], T[2, 3]
+    for i in range(k):  # depth of the point in the camera (row 2 of T applied to q), then the defocus blur
+        z = t0 * Q[i, 0] + t1 * Q[i, 1] + t2 * Q[i, 2] + t3
+        a_out[i] = z
+        c_out[i] = (f / fn) * abs(z - zf) / z * f / (zf - f)
+    airy = 2.44 * lam * fn
+    for i in range(k):
+        c_out[i] = math.hypot(c_out[i], airy) / pitch  # the blur B in pixels
+    for i in range(k):
+        z, B = a_out[i], c_out[i]
+        lat = z * pitch / f * math.sqrt(sd * sd + B * B / 12.0)
+        dep = z * z * sd * math.sqrt(1.0 + (0.5 * B) ** 2) / ((f / pitch) * b)
+        a = lat * lat
+        a_out[i] = a
+        c_out[i] = dep * dep - a
+
+
+@nb.njit(cache=True, nogil=True)
+def _accumulate(Q, k, T, a_arr, c_arr, acc):  # pragma: no cover - compiled
+    """Add the first k points of Q, with their variances, to the sums ``acc`` in order.
 
     The point noise in object axes is ``S = R^T diag(a, a, b) R = a I + c u u^T`` (``a`` the lateral
     variance, ``c = b - a``, ``u`` the line of sight in the object frame, row 2 of R), so with
@@ -42,37 +86,25 @@ def _add_point(q0, q1, q2, nx, ny, nz, T, cam, sin_graze, sp, acc):  # pragma: n
     ``A^T S A = [[S, -S Q], [Q S, Q^T S Q]]`` with ``Q^T S Q = a (|q|^2 I - q q^T) + c w w^T``,
     ``w = Q^T u = u x q``: a few sums per point instead of two 6x6 products.
     """
-    v0, v1, v2 = cam[0] - q0, cam[1] - q1, cam[2] - q2
-    r = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
-    if (nx * v0 + ny * v1 + nz * v2) / r <= sin_graze:
-        return 0
-    # depth of the point in the camera: row 2 of T applied to q
-    z = T[2, 0] * q0 + T[2, 1] * q1 + T[2, 2] * q2 + T[2, 3]
-    pitch, f, sd, zf, fn, lam, b = sp[0], sp[1], sp[2], sp[3], sp[4], sp[5], sp[6]
-    defocus = (f / fn) * abs(z - zf) / z * f / (zf - f)
-    airy = 2.44 * lam * fn
-    B = math.hypot(defocus, airy) / pitch
-    lat = z * pitch / f * math.sqrt(sd * sd + B * B / 12.0)
-    dep = z * z * sd * math.sqrt(1.0 + (0.5 * B) ** 2) / ((f / pitch) * b)
-    a = lat * lat
-    c = dep * dep - a
     u0, u1, u2 = T[2, 0], T[2, 1], T[2, 2]
-    w0, w1, w2 = u1 * q2 - u2 * q1, u2 * q0 - u0 * q2, u0 * q1 - u1 * q0
-    q = (q0, q1, q2)
-    w = (w0, w1, w2)
-    acc[_N] += 1.0
-    acc[_A] += a
-    acc[_C] += c
-    acc[_AQ2] += a * (q0 * q0 + q1 * q1 + q2 * q2)
-    for i in range(3):
-        acc[_Q + i] += q[i]
-        acc[_AQ + i] += a * q[i]
-        acc[_CQ + i] += c * q[i]
-        for j in range(3):
-            acc[_QQ + 3 * i + j] += q[i] * q[j]
-            acc[_AQQ + 3 * i + j] += a * q[i] * q[j]
-            acc[_CWW + 3 * i + j] += c * w[i] * w[j]
-    return 1
+    for p in range(k):
+        q0, q1, q2 = Q[p, 0], Q[p, 1], Q[p, 2]
+        a, c = a_arr[p], c_arr[p]
+        w0, w1, w2 = u1 * q2 - u2 * q1, u2 * q0 - u0 * q2, u0 * q1 - u1 * q0
+        q = (q0, q1, q2)
+        w = (w0, w1, w2)
+        acc[_N] += 1.0
+        acc[_A] += a
+        acc[_C] += c
+        acc[_AQ2] += a * (q0 * q0 + q1 * q1 + q2 * q2)
+        for i in range(3):
+            acc[_Q + i] += q[i]
+            acc[_AQ + i] += a * q[i]
+            acc[_CQ + i] += c * q[i]
+            for j in range(3):
+                acc[_QQ + 3 * i + j] += q[i] * q[j]
+                acc[_AQQ + 3 * i + j] += a * q[i] * q[j]
+                acc[_CWW + 3 * i + j] += c * w[i] * w[j]
 
 
 @nb.njit(cache=True, nogil=True)
@@ -84,6 +116,34 @@ def _skew_into(v0, v1, v2, sign, M, r0, c0):  # pragma: no cover - compiled
     M[r0 + 1, c0 + 2] += -sign * v0
     M[r0 + 2, c0 + 0] += -sign * v1
     M[r0 + 2, c0 + 1] += sign * v0
+
+
+#: ``|H|_F |H^-1|_F`` below which ``cond_2(H) > 1e12`` cannot hold, even as SVD computes it: ten
+#: times below the limit, far more than the round-off of either (``|H|_F |H^-1|_F >= cond_2``).
+COND_SURELY_BELOW = 1e11
+
+
+@nb.njit(cache=True, nogil=True)
+def _ill_conditioned(H, Hi):  # pragma: no cover - compiled
+    """``np.linalg.cond(H) > 1e12`` for the symmetric H (6, 6), with ``H^-1`` into ``Hi`` when not.
+
+    The inverse is needed anyway; when ``|H|_F |H^-1|_F <= COND_SURELY_BELOW`` (every measurable
+    frame, cond ~1e4) the answer is no without the SVD (~8 us warm, ~20 in a trial); otherwise, or
+    when H is singular, the SVD decides, as it always did.
+    """
+    try:
+        Hi[:, :] = np.linalg.inv(H)
+    except Exception:  # singular: cond is inf
+        return True
+    h = 0.0
+    g = 0.0
+    for i in range(6):
+        for j in range(6):
+            h += H[i, j] * H[i, j]
+            g += Hi[i, j] * Hi[i, j]
+    if math.sqrt(h) * math.sqrt(g) <= COND_SURELY_BELOW:
+        return False
+    return np.linalg.cond(H) > 1e12
 
 
 @nb.njit(cache=True, nogil=True)
@@ -100,29 +160,34 @@ def hole_fit_covariance(T, geom, sp, corr_width, sin_graze, out):  # pragma: no 
     cam = np.empty(3)
     for i in range(3):
         cam[i] = -(T[0, i] * T[0, 3] + T[1, i] * T[1, 3] + T[2, i] * T[2, 3])
-    acc = np.zeros(40)
-    count = 0
     lo, hi = -(w + t), w + t
     n = _n_cells(lo, hi, s)
+    nu = _n_cells(-w, w, s)
+    nz = _n_cells(c, Hd, s)
+    Q = np.empty((n * n + 4 * nu * nz, 3))  # the facing points, in grid order
+    k = 0
     for a in range(n):
         x = lo + (a + 0.5) * (hi - lo) / n
         for b in range(n):
             y = lo + (b + 0.5) * (hi - lo) / n
             if max(abs(x), abs(y)) >= w + c:
-                count += _add_point(x, y, 0.0, 0.0, 0.0, -1.0, T, cam, sin_graze, sp, acc)
-    nu = _n_cells(-w, w, s)
-    nz = _n_cells(c, Hd, s)
+                k = _keep_if_facing(x, y, 0.0, 0.0, 0.0, -1.0, cam, sin_graze, Q, k)
     for axis in range(2):
-        for k in range(2):
-            sign = 1.0 if k == 0 else -1.0
+        for kk in range(2):
+            sign = 1.0 if kk == 0 else -1.0
             for a in range(nu):
                 u = -w + (a + 0.5) * (2.0 * w) / nu
                 for b in range(nz):
                     zz = c + (b + 0.5) * (Hd - c) / nz
                     if axis == 0:
-                        count += _add_point(sign * w, u, zz, -sign, 0.0, 0.0, T, cam, sin_graze, sp, acc)
+                        k = _keep_if_facing(sign * w, u, zz, -sign, 0.0, 0.0, cam, sin_graze, Q, k)
                     else:
-                        count += _add_point(u, sign * w, zz, 0.0, -sign, 0.0, T, cam, sin_graze, sp, acc)
+                        k = _keep_if_facing(u, sign * w, zz, 0.0, -sign, 0.0, cam, sin_graze, Q, k)
+    count = k
+    va, vc = np.empty(k), np.empty(k)
+    _point_variances(Q, k, T, sp, va, vc)
+    acc = np.zeros(40)
+    _accumulate(Q, k, T, va, vc, acc)
     # assemble H = sum A^T A and M = sum A^T S A from the sums
     H = np.zeros((6, 6))
     M = np.zeros((6, 6))
@@ -146,18 +211,23 @@ def hole_fit_covariance(T, geom, sp, corr_width, sin_graze, out):  # pragma: no 
     _skew_into(acc[_AQ], acc[_AQ + 1], acc[_AQ + 2], 1.0, SQ, 0, 0)
     K = np.zeros((3, 3))
     _skew_into(acc[_CQ], acc[_CQ + 1], acc[_CQ + 2], 1.0, K, 0, 0)
-    SQ += uu @ K
+    UK = np.empty((3, 3))
+    mat_mul(uu, K, UK)
+    SQ += UK
     for i in range(3):
         for j in range(3):
             M[i, 3 + j] = -SQ[i, j]
             M[3 + j, i] = -SQ[i, j]
-    if count < 3 or np.linalg.cond(H) > 1e12:
+    Hi = np.empty((6, 6))
+    if count < 3 or _ill_conditioned(H, Hi):
         for i in range(6):
             for j in range(6):
                 out[i, j] = 0.0
         return -1 if count >= 3 else count
-    Hi = np.linalg.inv(H)
-    C = Hi @ M @ Hi
+    HM = np.empty((6, 6))
+    C = np.empty((6, 6))
+    mat_mul(Hi, M, HM)
+    mat_mul(HM, Hi, C)
     for i in range(6):
         for j in range(6):
             out[i, j] = 0.5 * (C[i, j] + C[j, i])
@@ -211,7 +281,8 @@ def perturb(T, cov, z, out):  # pragma: no cover - compiled
         b = (1.0 - math.cos(th)) / th2
         c = (th - math.sin(th)) / (th2 * th)
     K = np.array([[0.0, -p2, p1], [p2, 0.0, -p0], [-p1, p0, 0.0]])
-    K2 = K @ K
+    K2 = np.empty((3, 3))
+    mat_mul(K, K, K2)
     E = np.eye(4)
     for i in range(3):
         for j in range(3):
@@ -223,10 +294,7 @@ def perturb(T, cov, z, out):  # pragma: no cover - compiled
             I = 1.0 if i == j else 0.0
             s += (I + b * K[i, j] + c * K2[i, j]) * xi[j]
         E[i, 3] = s
-    R = T @ E
-    for i in range(4):
-        for j in range(4):
-            out[i, j] = R[i, j]
+    mat_mul(T, E, out)
 
 
 @nb.njit(cache=True, nogil=True)
@@ -279,7 +347,100 @@ def inverse_site_link(pos, xmat, E_left, T_right, out):  # pragma: no cover - co
             S[i, j] = xmat[3 * j + i]
     for i in range(3):
         S[i, 3] = -(S[i, 0] * pos[0] + S[i, 1] * pos[1] + S[i, 2] * pos[2])
-    M = E_left @ S @ T_right
+    ES = np.empty((4, 4))
+    mat_mul(E_left, S, ES)
+    mat_mul(ES, T_right, out)
+
+
+# ---------------------------------------------------------------- fused per-tick paths of Perception
+# Each does what the step-by-step numpy code did (same operations in the same order: ``@`` is the
+# same BLAS call in numba as in numpy, so the products are bit for bit the same), in one call.
+
+
+@nb.njit(cache=True, nogil=True)
+def mark_delivered(state, tick, seq):  # pragma: no cover - compiled
+    """A source's state row after an accepted valid delivery (``Source.publish``'s bookkeeping)."""
+    state[STAMP] = tick
+    state[LAST_STAMP] = tick
+    state[SEQ] = seq
+    state[NOT_FOUND] = 0
+    state[COUNT0] += 1  # "accepted"
+
+
+@nb.njit(cache=True, nogil=True)
+def deliver_robot_link(pos, xmat, E_left, T_right, cov, T_src, cov_src, state, tick, seq):  # pragma: no cover - compiled
+    """:func:`inverse_site_link` into the source's ``T_src``, ``cov`` into ``cov_src``, the row marked."""
+    inverse_site_link(pos, xmat, E_left, T_right, T_src)
+    for i in range(6):
+        for j in range(6):
+            cov_src[i, j] = cov[i, j]
+    mark_delivered(state, tick, seq)
+
+
+@nb.njit(cache=True, nogil=True)
+def camera_poses(cam_xpos, cam_xmat, flip, T_world_hole, T_wc, T_ch):  # pragma: no cover - compiled
+    """``T_wc`` = the optical frame (MuJoCo's camera frame times ``flip``, World.T_world_camera_true)
+    and ``T_ch = T_wc^-1 T_world_hole`` (the true hole in the camera)."""
+    Rc = np.empty((3, 3))
+    mat_mul(cam_xmat.reshape(3, 3), flip, Rc)
     for i in range(4):
         for j in range(4):
-            out[i, j] = M[i, j]
+            T_wc[i, j] = 1.0 if i == j else 0.0
+    for i in range(3):
+        for j in range(3):
+            T_wc[i, j] = Rc[i, j]
+        T_wc[i, 3] = cam_xpos[i]
+    # -(R^T p), as numpy's matmul evaluates it on the (4, 4) pose's views (dgemv, R transposed)
+    p = np.empty(3)
+    mat_t_vec(Rc, cam_xpos, p)
+    Ti = np.eye(4)
+    for i in range(3):
+        for j in range(3):
+            Ti[i, j] = Rc[j, i]
+        Ti[i, 3] = -p[i]
+    mat_mul(Ti, T_world_hole, T_ch)
+
+
+@nb.njit(cache=True, nogil=True)
+def deliver_camera_frame(T_ch, cov, stereo, include_fit, geom, sp, corr_width, sin_graze, fit, factor, z,
+                         cam_T, cam_cov, cam_state, f1_pos, f1_xmat, T_base1_world, E1, cov_r1, r1_T, r1_cov,
+                         r1_state, tick, seq):  # pragma: no cover - compiled
+    """A found frame's covariance, measurement and deliveries; returns the fit's point count.
+
+    ``cov`` (6, 6) scratch: the stereo position covariance (``stereo``; else the caller filled it)
+    plus the fit covariance (``include_fit``, into ``fit``), times ``factor`` = ``G_s(S)`` times the
+    camera scale. With the fit and fewer than 3 points (or -1, ill-conditioned) nothing is delivered.
+    Otherwise the camera source gets ``perturb(T_ch, cov, z)`` and ``cov``, and arm 1's source its
+    reported pose at this tick, ``T_base1_world T_world_flange1 E1``, and ``cov_r1``; both rows marked.
+    """
+    if stereo:
+        stereo_position_covariance(T_ch, sp, cov)
+    n = 3
+    if include_fit:
+        n = hole_fit_covariance(T_ch, geom, sp, corr_width, sin_graze, fit)
+        if n < 3:
+            return n
+        for i in range(6):
+            for j in range(6):
+                cov[i, j] += fit[i, j]
+    for i in range(6):
+        for j in range(6):
+            cov[i, j] *= factor
+    perturb(T_ch, cov, z, cam_T)
+    for i in range(6):
+        for j in range(6):
+            cam_cov[i, j] = cov[i, j]
+    mark_delivered(cam_state, tick, seq)
+    S = np.eye(4)
+    for i in range(3):
+        for j in range(3):
+            S[i, j] = f1_xmat[3 * i + j]
+        S[i, 3] = f1_pos[i]
+    BS = np.empty((4, 4))
+    mat_mul(T_base1_world, S, BS)
+    mat_mul(BS, E1, r1_T)
+    for i in range(6):
+        for j in range(6):
+            r1_cov[i, j] = cov_r1[i, j]
+    mark_delivered(r1_state, tick, seq)
+    return n
