@@ -463,7 +463,8 @@ class TrialLoop:
                         and hand[3] is v[3] and hand[4:] == v[4:]):
                     h_args = self._hand6_args(hand)
             w.step()
-            perc.tick(w.tick)
+            if w.tick >= perc.next_due:  # Perception.tick has something to do (else it returns at once)
+                perc.tick(w.tick)
             est = perc.estimate
             if est is not raw_est:  # an estimator output (100 Hz): anchored by the guidance, recorded
                 raw_est = est
@@ -617,7 +618,8 @@ class TrialLoop:
                     coef[:] = axis.coefficients(h_k, damping + h_b)
                     h_key = (h_k, h_b)
             w.step()
-            perc.tick(w.tick)
+            if w.tick >= perc.next_due:  # Perception.tick has something to do (else it returns at once)
+                perc.tick(w.tick)
             est = perc.estimate
             if est is not raw_est:  # an estimator output (100 Hz): anchored by the guidance, recorded
                 raw_est = est
