@@ -6,8 +6,9 @@ old machine code when only the callee's file changes, so a source tree updated b
 run old arithmetic without a word (it happened here: after a rotation log moved into
 ``sim/_kernels.py``, a developer tree's trials differed from a fresh clone's until its caches were
 removed). :func:`configure` therefore points numba at
-``<base>/<digest>``, the digest covering every module that compiles kernels: any change to any of
-them starts from an empty cache (the first run after it compiles for about a minute), and a
+``<base>/<digest>``, the digest covering every module that compiles kernels and every package module
+they import from (constants compiled into a kernel come from there): any change to any of them
+starts from an empty cache (the first run after it compiles for about a minute), and a
 checkout of an older version finds its own folder again.
 
 ``<base>`` is ``$NUMBA_CACHE_DIR`` when the user set it, else ``$XDG_CACHE_HOME/shared-control/numba``
@@ -19,6 +20,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 import shutil
 import sys
 import time
@@ -32,15 +34,36 @@ PRUNE_AFTER_DAYS = 30
 _MARK = "SHARED_CONTROL_NUMBA_DIGEST"  # set for child processes: the folder is already configured
 
 
+_IMPORT = re.compile(r"^\s*from shared_control((?:\.\w+)*) import ([\w, ]+)", re.M)
+
+
+def digest_modules(package: Path | None = None) -> list[str]:
+    """The kernel modules and every package module they import from (constants compiled into the
+    kernels come from there too, e.g. the estimator's source layout), transitively; relative paths."""
+    root = Path(__file__).resolve().parent if package is None else Path(package)
+    todo, seen = [rel for rel in KERNEL_MODULES if (root / rel).is_file()], set()
+    while todo:
+        rel = todo.pop()
+        if rel in seen:
+            continue
+        seen.add(rel)
+        for mod, names in _IMPORT.findall((root / rel).read_text()):
+            base = Path(*mod.strip(".").split(".")) if mod else Path()
+            for name in (n.split(" as ")[0].strip() for n in names.split(",")):
+                for cand in (base / f"{name}.py", base.with_suffix(".py") if mod else None, base / "__init__.py"):
+                    if cand is not None and (root / cand).is_file():
+                        todo.append(cand.as_posix())
+                        break
+    return sorted(seen)
+
+
 def kernel_digest(package: Path | None = None) -> str:
-    """SHA-1 (16 hex digits) of the kernel modules' paths and bytes (absent modules skipped)."""
+    """SHA-1 (16 hex digits) of the paths and bytes of :func:`digest_modules`."""
     root = Path(__file__).resolve().parent if package is None else Path(package)
     h = hashlib.sha1()
-    for rel in KERNEL_MODULES:
-        p = root / rel
-        if p.is_file():
-            h.update(rel.encode())
-            h.update(p.read_bytes())
+    for rel in digest_modules(root):
+        h.update(rel.encode())
+        h.update((root / rel).read_bytes())
     return h.hexdigest()[:16]
 
 

@@ -21,15 +21,22 @@ def test_every_module_that_compiles_kernels_is_in_the_digest():
     assert compiling and compiling <= set(NC.KERNEL_MODULES)
 
 
+def test_the_digest_covers_the_modules_kernels_import_constants_from():
+    mods = NC.digest_modules()
+    assert set(NC.KERNEL_MODULES) <= set(mods)
+    assert {"estimation/sources.py", "uncertainty/se3.py"} <= set(mods)  # layouts and thresholds compiled in
+    assert "trial_loop.py" not in mods and "study/runner.py" not in mods  # callers from Python are not
+
+
 def test_a_change_to_any_kernel_module_changes_the_digest(tmp_path):
     copy = tmp_path / "shared_control"
-    for rel in NC.KERNEL_MODULES:
-        if (PACKAGE / rel).is_file():
-            (copy / rel).parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy(PACKAGE / rel, copy / rel)
+    for rel in NC.digest_modules():
+        (copy / rel).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy(PACKAGE / rel, copy / rel)
     d0 = NC.kernel_digest(copy)
     assert d0 == NC.kernel_digest(PACKAGE)
-    for rel in ("sim/_kernels.py", "teleop/_kernels.py"):  # a callee's module, a caller's module
+    # a callee's module, a caller's module, a module of constants
+    for rel in ("sim/_kernels.py", "teleop/_kernels.py", "estimation/sources.py"):
         p = copy / rel
         text = p.read_text()
         p.write_text(text + "\n# edited\n")
