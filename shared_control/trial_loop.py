@@ -1,4 +1,15 @@
-"""The 1 kHz loop of one trial (see :mod:`shared_control.trial` for the data flow) and its signal buffers."""
+"""The 1 kHz loop of one trial (see :mod:`shared_control.trial` for the data flow) and its signal buffers.
+
+:class:`TrialLoop` builds the trial's state (pre-positioning, mapping, channels, passivity ports)
+and runs one of two loops, :meth:`TrialLoop._run6` (6-DoF master) or :meth:`TrialLoop._run1`
+(1-DoF joystick). Each packs the components' per-tick vectors into two arenas (``_pack6``,
+``_pack1``; layouts and kernels in :mod:`shared_control._trial_kernels`, checked before the first
+tick) and does per tick, in Python, only the operator's ``act``, ``World.step``, ``Perception.tick``
+on the ticks it has something to do, and what is rare (video frames, estimator outputs, camera
+records, a changed alignment stiffness); everything else is one compiled call. The compiled ticks
+write a row table that :meth:`TrialLoop._derived_signals` scatters into :class:`Signals` after the
+loop (or, while a recording streams, for the rows it asks for with :meth:`TrialLoop.fill_rows`).
+"""
 
 from __future__ import annotations
 
