@@ -1,4 +1,4 @@
-"""Metrics of one trial, all from ground truth (the per-tick signals of :mod:`shared_control.trial_loop`).
+"""Metrics of one trial, all from ground truth (the per-tick signals of :mod:`shared_control.trial.signals`).
 
 Time and success
     ``task_time_s``: from tick 0 to the first tick whose insertion depth reaches the scenario's
@@ -65,7 +65,7 @@ from typing import Any
 import numpy as np
 
 from shared_control.scenario import Scenario
-from shared_control.trial_loop import CONTACT_MIN_N, Signals
+from shared_control.trial.signals import CONTACT_MIN_N, Signals
 
 HIDDEN_WINDOW_S = 0.02
 JAM_FORCE_N = 2.0

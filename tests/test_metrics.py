@@ -9,7 +9,7 @@ import pytest
 
 from shared_control.metrics import compute_metrics, hidden_force, jams, retries
 from shared_control.scenario import SCENARIOS_DIR, load_scenario
-from shared_control.trial_loop import Signals
+from shared_control.trial.signals import Signals
 
 F = np.array([[0.0, -3.0, 4.0]])  # |F| = 5 N
 ONE = np.ones(1)

@@ -25,7 +25,7 @@ def test_the_digest_covers_the_modules_kernels_import_constants_from():
     mods = NC.digest_modules()
     assert set(NC.KERNEL_MODULES) <= set(mods)
     assert {"estimation/sources.py", "uncertainty/se3.py"} <= set(mods)  # layouts and thresholds compiled in
-    assert "trial_loop.py" not in mods and "study/runner.py" not in mods  # callers from Python are not
+    assert "trial/loop.py" not in mods and "study/runner.py" not in mods  # callers from Python are not
 
 
 def test_a_change_to_any_kernel_module_changes_the_digest(tmp_path):

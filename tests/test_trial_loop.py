@@ -2,7 +2,7 @@
 
 :func:`_reference_run6` and :func:`_reference_run1` are the data flow of :mod:`shared_control.trial`
 written with the public methods of the world, the mapping, the channels, the energy ports, the
-guidance field and the master, in the order :func:`shared_control._trial_kernels.tick6` (resp.
+guidance field and the master, in the order :func:`shared_control.trial._kernels.tick6` (resp.
 ``tick1``) documents. Both runs start from the same scenario and seed, so any difference in
 operations or order shows as a mismatch.
 """
@@ -17,7 +17,7 @@ import pytest
 
 from shared_control.scenario import load_scenario
 from shared_control.trial import build_components
-from shared_control.trial_loop import TrialLoop, _biased
+from shared_control.trial.loop import TrialLoop, _biased
 
 # signals both loops write, compared row by row
 COMPARED = ("depth_m", "p_peg", "f_env", "f_ft", "f_felt", "f_fb", "f_guid", "f_guid_slave", "t_guid", "f_hand",
@@ -270,7 +270,7 @@ def test_compiled_1dof_tick_equals_the_components_stepped_by_their_methods(case)
 
 @pytest.mark.parametrize("name", ["lab_6dof", "interact_joystick"])
 def test_an_arena_slot_of_another_length_is_refused(name):
-    from shared_control import _trial_kernels as TRK
+    from shared_control.trial import _kernels as TRK
     from shared_control.errors import SharedControlError
 
     sc = dataclasses.replace(load_scenario(name), time_limit_s=0.05)

@@ -157,7 +157,7 @@ def force_stats(f_env, dt: float) -> dict:
     import numpy as np
 
     from shared_control.metrics import HIDDEN_WINDOW_S, moving_average
-    from shared_control.trial_loop import CONTACT_MIN_N
+    from shared_control.trial.signals import CONTACT_MIN_N
 
     mag = np.linalg.norm(f_env, axis=1)
     c = mag > CONTACT_MIN_N

@@ -1,7 +1,7 @@
 """Real-time factor of the default trial (no camera images) against bare physics on the same model.
 
 In one process: the default scenario's trial (scenarios/lab_6dof.toml unless --scenario; the loop
-of shared_control.trial_loop timed alone, after the components are built) and, on a fresh World of
+of shared_control.trial.loop timed alone, after the components are built) and, on a fresh World of
 the same scene, the same number of ticks of bare ``mj_step`` (controls held) and of ``World.step``
 (arm 2's impedance law and arm 1's camera servo). Real-time factor = simulated time / time spent;
 the ratio trial / bare says what the loop costs beyond the physics. --repeats runs everything
@@ -84,7 +84,7 @@ def measure(scenario, repeats: int = 1, cpu: bool = False, breakdown: bool = Fal
 
     from shared_control.sim.world import World
     from shared_control.trial import build_components
-    from shared_control.trial_loop import TrialLoop
+    from shared_control.trial.loop import TrialLoop
 
     clock = time.process_time if cpu else time.perf_counter
     warm = dataclasses.replace(scenario, time_limit_s=0.3)

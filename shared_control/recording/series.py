@@ -3,7 +3,7 @@
 Each :data:`SERIES` entry is one entity under ``/signals/<panel>/`` (one panel per time-series view
 of the default blueprint, :mod:`~shared_control.recording.blueprint`) holding several series, each
 ``Part(label, unit, values, width)``: ``values(A, rows, ctx)`` returns ``(len(rows), width)`` from
-the trial's signal arrays ``A`` (:data:`shared_control.trial_loop.SIGNALS`) at the tick indices
+the trial's signal arrays ``A`` (:data:`shared_control.trial.signals.SIGNALS`) at the tick indices
 ``rows``. A few wide entities instead of one per signal: a ``send_columns`` call costs about the
 same whatever its width, and there is one call per entity and block (no Rerun call per tick). The
 series are named ``<label> <axis> [unit]`` in the legend. Time line ``sim_time`` (trial time).

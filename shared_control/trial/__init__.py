@@ -27,10 +27,10 @@ Random generators: ``numpy.random.SeedSequence(seed).spawn(len(STREAMS))``; chil
 component ``STREAMS[i]``. A child's draws depend only on the seed and its index, so adding a
 component at the end of :data:`STREAMS` changes no other component's draws.
 
-Execution (:mod:`shared_control.trial_loop`): with a 6-DoF master, Python runs per tick only the
+Execution (:mod:`shared_control.trial.loop`): with a 6-DoF master, Python runs per tick only the
 operator, ``World.step`` and ``perception.tick``; everything else of the tick above, and the
 outgoing half of the next tick (it does not depend on the hand), is one compiled call
-(:func:`shared_control._trial_kernels.tick6`) on the components' own state vectors, gathered in two
+(:func:`shared_control.trial._kernels.tick6`) on the components' own state vectors, gathered in two
 arenas. Video frames, estimator outputs (the guidance takes them) and camera records stay in
 Python. ``tests/test_trial_loop.py`` checks the compiled tick against the components stepped by
 their methods, bit for bit.
@@ -51,7 +51,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shared_control.scenario import Scenario
-from shared_control.trial_loop import CONTACT_MIN_N, SIGNALS, Signals, TrialLoop  # noqa: F401 (re-exported)
+from shared_control.trial.loop import CONTACT_MIN_N, SIGNALS, Signals, TrialLoop  # noqa: F401 (re-exported)
 
 Array = NDArray[np.float64]
 

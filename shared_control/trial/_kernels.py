@@ -1,4 +1,4 @@
-"""Compiled (numba) 6-DoF and 1-DoF trial ticks (:mod:`shared_control.trial_loop`) and the layout of their state.
+"""Compiled (numba) 6-DoF and 1-DoF trial ticks (:mod:`shared_control.trial.loop`) and the layout of their state.
 
 Numba unboxes every array argument of every call (~0.13 us apiece), so the loop's state lives in two
 arenas (:func:`shared_control.teleop._arena.pack_arrays`): the float arena ``Fa`` holds the master's,

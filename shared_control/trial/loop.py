@@ -1,0 +1,306 @@
+"""The 1 kHz loop of one trial (see :mod:`shared_control.trial` for the data flow).
+
+:class:`TrialLoop` builds the trial's state (pre-positioning, mapping, channels, passivity ports)
+and runs one of two loops, ``_run6`` (6-DoF master, :mod:`.six`) or ``_run1`` (1-DoF joystick,
+:mod:`.one`), which it inherits from their modules. Each packs the components' per-tick vectors
+into two arenas (``_pack6``, ``_pack1``; layouts and kernels in :mod:`shared_control.trial._kernels`,
+checked before the first tick) and does per tick, in Python, only the operator's ``act``, ``World.step``, ``Perception.tick``
+on the ticks it has something to do, and what is rare (video frames, estimator outputs, camera
+records, a changed alignment stiffness); everything else is one compiled call. The compiled ticks
+write a row table that :meth:`TrialLoop._derived_signals` scatters into :class:`Signals` after the
+loop (or, while a recording streams, for the rows it asks for with :meth:`TrialLoop.fill_rows`).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from shared_control.errors import SharedControlError
+from shared_control.scenario import Scenario
+from shared_control.teleop.channel import Channel
+from shared_control.teleop.mapping import Mapping6
+from shared_control.teleop.passivity import EnergyPort
+from shared_control.trial.one import Loop1
+from shared_control.trial.signals import CONTACT_MIN_N, SIGNALS, Signals  # noqa: F401 (re-exported)
+from shared_control.trial.six import Loop6
+from shared_control.uncertainty import se3
+
+Array = NDArray[np.float64]
+
+def _inv_into(T: Array, out: Array) -> None:
+    """``out = T^-1`` for a rigid transform (4, 4)."""
+    R = T[:3, :3]
+    out[:3, :3] = R.T
+    out[:3, 3] = -(R.T @ T[:3, 3])
+    out[3, 3] = 1.0
+
+
+def _min_jerk(u: float) -> tuple[float, float]:
+    u = min(max(u, 0.0), 1.0)
+    return 10 * u**3 - 15 * u**4 + 6 * u**5, 30 * u**2 - 60 * u**3 + 30 * u**4
+
+
+
+
+def _biased(est: Any, bias_T: Array) -> Any:
+    """The estimate with ``T_peg_hole_est exp(hat(bias))`` (a right perturbation in the hole frame)."""
+    import dataclasses
+
+    return dataclasses.replace(est, T_peg_hole_est=est.T_peg_hole_est @ bias_T)
+
+
+class TrialLoop(Loop6, Loop1):
+    """State and stepping of one trial; :meth:`run` returns ``(status, reason)``."""
+
+    _biased = staticmethod(_biased)
+
+    def __init__(self, scenario: Scenario, comp: Any) -> None:
+        from shared_control.operator.protocol import OperatorContext, OperatorObservation, handle_peg_rotation
+
+        s = self.scenario = scenario
+        self.world, self.master, self.operator = comp.world, comp.master, comp.operator
+        self.perception, self.guidance = comp.perception, comp.guidance
+        w, m = self.world, self.master
+        self.tick_s = s.tick_s
+        if abs(w.dt_s - self.tick_s) > 1e-12 or abs(m.tick_s - self.tick_s) > 1e-12:
+            raise SharedControlError(f"ticks differ: world {w.dt_s!r} s, master {m.tick_s!r} s, scenario {self.tick_s!r} s")
+        self.one_dof = s.master.kind == "1dof"
+        c = s.coupling
+        self.sp, self.sf = c.position_scale, c.force_scale
+        self.signals = Signals(s.n_ticks, self.tick_s)
+        if w.model.nq != SIGNALS["qpos"][0]:
+            raise SharedControlError(f"the world's model has {w.model.nq} joint positions; the signal qpos holds "
+                                     f"{SIGNALS['qpos'][0]}")
+        self.success_tick: int | None = None
+        # the arm's impedance, then the pre-positioning move to the start
+        w.set_stiffness(np.asarray(s.arm.stiffness), damping_ratio=np.full(6, s.arm.damping_ratio), immediately=True)
+        w.set_stiffness_rate(np.asarray(s.arm.stiffness_rate))
+        self._preposition()
+        self.tick0 = w.tick
+        T0 = self.T_start = w.T_world_peg_true()
+        T0[:3, 3] = self._p_start
+        T0[:3, :3] = self._R_start
+        self.T_world_hole_true = w.T_world_hole_true()  # the board is fixed
+        self.arm_stiffness = np.asarray(s.arm.stiffness, dtype=float)
+        # mapping, channels, passivity ports
+        g = comp.rngs
+        if self.one_dof:
+            p = m.params
+            ctx = OperatorContext(master_kind="1dof", tick_s=self.tick_s, time_limit_s=s.time_limit_s,
+                                  position_scale=self.sp, force_scale=self.sf, workspace_shape="range",
+                                  workspace_m=tuple(p.range_m))
+            self.x0 = float(m.position_measured)
+            self.fwd = Channel(c.forward, self.tick_s, 3, g["channel_forward"], np.array([self.x0, 0.0, 0.0]))
+        else:
+            p = m.params
+            self.mapping = Mapping6(self.sp, self.sf)
+            pm, Rm = m.pose_measured()
+            self.mapping.engage(pm, Rm, T0[:3, 3], T0[:3, :3])
+            ctx = OperatorContext(master_kind="6dof", tick_s=self.tick_s, time_limit_s=s.time_limit_s,
+                                  position_scale=self.sp, force_scale=self.sf, workspace_shape=p.workspace,
+                                  workspace_m=tuple(p.workspace_m),
+                                  R_handle_peg=handle_peg_rotation(Rm, self.mapping.R_tm, T0[:3, :3]))
+            init = np.concatenate([T0[:3, 3], T0[:3, :3].ravel(), np.zeros(7)])
+            self.fwd = Channel(c.forward, self.tick_s, 19, g["channel_forward"], init)
+        z0 = T0[:3, 2].copy()
+        self.bwd = Channel(c.backward, self.tick_s, 13, g["channel_backward"], np.concatenate([np.zeros(10), z0]))
+        import dataclasses
+
+        video_cfg = dataclasses.replace(c.backward, period_s=s.video_period_s)
+        self.video = Channel(video_cfg, self.tick_s, 17, g["video"], np.concatenate([self._T_peg_hole().ravel(), [0.0]]))
+        self.port_m, self.port_s = EnergyPort(self.tick_s), EnergyPort(self.tick_s)
+        self.tdpa = c.passivity == "tdpa"
+        b = np.asarray(s.estimate_bias, dtype=float)
+        self.bias_T = se3.exp(b) if np.any(b != 0.0) else None
+        self.obs = OperatorObservation()
+        self.operator.reset(ctx)
+        w.set_setpoint(T0)
+
+    # ------------------------------------------------------------------------------------------ setup
+    def _preposition(self) -> None:
+        """Move the peg from its aligned start to ``start_offset_m`` (min-jerk, 80 % of the time, then hold)."""
+        s, w = self.scenario, self.world
+        T = w.T_world_peg_true()
+        p0, R0 = T[:3, 3].copy(), T[:3, :3].copy()
+        d = np.asarray(s.start_offset_m, dtype=float)
+        n = int(round(s.preposition_s / self.tick_s))
+        n_move = int(0.8 * n)
+        tw = np.zeros(6)
+        for k in range(n):
+            if n_move > 0 and k < n_move:
+                u, du = _min_jerk((k + 1) / n_move)
+                T[:3, 3] = p0 + u * d
+                tw[:3] = d * (du / (n_move * self.tick_s))
+            else:
+                T[:3, 3] = p0 + d
+                tw[:3] = 0.0
+            w.set_setpoint(T, tw)
+            w.step()
+        self._p_start, self._R_start = p0 + d, R0
+
+    def _T_peg_hole(self) -> Array:
+        Tp = self.world.T_world_peg_true()
+        return se3.inv(Tp) @ self.world.T_world_hole_true()
+
+    # ------------------------------------------------------------------------------------------ run
+    def run(self, progress=None) -> tuple[str, str]:
+        """Step until inserted, the operator stops, the time limit or a failure."""
+        try:
+            out = self._run(progress)
+        except SharedControlError as exc:
+            self.signals.used = self._k
+            out = "failed", f"{type(exc).__name__}: {exc}"
+        except FloatingPointError as exc:
+            self.signals.used = self._k
+            out = "failed", f"non-finite arithmetic: {exc}"
+        self._hold_estimate_rows()
+        self._derived_signals()
+        return out
+
+    def fill_rows(self, k0: int, k1: int) -> None:
+        """Fill the derived and held signals of rows ``k0 .. k1-1`` now, as the end of :meth:`run` does for all.
+
+        For streaming a running trial's signals (:mod:`shared_control.recording`): call it from the
+        ``progress`` callback with rows the loop has finished (``k1`` at most the current tick). The
+        end of :meth:`run` recomputes every row, so calling this changes no signal and no metric.
+        """
+        self._hold_estimate_rows(k0, k1)
+        self._derived_signals(k0, k1)
+
+    def _derived_signals(self, k0: int = 0, k1: int | None = None) -> None:
+        """Signals filled after the loop: the loop's row table scattered (6-DoF or 1-DoF), contact, gain
+        diagonal, stiffness (6-DoF: constant after the start)."""
+        n, A = self.signals.used if k1 is None else k1, self.signals.arrays
+        rows = getattr(self, "_rows", None)
+        if rows is not None and n > k0:  # the 6-DoF tick's rows (layout ROW_* of ._kernels)
+            from shared_control.trial import _kernels as TRK
+            from shared_control.teleop import _kernels as TK
+
+            r = rows[k0:n]
+            for key, col in (("p_master", TK.M_P), ("v_master", TK.M_V), ("w_master", TK.M_W), ("f_felt", TK.M_F),
+                             ("t_guid", TK.M_T), ("f_hand", TK.M_HF), ("p_peg", TRK.ROW_PPEG),
+                             ("f_env", TRK.ROW_FENV), ("f_ft", TRK.ROW_FFT), ("f_fb", TRK.ROW_FFB),
+                             ("f_guid", TRK.ROW_FG)):
+                A[key][k0:n] = r[:, col:col + 3]
+            A["r_master"][k0:n] = se3.so3_log(r[:, TK.M_R:TK.M_R + 9].reshape(n - k0, 3, 3))
+            A["depth_m"][k0:n] = r[:, TRK.ROW_DEPTH]
+            A["f_guid_slave"][k0:n] = r[:, TRK.ROW_FGS:TRK.ROW_FGS + 6]
+            A["gain_scale"][k0:n] = r[:, TRK.ROW_GS:TRK.ROW_GS + 6]
+            A["energy"][k0:n] = r[:, TRK.ROW_EN:TRK.ROW_EN + 5]
+            A["R_peg"][k0:n] = r[:, TRK.ROW_RPEG:TRK.ROW_RPEG + 9].reshape(n - k0, 3, 3)
+            A["qpos"][k0:n] = r[:, TRK.ROW_QPOS:]
+        rows1 = getattr(self, "_rows1", None)
+        if rows1 is not None and n > k0:  # the 1-DoF tick's rows (layout ROW1_* of ._kernels)
+            from shared_control.trial import _kernels as TRK
+
+            r = rows1[k0:n]
+            for key, col, width in (("p_peg", TRK.ROW1_PPEG, 3), ("f_env", TRK.ROW1_FENV, 3), ("f_ft", TRK.ROW1_FFT, 3),
+                                    ("f_felt", TRK.ROW1_FELT, 3), ("f_fb", TRK.ROW1_FFB, 3), ("f_guid", TRK.ROW1_FG, 3),
+                                    ("f_guid_slave", TRK.ROW1_FGS, 6), ("axis", TRK.ROW1_AXIS, 3),
+                                    ("gain_scale", TRK.ROW1_GS, 6), ("stiffness", TRK.ROW1_STIFF, 6),
+                                    ("energy", TRK.ROW1_EN, 5)):
+                A[key][k0:n] = r[:, col:col + width]
+            for key, col in (("f_hand", TRK.ROW1_FHAND), ("v_master", TRK.ROW1_VM), ("p_master", TRK.ROW1_PM)):
+                A[key][k0:n, 0] = r[:, col]  # the joystick: column 0
+            A["depth_m"][k0:n] = r[:, TRK.ROW1_DEPTH]
+            A["R_peg"][k0:n] = r[:, TRK.ROW1_RPEG:TRK.ROW1_RPEG + 9].reshape(n - k0, 3, 3)
+            A["qpos"][k0:n] = r[:, TRK.ROW1_QPOS:]
+        fe = A["f_env"][k0:n]
+        A["contact"][k0:n] = np.einsum("ij,ij->i", fe, fe) > CONTACT_MIN_N * CONTACT_MIN_N
+        A["gain_diag"][k0:n] = A["gain_scale"][k0:n] * np.asarray(self.scenario.guidance.stiffness, dtype=float)
+        if not self.one_dof:  # only the 1-DoF alignment changes the slave's stiffness after the start
+            A["stiffness"][k0:n] = self.world.controller.k_cur
+
+    def _hold_estimate_rows(self, k0: int = 0, k1: int | None = None) -> None:
+        """The estimate's error and NEES at each estimator output, then a sample-and-hold between outputs.
+
+        ``e = log(T_peg_hole_est^-1 T_peg_hole_true)`` (hole frame, as
+        :func:`shared_control.vision.perception.estimate_error`) and ``NEES = e^T cov_hole^-1 e``
+        (a pseudo-inverse where the covariance is singular, e.g. error models scaled to 0).
+        """
+        rows = getattr(self, "_est_rows", None)
+        if rows is None:
+            return
+        n = self.signals.used if k1 is None else k1
+        A = self.signals.arrays
+        valid = k0 + np.flatnonzero(rows[k0:n] & (A["est_valid"][k0:n] > 0.5))
+        if valid.size:
+            T_true = self._T_true_rows[valid] @ self.T_world_hole_true  # T_peg_world T_world_hole
+            e = se3.log(se3.inv(self._T_est_rows[valid]) @ T_true)
+            cov = A["cov"][valid]
+            try:
+                nees = np.einsum("ij,ij->i", e, np.linalg.solve(cov, e[..., None])[..., 0])
+            except np.linalg.LinAlgError:
+                nees = np.einsum("ij,ijk,ik->i", e, np.linalg.pinv(cov, hermitian=True), e)
+            A["est_err"][valid] = e
+            A["nees"][valid] = nees
+        idx = np.where(rows[:n], np.arange(n), -1)
+        np.maximum.accumulate(idx, out=idx)
+        idx = idx[k0:]
+        have = idx >= 0
+        for key in ("cov", "est_valid", "est_err", "nees", "T_world_hole_est"):
+            a = A[key]
+            a[k0:n][have] = a[idx[have]]
+
+    def _run(self, progress) -> tuple[str, str]:
+        n = self.signals.n
+        self._k = 0
+        self._seen = False
+        self._vb = np.zeros(17)
+        self._est_rows = np.zeros(n, dtype=bool)  # rows written at estimator outputs (held after the loop)
+        # the estimate and the truth at each output; the errors are computed in one batch after the loop
+        self._T_est_rows = np.zeros((n, 4, 4))
+        self._T_true_rows = np.zeros((n, 4, 4))
+        return self._run1(progress) if self.one_dof else self._run6(progress)
+
+    # ------------------------------------------------------------------------------------------ shared steps
+    def _video_push(self, k: int) -> None:
+        """A video frame of the true peg-hole pose and whether it is inserted, into the video channel."""
+        w, vb = self.world, self._vb
+        Tph = se3.inv(w.T_world_peg_true()) @ self.T_world_hole_true
+        vb[:16] = Tph.ravel()
+        vb[16] = 1.0 if w.insertion_depth_m() >= self.scenario.insertion_depth_m else 0.0
+        self.video.push(k, vb)
+
+    def _video_pull(self, k: int) -> None:
+        """What the operator's screen shows at tick ``k``, into the observation."""
+        video, obs = self.video, self.obs
+        rv = video.pull(k)
+        if not self._seen and video.held_send_tick >= 0:
+            self._seen = True
+        obs.T_peg_hole_seen = rv[:16].reshape(4, 4)
+        obs.inserted_seen = bool(rv[16] > 0.5)
+        obs.seen = self._seen
+
+    def _record_estimate(self, k: int, est: Any, T_peg: Array) -> None:
+        """Row ``k`` of an estimator output: covariance, estimate in the world, the pair for the errors."""
+        A = self.signals.arrays
+        A["cov"][k] = est.cov_hole
+        np.matmul(T_peg, est.T_peg_hole_est, out=A["T_world_hole_est"][k])
+        self._est_rows[k] = True
+        if est.valid:
+            A["est_valid"][k] = 1.0
+            self._T_est_rows[k] = est.T_peg_hole_est
+            _inv_into(T_peg, self._T_true_rows[k])
+
+    def _record_vision(self, k: int, lv: Any) -> None:
+        row = self.signals.arrays["vision"][k]
+        row[0], row[1], row[2], row[3] = 1.0, lv.found, lv.dropped, lv.score
+
+    def _end(self, k: int, status: str, reason: str) -> tuple[str, str]:
+        self.signals.used = k + 1
+        if status == "success":
+            self.success_tick = k
+        return status, reason
+
+    def _stopped(self, k: int) -> tuple[str, str]:
+        st = str(getattr(self.operator, "status", "done"))
+        return self._end(k, "gave_up", f"the operator stopped ({st}) at {k * self.tick_s:.3f} s before the insertion depth")
+
+    def _timeout(self) -> tuple[str, str]:
+        s = self.scenario
+        self.signals.used = self.signals.n
+        return "timeout", f"the insertion depth {s.insertion_depth_m:g} m was not reached within {s.time_limit_s:g} s"

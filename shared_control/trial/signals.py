@@ -1,0 +1,69 @@
+"""The per-tick signals of a trial: their names, shapes and frames, and the preallocated buffers.
+
+Written by the loop (:mod:`shared_control.trial.loop`), read by the metrics, the recordings and the
+studies.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+
+#: Below this environment force [N] the peg counts as out of contact for the metrics (the
+#: taskboard sensor's force with the peg resting lightly is several times larger; its noise floor
+#: in free motion is below 1e-6 N).
+CONTACT_MIN_N = 0.1
+#: Every this many ticks the loop checks that the state is finite.
+FINITE_CHECK_TICKS = 50
+
+#: Per-tick signals: name -> trailing shape. World (task) frame unless the comment says otherwise.
+SIGNALS: dict[str, tuple[int, ...]] = {
+    "depth_m": (),            # insertion depth of the peg tip along the hole axis (truth) [m]
+    "p_peg": (3,),            # true peg tip position, world [m]
+    "f_env": (3,),            # true environment force on the peg (taskboard sensor, weight removed) [N]
+    "contact": (),            # 1.0 when |f_env| > CONTACT_MIN_N
+    "f_ft": (3,),             # wrist F/T contact force as measured (weight removed) [N]
+    "f_felt": (3,),           # force of the master's motor on the hand, task axes, master units [N]
+    "f_fb": (3,),             # its feedback part (after saturation / TDPA, same factor) [N]
+    "f_guid": (3,),           # its guidance part [N]
+    "t_guid": (3,),           # guidance torque rendered on a 6-DoF master [Nm]
+    "f_guid_slave": (6,),     # guidance wrench computed at the remote site, world, at the tip
+    "axis": (3,),             # 1-DoF: the joystick axis (z of the alignment reference) in the task frame
+    "f_hand": (3,),           # the hand's force on the handle, master frame (1-DoF: column 0) [N]
+    "v_master": (3,),         # master velocity, master frame (1-DoF: column 0) [m/s]
+    "w_master": (3,),         # master angular velocity (6-DoF) [rad/s]
+    "p_master": (3,),         # master position (1-DoF: column 0) [m]
+    "r_master": (3,),         # 6-DoF handle orientation, rotation vector log(R) in the master base frame [rad]
+    "gain_diag": (6,),        # guidance gain matrix in use, diagonal [N/m x3, Nm/rad x3]
+    "gain_scale": (6,),       # per-direction fraction of nominal
+    "cov": (6, 6),            # estimator's cov_hole (hole frame, SI), as guidance saw it (NaN before the first)
+    "est_valid": (),          # 1.0 when the estimate is valid
+    "est_err": (6,),          # e = log(T_peg_hole_used^-1 T_peg_hole_true), hole frame (held between updates)
+    "nees": (),               # xi^T cov_hole^-1 xi (held between estimator updates)
+    "stiffness": (6,),        # slave stiffness in use [N/m, Nm/rad]
+    # for recordings (shared_control.recording): the scene's pose, the estimate in the world, vision, TDPA books
+    "qpos": (14,),            # MuJoCo joint positions: arm 1 (camera) joints 1-7, then arm 2 (slave) joints 1-7 [rad]
+    "R_peg": (3, 3),          # true peg-tip orientation, world
+    "T_world_hole_est": (4, 4),  # estimated hole in the world, T_world_peg T_peg_hole_est (held; NaN before the first)
+    "vision": (4,),           # at a camera frame's tick: [1, found, dropped, matching score]; zeros elsewhere
+    "energy": (5,),           # TDPA only: master port in, out, dissipated, slave port in [J], master controller active
+}
+
+class Signals:
+    """Preallocated per-tick arrays (``n`` rows; ``used`` of them filled). ``signals["f_env"]`` is a view."""
+
+    def __init__(self, n: int, tick_s: float) -> None:
+        self.n, self.used, self.tick_s = int(n), 0, float(tick_s)
+        self.arrays = {k: np.zeros((self.n, *s)) for k, s in SIGNALS.items()}
+        for k in ("cov", "est_err", "nees", "T_world_hole_est"):
+            self.arrays[k].fill(np.nan)
+
+    def __getitem__(self, name: str) -> Array:
+        return self.arrays[name][: self.used]
+
+    @property
+    def t_s(self) -> Array:
+        """Trial time of each filled row [s]."""
+        return np.arange(self.used) * self.tick_s
