@@ -24,6 +24,23 @@ COMPARED = ("depth_m", "p_peg", "f_env", "f_ft", "f_felt", "f_fb", "f_guid", "f_
             "p_master", "v_master", "w_master", "gain_scale", "energy", "est_valid", "cov")
 
 
+def _run_and_compare(sc, n: int, ref: dict, keys) -> TrialLoop:
+    """Run the compiled loop for ``n`` ticks; every signal in ``keys`` equal to ``ref``'s bit for bit."""
+    loop = TrialLoop(sc, build_components(sc))
+    status, reason = loop.run()
+    assert loop.signals.used == n, reason
+    for key in keys:
+        got = loop.signals[key]
+        if key in ("cov", "est_valid"):  # written at estimator outputs only, then held: compare the outputs
+            rows = np.flatnonzero(loop._est_rows[:n])
+            assert rows.size > 50
+            got, want = got[rows], ref[key][rows]
+        else:
+            want = ref[key]
+        np.testing.assert_array_equal(got, want, err_msg=key)
+    return loop
+
+
 def _reference_run6(scenario, n_ticks: int) -> dict[str, np.ndarray]:
     comp = build_components(scenario)
     loop = TrialLoop(scenario, comp)
@@ -114,18 +131,7 @@ def test_compiled_6dof_tick_equals_the_components_stepped_by_their_methods(case)
     sc = dataclasses.replace(sc, time_limit_s=1.6)  # a reach, the first estimates and the gains rising
     n = sc.n_ticks
     ref = _reference_run6(sc, n)
-    loop = TrialLoop(sc, build_components(sc))
-    status, reason = loop.run()
-    assert loop.signals.used == n, reason
-    for key in COMPARED:
-        got = loop.signals[key]
-        if key in ("cov", "est_valid"):  # written at estimator outputs only, then held: compare the outputs
-            rows = np.flatnonzero(loop._est_rows[:n])
-            assert rows.size > 50
-            got, want = got[rows], ref[key][rows]
-        else:
-            want = ref[key]
-        np.testing.assert_array_equal(got, want, err_msg=key)
+    loop = _run_and_compare(sc, n, ref, COMPARED)
     assert np.any(loop.signals["gain_scale"] > 0.0)  # the guidance acted
     assert np.any(np.linalg.norm(loop.signals["f_guid"], axis=1) > 0.0)
 
@@ -243,18 +249,7 @@ def test_compiled_1dof_tick_equals_the_components_stepped_by_their_methods(case)
     sc = dataclasses.replace(edit(load_scenario(name)), time_limit_s=1.8)  # a reach, the estimates, the gains rising
     n = sc.n_ticks
     ref = _reference_run1(sc, n)
-    loop = TrialLoop(sc, build_components(sc))
-    status, reason = loop.run()
-    assert loop.signals.used == n, reason
-    for key in COMPARED1:
-        got = loop.signals[key]
-        if key in ("cov", "est_valid"):  # written at estimator outputs only, then held: compare the outputs
-            rows = np.flatnonzero(loop._est_rows[:n])
-            assert rows.size > 50
-            got, want = got[rows], ref[key][rows]
-        else:
-            want = ref[key]
-        np.testing.assert_array_equal(got, want, err_msg=key)
+    loop = _run_and_compare(sc, n, ref, COMPARED1)
     # the joystick's state is written back into the device after the loop
     assert loop.master.position_m == ref["p_master"][-1, 0] and loop.master.velocity_m_s == ref["v_master"][-1, 0]
     assert np.any(loop.signals["gain_scale"] > 0.0)  # the guidance acted

@@ -11,21 +11,9 @@ from __future__ import annotations
 
 import numba as nb
 import numpy as np
-from numba import types
-from numba.core.extending import intrinsic
 
 from shared_control.estimation.sources import EVENTS, NONE, NOT_FOUND, STAMP
-
-
-@intrinsic
-def fma(typingctx, a, b, c):
-    """``a * b + c`` rounded once (LLVM's ``llvm.fma.f64``; a libm call where the CPU has no FMA)."""
-    sig = types.float64(types.float64, types.float64, types.float64)
-
-    def codegen(context, builder, signature, args):
-        return builder.fma(*args)
-
-    return sig, codegen
+from shared_control.uncertainty._kernels import fma
 
 
 # The small products below replace numba's ``@`` (a BLAS call and a fresh array, ~0.3 us each warm and

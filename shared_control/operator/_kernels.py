@@ -53,7 +53,9 @@ import math
 import numpy as np
 from numba import njit
 
-from shared_control.teleop._kernels import fma, mat3_mul, rotvec_exp_into
+from shared_control.operator import motion as _motion
+from shared_control.teleop._kernels import mat3_mul, rotvec_exp_into
+from shared_control.uncertainty._kernels import fma
 
 # ---- phases of the per-tick motion
 HOLD, SEGMENT, INSERT, WIGGLE = 0, 1, 2, 3
@@ -89,16 +91,8 @@ def arena_size(n_delay: int) -> int:
     return RING + (n_delay + 1) * W
 
 
-@njit(cache=True)
-def min_jerk(tau):  # pragma: no cover - compiled
-    """``(s, s', s'')`` of :func:`shared_control.operator.motion.min_jerk`, the same expressions."""
-    if tau <= 0.0:
-        return 0.0, 0.0, 0.0
-    if tau >= 1.0:
-        return 1.0, 0.0, 0.0
-    t2 = tau * tau
-    return (t2 * tau * (10.0 - 15.0 * tau + 6.0 * t2), 30.0 * t2 * (1.0 - 2.0 * tau + t2),
-            60.0 * tau * (1.0 - 3.0 * tau + 2.0 * t2))
+#: :func:`shared_control.operator.motion.min_jerk` compiled (one definition, the same expressions).
+min_jerk = njit(cache=True)(_motion.min_jerk)
 
 
 # ---------------------------------------------------------------- a glance

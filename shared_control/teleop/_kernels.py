@@ -13,11 +13,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, types
-from numba.core.extending import intrinsic
+from numba import njit
 
 from shared_control.sim import _kernels as SK
 from shared_control.teleop._axis import axis_step
+from shared_control.uncertainty._kernels import fma
 
 # ---- 6-DoF master: state and parameter vector layout
 M_P, M_V, M_R, M_W = 0, 3, 6, 15          # position (3), velocity (3), rotation (9, row-major), angular velocity (3)
@@ -36,17 +36,6 @@ C_SIZE = 13
 # ---- channel integer state layout
 I_DELAY, I_PERIOD, I_JITTER, I_SIZE, I_BAD, I_UI, I_SENT, I_LOST, I_DELIV, I_HELD = range(10)
 I_LEN = 10
-
-
-@intrinsic
-def fma(typingctx, a, b, c):
-    """``a * b + c`` rounded once (LLVM's ``llvm.fma.f64``; a libm call where the CPU has no FMA)."""
-    sig = types.float64(types.float64, types.float64, types.float64)
-
-    def codegen(context, builder, signature, args):
-        return builder.fma(*args)
-
-    return sig, codegen
 
 
 # The 3x3 products below replace numba's ``@`` (a BLAS call and a fresh array, about 0.4-0.6 us each,

@@ -72,6 +72,58 @@ def _f(Fa, Ia, slot, n):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
+def read_world(sd, site_xpos, site_xmat, xipos, cvel, subtree_com, P, Q, io, T_peg, env, bf, bt, bs, bw, bcom, zhole,
+               dhole):  # pragma: no cover - compiled
+    """The world's truth and loop signals after a step; returns the insertion depth.
+
+    ``T_peg`` (4, 4) = ``World.T_world_peg_true`` (its last row left as it is), ``io`` (18,) =
+    ``World.read_loop_signals``, ``env`` (6,) = ``World.environment_wrench`` from the board sensor at
+    ``sd[bf:bf+3]``, ``sd[bt:bt+3]``, site ``bs``, weight ``bw`` and centre of mass ``bcom``; the depth is
+    ``zhole . p_tip - dhole`` (the loop's form of ``World.insertion_depth_m``).
+    """
+    tip = int(Q[SK.Q_TIP])
+    tip_xpos, tip_xmat = site_xpos[tip], site_xmat[tip]
+    for i in range(3):
+        T_peg[i, 3] = tip_xpos[i]
+        for j in range(3):
+            T_peg[i, j] = tip_xmat[3 * i + j]
+    SK.loop_signals(sd, site_xpos, site_xmat, xipos, cvel, subtree_com, P, Q, io)
+    SK.support_to_wrench(sd[bf:bf + 3], sd[bt:bt + 3], site_xmat[bs], site_xpos[bs], bw, bcom, tip_xpos, env)
+    return np.dot(zhole, tip_xpos.copy()) - dhole
+
+
+@njit(cache=True)
+def observe_slave_port(io, Es):  # pragma: no cover - compiled
+    """TDPA's slave port counts the power into the network ``-F_cmd . v_peg`` (``EnergyPort.observe_input``)."""
+    p = -np.dot(io[6:9], io[12:15])
+    if p > 0.0:
+        Es[TK.E_IN] += p * Es[TK.E_TICK]
+
+
+@njit(cache=True)
+def record_common(row, c_depth, c_ppeg, c_fenv, c_fft, c_rpeg, c_fgs, c_gs, c_en, c_qpos, d, T_peg, env, io, G,
+                  tdpa, Em, Es, qpos):  # pragma: no cover - compiled
+    """The columns both loops record: depth, tip position and rotation (from ``T_peg``), environment
+    and F/T forces, the guidance wrench and scale diagonal (from the field's state ``G``), the TDPA
+    books (master port in, out, dissipated, slave port in, master controller active) and the joints."""
+    row[c_depth] = d
+    for i in range(3):
+        row[c_ppeg + i] = T_peg[i, 3]
+        row[c_fenv + i] = env[i]
+        row[c_fft + i] = io[i]
+        for j in range(3):
+            row[c_rpeg + 3 * i + j] = T_peg[i, j]
+    for i in range(6):
+        row[c_fgs + i] = G[GK.G_OUT + 12 + i]
+        row[c_gs + i] = G[GK.G_S + 7 * i]
+    if tdpa:
+        row[c_en], row[c_en + 1], row[c_en + 2] = Em[TK.E_IN], Em[TK.E_OUT], Em[TK.E_DISS]
+        row[c_en + 3], row[c_en + 4] = Es[TK.E_IN], Em[TK.E_ACTIVE]
+    for i in range(qpos.size):
+        row[c_qpos + i] = qpos[i]
+
+
+@njit(cache=True)
 def outgoing6(tick, Fa, Ia, P):  # pragma: no cover - compiled
     """The outgoing half of tick ``tick``: master pose -> mapped setpoint packet -> channel m->s -> setpoint.
 
@@ -164,20 +216,11 @@ def tick6(tick, Fa, Ia, sd, site_xpos, site_xmat, xipos, cvel, subtree_com, qpos
     Ki = Ia[Ia[TI_K]:Ia[TI_K] + KI_SIZE]
     tdpa = Ki[KI_TDPA] != 0
     io = _f(Fa, Ia, T_IO, SK.IO_SIZE)
-    Q = _f(Fa, Ia, T_Q, SK.Q_SIZE)
-    tip = int(Q[SK.Q_TIP])
-    tip_xpos, tip_xmat = site_xpos[tip], site_xmat[tip]
     T_peg = _f(Fa, Ia, T_TPEG, 16).reshape((4, 4))
-    for i in range(3):
-        T_peg[i, 3] = tip_xpos[i]
-        for j in range(3):
-            T_peg[i, j] = tip_xmat[3 * i + j]
-    SK.loop_signals(sd, site_xpos, site_xmat, xipos, cvel, subtree_com, P, Q, io)
     env = _f(Fa, Ia, T_ENV, 6)
-    bf, bt, bs = Ki[KI_BF], Ki[KI_BT], Ki[KI_BSITE]
-    SK.support_to_wrench(sd[bf:bf + 3], sd[bt:bt + 3], site_xmat[bs], site_xpos[bs], Kf[K_BW:K_BW + 3],
-                         Kf[K_BCOM:K_BCOM + 3], tip_xpos, env)
-    d = np.dot(Kf[K_ZHOLE:K_ZHOLE + 3], tip_xpos.copy()) - Kf[K_DHOLE]
+    d = read_world(sd, site_xpos, site_xmat, xipos, cvel, subtree_com, P, _f(Fa, Ia, T_Q, SK.Q_SIZE), io, T_peg, env,
+                   Ki[KI_BF], Ki[KI_BT], Ki[KI_BSITE], Kf[K_BW:K_BW + 3], Kf[K_BCOM:K_BCOM + 3],
+                   Kf[K_ZHOLE:K_ZHOLE + 3], Kf[K_DHOLE])
     # ---- guidance
     G = _f(Fa, Ia, T_G, GK.G_SIZE)
     if not GK.tick(G, T_peg, io[12:18], Kf[K_TOL]):
@@ -187,9 +230,7 @@ def tick6(tick, Fa, Ia, sd, site_xpos, site_xmat, xipos, cvel, subtree_com, qpos
     Es = _f(Fa, Ia, T_ES, TK.E_SIZE)
     Em = _f(Fa, Ia, T_EM, TK.E_SIZE)
     if tdpa:
-        p = -np.dot(io[6:9], io[12:15])
-        if p > 0.0:
-            Es[TK.E_IN] += p * Es[TK.E_TICK]
+        observe_slave_port(io, Es)
     H = _f(Fa, Ia, T_H, TK.H_SIZE)
     if pack:
         for i in range(3):
@@ -215,22 +256,8 @@ def tick6(tick, Fa, Ia, sd, site_xpos, site_xmat, xipos, cvel, subtree_com, qpos
     master_side6(tick, held, Kf[K_SF], S, _f(Fa, Ia, T_C, TK.C_SIZE), H, hand_b, tdpa, Em, _f(Fa, Ia, T_FLAST, 3),
                  _f(Fa, Ia, T_XLAST, 3), row[ROW_FFB:ROW_FFB + 3], row[ROW_FG:ROW_FG + 3], row[ROW_S:ROW_S + TK.M_HF + 3])
     # ---- records
-    row[ROW_DEPTH] = d
-    for i in range(3):
-        row[ROW_PPEG + i] = tip_xpos[i]
-        row[ROW_FENV + i] = env[i]
-        row[ROW_FFT + i] = io[i]
-        for j in range(3):
-            row[ROW_RPEG + 3 * i + j] = tip_xmat[3 * i + j]
-    Sg = G[GK.G_S:GK.G_S + 36]
-    for i in range(6):
-        row[ROW_FGS + i] = wg[i]
-        row[ROW_GS + i] = Sg[7 * i]
-    if tdpa:
-        row[ROW_EN], row[ROW_EN + 1], row[ROW_EN + 2] = Em[TK.E_IN], Em[TK.E_OUT], Em[TK.E_DISS]
-        row[ROW_EN + 3], row[ROW_EN + 4] = Es[TK.E_IN], Em[TK.E_ACTIVE]
-    for i in range(qpos.size):
-        row[ROW_QPOS + i] = qpos[i]
+    record_common(row, ROW_DEPTH, ROW_PPEG, ROW_FENV, ROW_FFT, ROW_RPEG, ROW_FGS, ROW_GS, ROW_EN, ROW_QPOS, d, T_peg, env,
+                  io, G, tdpa, Em, Es, qpos)
     flags = 0
     if tick % check == 0:
         if not (math.isfinite(d) and math.isfinite(S[TK.M_P]) and math.isfinite(S[TK.M_P + 1])
@@ -356,20 +383,11 @@ def tick1(tick, Fa, Ia, sd, site_xpos, site_xmat, xipos, cvel, subtree_com, qpos
     Ki = Ia[Ia[TI1_K]:Ia[TI1_K] + KI1_SIZE]
     tdpa = Ki[KI1_TDPA] != 0
     io = _f(Fa, Ia, T1_IO, SK.IO_SIZE)
-    Q = _f(Fa, Ia, T1_Q, SK.Q_SIZE)
-    tip = int(Q[SK.Q_TIP])
-    tip_xpos, tip_xmat = site_xpos[tip], site_xmat[tip]
     T_peg = _f(Fa, Ia, T1_TPEG, 16).reshape((4, 4))
-    for i in range(3):
-        T_peg[i, 3] = tip_xpos[i]
-        for j in range(3):
-            T_peg[i, j] = tip_xmat[3 * i + j]
-    SK.loop_signals(sd, site_xpos, site_xmat, xipos, cvel, subtree_com, P, Q, io)
     env = _f(Fa, Ia, T1_ENV, 6)
-    bf, bt, bs = Ki[KI1_BF], Ki[KI1_BT], Ki[KI1_BSITE]
-    SK.support_to_wrench(sd[bf:bf + 3], sd[bt:bt + 3], site_xmat[bs], site_xpos[bs], Kf[K1_BW:K1_BW + 3],
-                         Kf[K1_BCOM:K1_BCOM + 3], tip_xpos, env)
-    d = np.dot(Kf[K1_ZHOLE:K1_ZHOLE + 3], tip_xpos.copy()) - Kf[K1_DHOLE]
+    d = read_world(sd, site_xpos, site_xmat, xipos, cvel, subtree_com, P, _f(Fa, Ia, T1_Q, SK.Q_SIZE), io, T_peg, env,
+                   Ki[KI1_BF], Ki[KI1_BT], Ki[KI1_BSITE], Kf[K1_BW:K1_BW + 3], Kf[K1_BCOM:K1_BCOM + 3],
+                   Kf[K1_ZHOLE:K1_ZHOLE + 3], Kf[K1_DHOLE])
     # ---- guidance, the axial force, the alignment
     G = _f(Fa, Ia, T1_G, GK.G_SIZE)
     if not GK.tick(G, T_peg, io[12:18], Kf[K1_TOL]):
@@ -407,9 +425,7 @@ def tick1(tick, Fa, Ia, sd, site_xpos, site_xmat, xipos, cvel, subtree_com, qpos
     Es = _f(Fa, Ia, T1_ES, TK.E_SIZE)
     Em = _f(Fa, Ia, T1_EM, TK.E_SIZE)
     if tdpa:
-        p = -np.dot(io[6:9], io[12:15])
-        if p > 0.0:
-            Es[TK.E_IN] += p * Es[TK.E_TICK]
+        observe_slave_port(io, Es)
     bb = _f(Fa, Ia, T1_BB, BB1_LEN)
     for i in range(3):
         bb[i] = io[i]
@@ -449,27 +465,16 @@ def tick1(tick, Fa, Ia, sd, site_xpos, site_xmat, xipos, cvel, subtree_com, qpos
     r = fa / f0 if f0 != 0.0 else 0.0
     # ---- records
     row = rows[tick]
-    row[ROW1_DEPTH] = d
+    record_common(row, ROW1_DEPTH, ROW1_PPEG, ROW1_FENV, ROW1_FFT, ROW1_RPEG, ROW1_FGS, ROW1_GS, ROW1_EN, ROW1_QPOS, d,
+                  T_peg, env, io, G, tdpa, Em, Es, qpos)
     for i in range(3):
-        row[ROW1_PPEG + i] = tip_xpos[i]
-        row[ROW1_FENV + i] = env[i]
-        row[ROW1_FFT + i] = io[i]
         row[ROW1_FELT + i] = fa * za[i]
         row[ROW1_FFB + i] = (r * f_fb) * za[i]
         row[ROW1_FG + i] = (r * f_g) * za[i]
         row[ROW1_AXIS + i] = za[i]
-        for j in range(3):
-            row[ROW1_RPEG + 3 * i + j] = tip_xmat[3 * i + j]
     row[ROW1_FHAND], row[ROW1_VM], row[ROW1_PM] = hf, v, x
     for i in range(6):
-        row[ROW1_FGS + i] = wg[i]
-        row[ROW1_GS + i] = Sg[7 * i]
         row[ROW1_STIFF + i] = P[SK.P_KCUR + i]
-    if tdpa:
-        row[ROW1_EN], row[ROW1_EN + 1], row[ROW1_EN + 2] = Em[TK.E_IN], Em[TK.E_OUT], Em[TK.E_DISS]
-        row[ROW1_EN + 3], row[ROW1_EN + 4] = Es[TK.E_IN], Em[TK.E_ACTIVE]
-    for i in range(qpos.size):
-        row[ROW1_QPOS + i] = qpos[i]
     if tick % check == 0 and not math.isfinite(d + x):
         flags |= F_NONFINITE
     if d >= Kf[K1_GOAL]:

@@ -286,6 +286,38 @@ class TrialLoop(Loop6, Loop1):
             self._T_est_rows[k] = est.T_peg_hole_est
             _inv_into(T_peg, self._T_true_rows[k])
 
+    def _take_estimate(self, k: int, est: Any) -> None:
+        """An estimator output (100 Hz) at tick ``k``: the scenario's bias applied, taken by the guidance
+        (anchored at the peg's pose of this tick), recorded."""
+        if est is not None and self.bias_T is not None:
+            est = _biased(est, self.bias_T)
+        T_peg = self.world.T_world_peg_true()
+        self.guidance.take(est, T_peg)
+        if est is not None:
+            self._record_estimate(k, est, T_peg)
+
+    def _rare_flags(self, k: int, fl: int, outgoing, Fa: Array, Ia: NDArray[np.int64], P: Array) -> int:
+        """What a compiled tick's flags ask of Python (``F_*`` of :mod:`._kernels`): the guidance's error
+        for a refused pose, the alignment's new stiffness, channel refills and then the next tick's
+        ``outgoing`` half; returns the flags, ``F_REFUSED`` added if that setpoint was refused."""
+        from shared_control.trial import _kernels as TRK
+
+        if fl & TRK.F_WRENCH:
+            self.guidance.wrench(self._T_peg, self._io[12:18])  # raises with the reason
+            raise SharedControlError("the guidance refused the peg's pose or twist")  # pragma: no cover
+        if fl & TRK.F_STIFF:  # the alignment's stiffness changed (the 1-DoF kernel recorded it as set)
+            self.world.set_stiffness(self._k_align, damping_ratio=np.full(6, self.scenario.arm.damping_ratio))
+        if fl & TRK.F_REFILL_B:
+            self.bwd._refill()
+        if fl & TRK.F_OUT:  # channel m->s refilled first, then the next tick's outgoing half
+            self.fwd._refill()
+            if not outgoing(k + 1, Fa, Ia, P):
+                fl |= TRK.F_REFUSED
+        return fl
+
+    def _inserted(self, k: int) -> tuple[str, str]:
+        return self._end(k, "success", f"inserted to {self.scenario.insertion_depth_m:g} m at {k * self.tick_s:.3f} s")
+
     def _record_vision(self, k: int, lv: Any) -> None:
         row = self.signals.arrays["vision"][k]
         row[0], row[1], row[2], row[3] = 1.0, lv.found, lv.dropped, lv.score

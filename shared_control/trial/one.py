@@ -10,7 +10,6 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from shared_control.errors import SharedControlError
 from shared_control.teleop.channel import Channel
 from shared_control.trial.signals import FINITE_CHECK_TICKS
 
@@ -98,19 +97,16 @@ class Loop1:
         at an estimator output, ``tick1``, and what its flags ask for."""
         from shared_control.trial import _kernels as TRK
 
-        s, w, m, op, perc, guid, obs = (self.scenario, self.world, self.master, self.operator, self.perception,
-                                        self.guidance, self.obs)
-        n, bias_T, fwd, bwd, video = self.signals.n, self.bias_T, self.fwd, self.bwd, self.video
+        w, m, op, perc, obs = self.world, self.master, self.operator, self.perception, self.obs
+        n, fwd, video = self.signals.n, self.fwd, self.video
         Fa, Ia = self._pack1()
         rows = self._rows1 = np.zeros((n, TRK.ROW1_QPOS + w.model.nq))
         sd, site_xpos, site_xmat, xipos, cvel, subtree_com, P, _ = w.loop_kernel_args()
         qpos = w.data.qpos  # a live view
         ob, coef = self._ob, self._js[TRK.J_C:TRK.J_C + 6]
         axis, damping = m._axis, m.params.damping_Ns_per_m
-        zeta = np.full(6, s.arm.damping_ratio)
         tick1, out1 = TRK.tick1, TRK.outgoing1
-        F_SUCCESS, F_NONFINITE, F_REFUSED, F_WRENCH, F_REFILL_B, F_OUT, F_STIFF = (
-            TRK.F_SUCCESS, TRK.F_NONFINITE, TRK.F_REFUSED, TRK.F_WRENCH, TRK.F_REFILL_B, TRK.F_OUT, TRK.F_STIFF)
+        F_SUCCESS, F_NONFINITE, F_REFUSED = TRK.F_SUCCESS, TRK.F_NONFINITE, TRK.F_REFUSED
         video_every = video.period_ticks
         video_any, video_off = video.jitter_ticks > 0, video.delay_ticks % video_every
         second = int(round(1.0 / self.tick_s))
@@ -118,7 +114,6 @@ class Loop1:
         last_hand: object = _NO_HAND  # never an operator's answer: the first hand is always read
         h_key = None  # the hand's (stiffness, damping) of the coefficients in the arena
         raw_est = None
-        est_tick = None
         fwd._refill()
         refused = not out1(0, Fa, Ia, P)  # the outgoing half of tick 0
         for k in range(n):
@@ -142,39 +137,23 @@ class Loop1:
             if w.tick >= perc.next_due:  # Perception.tick has something to do (else it returns at once)
                 perc.tick(w.tick)
             est = perc.estimate
-            if est is not raw_est:  # an estimator output (100 Hz): anchored by the guidance, recorded
+            if est is not raw_est:  # an estimator output (100 Hz)
                 raw_est = est
-                if est is not None and bias_T is not None:
-                    est = self._biased(est, bias_T)
-                T_peg = w.T_world_peg_true()
-                guid.take(est, T_peg)
-                if est is not None and est.tick != est_tick:
-                    est_tick = est.tick
-                    self._record_estimate(k, est, T_peg)
+                self._take_estimate(k, est)
             fl = tick1(k, Fa, Ia, sd, site_xpos, site_xmat, xipos, cvel, subtree_com, qpos, P, rows,
                        FINITE_CHECK_TICKS, h_f, h_a, h_k, h_b)
             if perc.last_vision is not last_vision:  # a camera frame on this tick
                 last_vision = perc.last_vision
                 self._record_vision(k, last_vision)
             if fl:
-                if fl & F_WRENCH:
-                    guid.wrench(self._T_peg, self._io[12:18])  # raises with the reason
-                    raise SharedControlError("the guidance refused the peg's pose or twist")  # pragma: no cover
-                if fl & F_STIFF:  # the alignment's stiffness changed (the kernel recorded it as set)
-                    w.set_stiffness(self._k_align, damping_ratio=zeta)
-                if fl & F_REFILL_B:
-                    bwd._refill()
-                if fl & F_OUT:  # channel m->s refilled first, then the next tick's outgoing half
-                    fwd._refill()
-                    if not out1(k + 1, Fa, Ia, P):
-                        fl |= F_REFUSED
+                fl = self._rare_flags(k, fl, out1, Fa, Ia, P)
                 refused = bool(fl & F_REFUSED)
                 if fl & F_NONFINITE:
                     return self._end(k, "failed", f"a non-finite state at tick {k}")
             if progress is not None and k and not k % second:
                 progress(k / n)
             if fl & F_SUCCESS:
-                return self._end(k, "success", f"inserted to {s.insertion_depth_m:g} m at {k * self.tick_s:.3f} s")
+                return self._inserted(k)
             if op.done:
                 return self._stopped(k)
         return self._timeout()

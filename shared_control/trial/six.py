@@ -11,7 +11,6 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from shared_control.errors import SharedControlError
 from shared_control.teleop.channel import Channel
 from shared_control.trial.signals import FINITE_CHECK_TICKS
 
@@ -85,8 +84,8 @@ class Loop6:
         from shared_control.teleop import _kernels as TK
         from shared_control.teleop.masters import Hand6
 
-        w, m, op, perc, guid, obs = self.world, self.master, self.operator, self.perception, self.guidance, self.obs
-        n, bias_T, fwd, bwd = self.signals.n, self.bias_T, self.fwd, self.bwd
+        w, m, op, perc, obs = self.world, self.master, self.operator, self.perception, self.obs
+        n, fwd = self.signals.n, self.fwd
         Fa, Ia = self._pack6()
         nq = w.model.nq
         rows = self._rows = np.zeros((n, TRK.ROW_QPOS + nq))
@@ -100,8 +99,7 @@ class Loop6:
         m._hand_key = None  # the loop packs the hand itself: a later Impedance6Dof.step repacks
         self._no_hand = (False, np.zeros(3), np.zeros(3), np.zeros(3), np.eye(3), 0.0)
         tick6, out6 = TRK.tick6, TRK.outgoing6
-        F_SUCCESS, F_NONFINITE, F_REFUSED, F_WRENCH, F_REFILL_B, F_OUT = (
-            TRK.F_SUCCESS, TRK.F_NONFINITE, TRK.F_REFUSED, TRK.F_WRENCH, TRK.F_REFILL_B, TRK.F_OUT)
+        F_SUCCESS, F_NONFINITE, F_REFUSED = TRK.F_SUCCESS, TRK.F_NONFINITE, TRK.F_REFUSED
         video, video_every = self.video, self.video.period_ticks
         # without jitter a frame can only arrive delay ticks after a send tick: pull on those ticks only
         video_any, video_off = video.jitter_ticks > 0, video.delay_ticks % video_every
@@ -131,37 +129,23 @@ class Loop6:
             if w.tick >= perc.next_due:  # Perception.tick has something to do (else it returns at once)
                 perc.tick(w.tick)
             est = perc.estimate
-            if est is not raw_est:  # an estimator output (100 Hz): anchored by the guidance, recorded
+            if est is not raw_est:  # an estimator output (100 Hz)
                 raw_est = est
-                if est is not None and bias_T is not None:
-                    est = self._biased(est, bias_T)
-                T_peg = w.T_world_peg_true()
-                guid.take(est, T_peg)
-                if est is not None:
-                    self._record_estimate(k, est, T_peg)
+                self._take_estimate(k, est)
             fl = tick6(k, Fa, Ia, sd, site_xpos, site_xmat, xipos, cvel, subtree_com, qpos, P, rows,
                        FINITE_CHECK_TICKS, *h_args, m._hand_b)
             if perc.last_vision is not last_vision:  # a camera frame on this tick
                 last_vision = perc.last_vision
                 self._record_vision(k, last_vision)
             if fl:
-                if fl & F_WRENCH:
-                    guid.wrench(self._T_peg, self._io[12:18])  # raises with the reason
-                    raise SharedControlError("the guidance refused the peg's pose or twist")  # pragma: no cover
-                if fl & F_REFILL_B:
-                    bwd._refill()
-                if fl & F_OUT:  # channel m->s refilled first, then the next tick's outgoing half
-                    fwd._refill()
-                    if not out6(k + 1, Fa, Ia, P):
-                        fl |= F_REFUSED
+                fl = self._rare_flags(k, fl, out6, Fa, Ia, P)
                 refused = bool(fl & F_REFUSED)
                 if fl & F_NONFINITE:
                     return self._end(k, "failed", f"a non-finite state at tick {k}")
             if progress is not None and k and not k % second:
                 progress(k / n)
             if fl & F_SUCCESS:
-                return self._end(k, "success", f"inserted to {self.scenario.insertion_depth_m:g} m at "
-                                                f"{k * self.tick_s:.3f} s")
+                return self._inserted(k)
             if op.done:
                 return self._stopped(k)
         return self._timeout()

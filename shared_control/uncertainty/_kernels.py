@@ -18,9 +18,24 @@ from __future__ import annotations
 
 import numba as nb
 import numpy as np
+from numba import types
+from numba.core.extending import intrinsic
 from numpy.typing import NDArray
 
 Array = NDArray[np.float64]
+
+#: The one fused multiply-add of the compiled code: the packages' kernels that reproduce BLAS's FMA
+#: chains bit for bit (teleop, estimation, vision, operator) import it from here.
+@intrinsic
+def fma(typingctx, a, b, c):
+    """``a * b + c`` rounded once (LLVM's ``llvm.fma.f64``; a libm call where the CPU has no FMA)."""
+    sig = types.float64(types.float64, types.float64, types.float64)
+
+    def codegen(context, builder, signature, args):
+        return builder.fma(*args)
+
+    return sig, codegen
+
 
 _jit = nb.njit(cache=True, nogil=True, fastmath=False)
 _jit_inline = nb.njit(cache=True, nogil=True, fastmath=False, inline="always")
