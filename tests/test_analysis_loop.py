@@ -63,8 +63,7 @@ def test_position_force_delay_limit_agrees_with_simulation():
     assert n_crit == 21 and abs(n_crit * 1e-3 - crit) / crit < 0.2  # 21 ticks vs 21.9 ms
 
     def sim(n: int) -> float:
-        m = Joystick1Dof(JoystickParams(0.2, 2.0))
-        m.velocity_m_s = 0.01
+        m = Joystick1Dof(JoystickParams(0.2, 2.0), v0_m_s=0.01)
         s = Slave1Dof(Slave1DofParams(unilateral=False), 1e-3)
         ch = ChannelConfig(delay_s=n * 1e-3)
         cfg = LoopConfig("position_force", 2000.0, 5.0, 0.1, forward=ch, backward=ch)

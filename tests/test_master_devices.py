@@ -21,8 +21,7 @@ WALL = JoystickParams(mass_kg=0.2, damping_Ns_per_m=2.0)  # the issue's wall dev
 
 def simulate_wall(K: float, delay_ticks: int, n: int = 6000) -> np.ndarray:
     """A linear virtual wall F = -K x(k - d) rendered on the master, released at 1 cm/s."""
-    dev = Joystick1Dof(WALL, T)
-    dev.velocity_m_s = 0.01
+    dev = Joystick1Dof(WALL, T, v0_m_s=0.01)
     past = [0.0] * (delay_ticks + 1)
     xs = np.empty(n)
     for k in range(n):

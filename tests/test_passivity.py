@@ -23,8 +23,7 @@ STIFF = LinearLoop(0.2, 2.0, HAND_K, HAND_B, 1.0, 2.0, 1e4, 0.0, 2000.0, 5.0, 1.
 
 
 def pp_run(delay_s: float, n: int = 4000, **kw) -> dict:
-    m = Joystick1Dof(MASTER, T)
-    m.velocity_m_s = 0.01
+    m = Joystick1Dof(MASTER, T, v0_m_s=0.01)
     s = Slave1Dof(Slave1DofParams(unilateral=False), T)
     ch = ChannelConfig(delay_s=delay_s)
     return simulate(m, s, LoopConfig(forward=ch, backward=ch, **kw), hold(0.0, HAND_K, HAND_B), n, np.random.default_rng(0))
@@ -110,8 +109,7 @@ def test_energy_port_never_releases_more_than_its_budget(steps):
 
 def test_one_port_passivity_controller_stabilises_a_wall_above_colgates_bound():
     def wall(K: float, pc: bool) -> np.ndarray:
-        dev = Joystick1Dof(MASTER, T)
-        dev.velocity_m_s = 0.01
+        dev = Joystick1Dof(MASTER, T, v0_m_s=0.01)
         port = EnergyPort(T)
         xs = np.empty(6000)
         x_last = 0.0

@@ -26,8 +26,9 @@ from shared_control.teleop.config import TeleopScenario
 from shared_control.teleop.masters import Joystick1Dof, JoystickParams, hold
 
 
-def _master(sc: TeleopScenario) -> Joystick1Dof:
-    return Joystick1Dof(JoystickParams(sc.master.mass_kg, sc.master.damping_Ns_per_m), sc.master.tick_s)
+def _master(sc: TeleopScenario, v0_m_s: float = 0.0) -> Joystick1Dof:
+    return Joystick1Dof(JoystickParams(sc.master.mass_kg, sc.master.damping_Ns_per_m), sc.master.tick_s,
+                        v0_m_s=v0_m_s)
 
 
 def simulate_scenario(sc: TeleopScenario, seed: int = 0) -> dict[str, Any]:
@@ -35,8 +36,7 @@ def simulate_scenario(sc: TeleopScenario, seed: int = 0) -> dict[str, Any]:
     T = sc.master.tick_s
     c = sc.coupling
     if c.architecture == "virtual_wall":
-        dev = _master(sc)
-        dev.velocity_m_s = 0.01
+        dev = _master(sc, v0_m_s=0.01)
         d = c.computation_delay_ticks
         past = [0.0] * (d + 1)
         n = int(round(6.0 / T))
@@ -58,8 +58,7 @@ def simulate_scenario(sc: TeleopScenario, seed: int = 0) -> dict[str, Any]:
     hk, hb = sc.hand.stiffness_N_per_m, sc.hand.damping_Ns_per_m
     rng = np.random.default_rng(seed)
     if c.passivity == "none" and c.architecture != "wave":
-        m = _master(sc)
-        m.velocity_m_s = 0.01
+        m = _master(sc, v0_m_s=0.01)
         s = Slave1Dof(Slave1DofParams(sc.slave.mass_kg, sc.slave.damping_Ns_per_m, env.stiffness_N_per_m,
                                       env.damping_Ns_per_m, 0.0, unilateral=False), T)
         n = int(round(6.0 / T))

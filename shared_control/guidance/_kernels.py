@@ -1,8 +1,8 @@
 """Compiled (numba) 1 kHz path of the guidance fixture; see :mod:`shared_control.guidance.fixture`.
 
 Kernels in plain loops (no temporaries, no LAPACK): the rate-limited blend of the scale matrix, the
-fixture wrench, both as one tick on the field's state vector (``G_*`` layout, for compiled loops),
-and the ``precision`` target scale. Each is a few hundred nanoseconds plus the call.
+fixture wrench, both as one tick on the field's record (``GUIDANCE``, for compiled loops), and the
+``precision`` target scale.
 """
 
 from __future__ import annotations
@@ -12,11 +12,17 @@ from numba import njit
 
 from shared_control.sim._kernels import is_rigid_transform, rotation_log
 
-# ---- GuidanceField's state vector: T_world_hole_est (16, row-major), the scale in use S (36), the
-# parameters [k^(1/2) (6), d^(1/2) (6), f_max, t_max], the target scale (36), the last wrench's
-# output [err (6), hole-frame wrench (6), world wrench (6)], has-a-reference flag, the blend's step
-G_TREF, G_S, G_P, G_STGT, G_OUT, G_HAS_REF, G_STEP = 0, 16, 52, 66, 102, 120, 121
-G_SIZE = 122
+f8 = np.float64
+#: GuidanceField's record: the reference ``T_ref`` = T_world_hole_est of the last valid estimate, the
+#: scale in use ``S`` and its target ``S_tgt``, the parameters ``k^(1/2)``, ``d^(1/2)`` (per direction),
+#: the force and torque limits [N, Nm], the last wrench's error ``err`` (hole frame [m, rad]), its
+#: unsaturated hole-frame wrench ``w_hole`` and the world wrench ``w_world`` [N, Nm], whether a
+#: reference exists, and the blend's step per tick (Frobenius norm).
+GUIDANCE = np.dtype([
+    ("T_ref", f8, (4, 4)), ("S", f8, (6, 6)), ("S_tgt", f8, (6, 6)), ("k_sqrt", f8, 6), ("d_sqrt", f8, 6),
+    ("f_max", f8), ("t_max", f8), ("err", f8, 6), ("w_hole", f8, 6), ("w_world", f8, 6), ("has_ref", f8),
+    ("step", f8),
+])
 
 
 @njit(cache=True)
@@ -46,33 +52,23 @@ def blend(S_cur, S_tgt, step):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def wrench(state, T_peg, twist, tol, out):  # pragma: no cover - compiled
-    """The fixture wrench at the peg tip.
+def wrench(g, T_peg, twist, tol):  # pragma: no cover - compiled
+    """The fixture wrench at the peg tip, on the field's record ``g`` (``GUIDANCE``).
 
-    ``state`` (66,) holds ``T_ref`` (4, 4, row-major) the estimated hole frame in the world, ``S``
-    (6, 6) the scale in use and ``P`` (14,) the parameters ``[k^(1/2) (6), d^(1/2) (6), f_max, t_max]``;
     ``T_peg`` (4, 4) the peg tip in the world, ``twist`` (6,) ``[v, w]`` of the tip in the world.
-    Writes into ``out`` (18,):
-    ``err = out[0:6]`` = ``[p, log R]`` of ``T_ref^-1 T_peg`` (hole frame), ``w_hole = out[6:12]``
-    the unsaturated hole-frame wrench ``-(k^(1/2) o S (k^(1/2) o err) + d^(1/2) o S (d^(1/2) o v_hole))``
-    and ``w_world = out[12:18]``, that wrench rotated into the world with force and torque norms
-    clipped to ``f_max``, ``t_max``. Returns False (and writes nothing) unless ``T_peg`` is a rigid
-    transform within ``tol`` (:func:`shared_control.sim._kernels.is_rigid_transform`) and ``twist`` is finite.
+    Writes ``g.err`` = ``[p, log R]`` of ``T_ref^-1 T_peg`` (hole frame), ``g.w_hole`` the unsaturated
+    hole-frame wrench ``-(k^(1/2) o S (k^(1/2) o err) + d^(1/2) o S (d^(1/2) o v_hole))`` and
+    ``g.w_world``, that wrench rotated into the world with force and torque norms clipped to
+    ``f_max``, ``t_max``. Returns False (and writes nothing) unless ``T_peg`` is a rigid transform
+    within ``tol`` (:func:`shared_control.sim._kernels.is_rigid_transform`) and ``twist`` is finite.
     """
     if not is_rigid_transform(T_peg, tol):
         return False
     for i in range(6):
         if not np.isfinite(twist[i]):
             return False
-    T_ref = state[0:16].reshape((4, 4))
-    S = state[16:52].reshape((6, 6))
-    P = state[52:66]
-    k_sqrt = P[0:6]
-    d_sqrt = P[6:12]
-    f_max, t_max = P[12], P[13]
-    err = out[0:6]
-    w_hole = out[6:12]
-    w_world = out[12:18]
+    T_ref, S, k_sqrt, d_sqrt, f_max, t_max = g.T_ref, g.S, g.k_sqrt, g.d_sqrt, g.f_max, g.t_max
+    err, w_hole, w_world = g.err, g.w_hole, g.w_world
     Rr = np.empty((3, 3))
     for i in range(3):
         dp = 0.0
@@ -214,15 +210,14 @@ def precision_scale(C, depth, w, idx, psd_rtol, sym_rtol, S):  # pragma: no cove
 
 
 @njit(cache=True)
-def tick(G, T_peg, twist, tol):  # pragma: no cover - compiled
-    """One 1 kHz tick of the field on its state vector ``G`` (``G_SIZE``,): the gains' step
-    (:func:`blend`, ``GuidanceField.update`` after the estimate is taken), then the wrench into
-    ``G[G_OUT:]`` (``GuidanceField.wrench``; zeros before the first valid estimate). Returns False,
-    the gains stepped but no wrench written, when :func:`wrench` refuses ``T_peg`` or ``twist``."""
-    blend(G[G_S:G_S + 36].reshape((6, 6)), G[G_STGT:G_STGT + 36].reshape((6, 6)), G[G_STEP])
-    out = G[G_OUT:G_OUT + 18]
-    if G[G_HAS_REF] == 0.0:
-        for i in range(6, 18):
-            out[i] = 0.0
+def tick(g, T_peg, twist, tol):  # pragma: no cover - compiled
+    """One 1 kHz tick of the field on its record ``g``: the gains' step (:func:`blend`,
+    ``GuidanceField.update`` after the estimate is taken), then the wrench (``GuidanceField.wrench``;
+    zeros before the first valid estimate). Returns False, the gains stepped but no wrench written,
+    when :func:`wrench` refuses ``T_peg`` or ``twist``."""
+    blend(g.S, g.S_tgt, g.step)
+    if g.has_ref == 0.0:
+        g.w_hole[:] = 0.0
+        g.w_world[:] = 0.0
         return True
-    return wrench(G, T_peg, twist, tol, out)
+    return wrench(g, T_peg, twist, tol)

@@ -58,6 +58,7 @@ from shared_control.errors import InputError
 from shared_control.guidance import _kernels as K
 from shared_control.guidance.config import GuidanceConfig
 from shared_control.guidance.gains import scale_matrix
+from shared_control.record import RecordBlock
 
 Array = NDArray[np.float64]
 _F64 = np.dtype(np.float64)
@@ -93,7 +94,7 @@ def _fast_pose(name: str, T: ArrayLike) -> Array:
     return checks.as_float_array(name, T, (4, 4))
 
 
-class GuidanceField:
+class GuidanceField(RecordBlock):
     """The precision-scaled guidance fixture, stepped at the haptic rate.
 
     Parameters
@@ -106,6 +107,8 @@ class GuidanceField:
     master) or :meth:`axial_force` and :meth:`alignment` (1-DoF master).
     """
 
+    DTYPE = K.GUIDANCE
+
     def __init__(self, config: GuidanceConfig, tick_s: float = 0.001) -> None:
         if not isinstance(config, GuidanceConfig):
             raise InputError(f"config: expected a GuidanceConfig, got {type(config).__name__}")
@@ -115,12 +118,12 @@ class GuidanceField:
         self._k_nom = config.stiffness
         self._k_sqrt = np.sqrt(config.stiffness)
         self._d_sqrt = np.sqrt(config.damping)
-        # one contiguous state vector (layout G_* of ._kernels), so a compiled tick unboxes one array
-        state = np.zeros(K.G_SIZE)
-        state[K.G_TREF:K.G_TREF + 16] = np.eye(4).ravel()
-        state[K.G_P:K.G_P + 14] = np.concatenate([self._k_sqrt, self._d_sqrt, [config.max_force_N, config.max_torque_Nm]])
-        state[K.G_STEP] = self._step
-        self._bind(state)
+        self._new_record()
+        g = self.rec
+        g["T_ref"] = np.eye(4)
+        g["k_sqrt"], g["d_sqrt"] = self._k_sqrt, self._d_sqrt
+        g["f_max"], g["t_max"] = config.max_force_N, config.max_torque_Nm
+        g["step"] = self._step
         self._S_new = np.zeros((6, 6))
         self._w = 1.0 / config.tolerance
         self._idx = np.flatnonzero(config.guided).astype(np.int64)
@@ -128,29 +131,9 @@ class GuidanceField:
         self._last_key: object = None
         self._twist0 = np.zeros(6)
 
-    def _bind(self, state: Array) -> None:
-        """Use ``state`` (G_SIZE,) as the state vector; every attribute below is a view into it."""
-        self._state = state
-        self._T_ref = state[K.G_TREF:K.G_TREF + 16].reshape(4, 4)  # T_world_hole_est of the last valid estimate
-        self._S = state[K.G_S:K.G_S + 36].reshape(6, 6)  # scale in use
-        self._P = state[K.G_P:K.G_P + 14]
-        self._S_tgt = state[K.G_STGT:K.G_STGT + 36].reshape(6, 6)  # target scale
-        self._out = state[K.G_OUT:K.G_OUT + 18]  # err, unsaturated hole-frame wrench, world wrench
-        self._err, self._w_hole, self._w_world = self._out[0:6], self._out[6:12], self._out[12:18]
-
-    def adopt_state(self, buffer: Array) -> None:
-        """Move the state into ``buffer`` (a float64 view of ``G_SIZE`` elements, e.g. a slot of a loop's
-        arena) and keep working on it there: a compiled loop then steps the field with
-        :func:`._kernels.tick` on the same numbers the methods use."""
-        if not (isinstance(buffer, np.ndarray) and buffer.dtype == _F64 and buffer.shape == (K.G_SIZE,)):
-            raise InputError(f"buffer: expected a float64 array of shape ({K.G_SIZE},), got "
-                             f"{getattr(buffer, 'dtype', type(buffer).__name__)} {getattr(buffer, 'shape', '')}")
-        buffer[:] = self._state
-        self._bind(buffer)
-
     @property
     def _has_ref(self) -> bool:
-        return bool(self._state[K.G_HAS_REF])
+        return bool(self.rec["has_ref"])
 
     # ------------------------------------------------------------------ 100 Hz / 1 kHz inputs
     def update(self, estimate: object | None, T_world_peg: ArrayLike | None = None) -> None:
@@ -166,13 +149,13 @@ class GuidanceField:
             The slave's (measured) peg-tip pose this tick; needed when a new valid estimate arrives.
         """
         self.take(estimate, T_world_peg)
-        K.blend(self._S, self._S_tgt, self._step)
+        K.blend(self.rec["S"], self.rec["S_tgt"], self._step)
 
     def take(self, estimate: object | None, T_world_peg: ArrayLike | None = None) -> None:
         """:meth:`update` without the gains' step: take the estimate if it is new (anchor, target)."""
         if estimate is None:
             self._last, self._last_key = None, None
-            self._S_tgt[:] = 0.0
+            self.rec["S_tgt"] = 0.0
         else:
             key = getattr(estimate, "tick", None)
             if estimate is not self._last or key != self._last_key:
@@ -181,8 +164,9 @@ class GuidanceField:
 
     def _take(self, estimate: object, T_world_peg: ArrayLike | None) -> None:
         T_ph, C, valid, _ = _fields(estimate)
+        g = self.rec
         if not valid or self.config.mode == "none":
-            self._S_tgt[:] = 0.0
+            g["S_tgt"] = 0.0
             return
         if T_world_peg is None:
             raise InputError("T_world_peg: a new valid estimate needs the peg's pose to anchor it in the world, got None")
@@ -197,11 +181,11 @@ class GuidanceField:
             if status:
                 checks.as_covariance("estimate.cov_hole", C)  # raises with the reason
                 self._S_new[:] = scale_matrix(self.config, C, depth, check=False)  # pragma: no cover - borderline round-off
-            self._S_tgt[:] = self._S_new
+            g["S_tgt"] = self._S_new
         else:
-            self._S_tgt[:] = scale_matrix(self.config, checks.as_covariance("estimate.cov_hole", C), depth, check=False)
-        self._T_ref[:] = T_ref
-        self._state[K.G_HAS_REF] = 1.0
+            g["S_tgt"] = scale_matrix(self.config, checks.as_covariance("estimate.cov_hole", C), depth, check=False)
+        g["T_ref"] = T_ref
+        g["has_ref"] = 1.0
 
     # ------------------------------------------------------------------ outputs
     def wrench(self, T_world_peg: ArrayLike, twist_peg_world: ArrayLike | None = None) -> Array:
@@ -212,10 +196,11 @@ class GuidanceField:
         Returns a fresh array; :attr:`error` and :attr:`wrench_hole` hold this tick's error and
         unsaturated hole-frame wrench.
         """
+        g = self.rec
         if not self._has_ref:
-            self._w_world[:] = 0.0
-            self._w_hole[:] = 0.0
-            return self._w_world.copy()
+            g["w_world"] = 0.0
+            g["w_hole"] = 0.0
+            return g["w_world"].copy()
         T = T_world_peg
         if not (type(T) is np.ndarray and T.shape == (4, 4) and T.dtype == _F64):
             T = _fast_pose("T_world_peg", T)
@@ -224,11 +209,11 @@ class GuidanceField:
             tw = self._twist0
         elif not (type(tw) is np.ndarray and tw.shape == (6,) and tw.dtype == _F64):
             tw = checks.as_float_array("twist_peg_world", tw, (6,))
-        if not K.wrench(self._state, T, tw, checks.ROTATION_TOL, self._out):
+        if not K.wrench(g, T, tw, checks.ROTATION_TOL):
             checks.as_transform("T_world_peg", T)  # raises with the reason
             checks.as_float_array("twist_peg_world", tw, (6,))
             raise InputError("T_world_peg: refused")  # pragma: no cover - one of the above raised
-        return self._out[12:18].copy()
+        return g["w_world"].copy()
 
     def axial_force(self, T_world_peg: ArrayLike, twist_peg_world: ArrayLike | None = None) -> float:
         """The axial part [N] of the guidance (along the estimated axis, + into the hole), for a 1-DoF master.
@@ -237,7 +222,7 @@ class GuidanceField:
         (zero with the default zero axial gains: the operator alone drives the insertion).
         """
         self.wrench(T_world_peg, twist_peg_world)
-        f = float(self._w_hole[2])
+        f = float(self.rec["w_hole"][2])
         lim = self.config.max_force_N
         return max(-lim, min(lim, f))
 
@@ -267,7 +252,7 @@ class GuidanceField:
             k_ax = axial_stiffness
         else:
             k_ax = checks.as_positive("axial_stiffness", axial_stiffness, allow_zero=True)
-        kd = self._S.diagonal() * self._k_nom
+        kd = self.rec["S"].diagonal() * self._k_nom
         if floor is not None:
             fl = checks.as_float_array("floor", floor, (6,))
             if np.any(fl < 0.0):
@@ -275,7 +260,7 @@ class GuidanceField:
             kd = np.maximum(kd, fl)
         kd[2] = k_ax
         if self._has_ref:
-            return self._T_ref.copy(), kd
+            return self.rec["T_ref"].copy(), kd
         if T_world_default is None:
             raise InputError("T_world_default: no valid estimate yet, so no reference; pass a default reference")
         return checks.as_transform("T_world_default", T_world_default), kd
@@ -284,27 +269,27 @@ class GuidanceField:
     @property
     def scale_matrix(self) -> Array:
         """The scale ``S`` (6, 6) in use, ``0 <= S <= I`` (copy)."""
-        return self._S.copy()
+        return self.rec["S"].copy()
 
     @property
     def target_scale_matrix(self) -> Array:
         """The target scale ``S*`` (6, 6) the gains move toward (copy)."""
-        return self._S_tgt.copy()
+        return self.rec["S_tgt"].copy()
 
     @property
     def gains(self) -> Array:
         """The stiffness matrix in use ``K = K_nom^(1/2) S K_nom^(1/2)`` (6, 6), hole frame (copy)."""
-        return self._S * np.sqrt(np.outer(self.config.stiffness, self.config.stiffness))
+        return self.rec["S"] * np.sqrt(np.outer(self.config.stiffness, self.config.stiffness))
 
     @property
     def damping(self) -> Array:
         """The damping matrix in use (6, 6), hole frame (copy)."""
-        return self._S * np.sqrt(np.outer(self.config.damping, self.config.damping))
+        return self.rec["S"] * np.sqrt(np.outer(self.config.damping, self.config.damping))
 
     @property
     def scale(self) -> Array:
         """Per-direction fraction of nominal (6,): ``diag S`` (0 on free directions)."""
-        return self._S.diagonal().copy()
+        return self.rec["S"].diagonal().copy()
 
     @property
     def has_reference(self) -> bool:
@@ -314,14 +299,14 @@ class GuidanceField:
     @property
     def T_world_hole_est(self) -> Array:
         """The fixture's reference, the last valid estimate of the hole in the world (4, 4) (copy)."""
-        return self._T_ref.copy()
+        return self.rec["T_ref"].copy()
 
     @property
     def error(self) -> Array:
         """The last :meth:`wrench`'s error ``[p, log R]`` (6,) of the peg in the estimated hole frame (copy)."""
-        return self._err.copy()
+        return self.rec["err"].copy()
 
     @property
     def wrench_hole(self) -> Array:
         """The last :meth:`wrench`'s wrench in the hole frame before saturation (6,) (copy)."""
-        return self._w_hole.copy()
+        return self.rec["w_hole"].copy()

@@ -350,39 +350,33 @@ def load_setpoint(T, twist, tol, P):  # pragma: no cover - compiled
 # layout of the constant vector of loop_signals (indices stored as floats)
 Q_ADR_F, Q_ADR_T, Q_FLANGE, Q_TIP, Q_PEG, Q_TIP_BODY, Q_ROOT, Q_WEIGHT = 0, 1, 2, 3, 4, 5, 6, 7
 Q_SIZE = 10
-#: layout of loop_signals' output: contact wrench from the flange (6), commanded wrench (6), peg twist (6)
-IO_CONTACT, IO_COMMAND, IO_TWIST, IO_SIZE = 0, 6, 12, 18
 
 
 @njit(cache=True)
-def loop_signals(sd, site_xpos, site_xmat, xipos, cvel, subtree_com, P, Q, out):  # pragma: no cover - compiled
-    """The teleoperation loop's three per-tick reads in one call, into ``out`` (18,); False if ``out`` is short.
+def loop_signals(sd, site_xpos, site_xmat, xipos, cvel, subtree_com, P, Q, ft, cmd, twist):  # pragma: no cover
+    """The teleoperation loop's three per-tick reads in one call, each into a (6,) array.
 
-    ``out[0:6]``: environment wrench on the peg from the flange sensor, weight removed (world, about
-    the tip), the same operations as :meth:`World.contact_wrench_from_flange`; ``out[6:12]``: the
-    commanded task wrench ``P[P_WRENCH:]``; ``out[12:18]``: the peg tip's twist ``[v, w]`` (world),
-    the operations of MuJoCo's ``mj_objectVelocity`` (site, world axes): the body's ``cvel``
-    ``[w, v]`` taken at ``subtree_com`` of its root and moved to the site, ``v - (p - c) x w``.
-    ``sd`` etc. are MjData's ``sensordata``, ``site_xpos``, ``site_xmat``, ``xipos``, ``cvel``,
-    ``subtree_com``; ``Q`` the constant vector (``Q_*`` layout: sensor addresses, site and body ids,
-    the peg's weight).
+    ``ft``: the environment wrench on the peg from the flange sensor, weight removed (world, about
+    the tip), the same operations as :meth:`World.contact_wrench_from_flange`; ``cmd``: the commanded
+    task wrench ``P[P_WRENCH:]``; ``twist``: the peg tip's twist ``[v, w]`` (world), the operations of
+    MuJoCo's ``mj_objectVelocity`` (site, world axes): the body's ``cvel`` ``[w, v]`` taken at
+    ``subtree_com`` of its root and moved to the site, ``v - (p - c) x w``. ``sd`` etc. are MjData's
+    ``sensordata``, ``site_xpos``, ``site_xmat``, ``xipos``, ``cvel``, ``subtree_com``; ``Q`` the constant
+    vector (``Q_*`` layout: sensor addresses, site and body ids, the peg's weight).
     """
-    if out.shape[0] < IO_SIZE:
-        return False
     af, at = int(Q[Q_ADR_F]), int(Q[Q_ADR_T])
     fl, tip, peg = int(Q[Q_FLANGE]), int(Q[Q_TIP]), int(Q[Q_PEG])
     w = np.empty(6)
     support_to_wrench(sd[af:af + 3], sd[at:at + 3], site_xmat[fl], site_xpos[fl], Q[Q_WEIGHT:Q_WEIGHT + 3],
                       xipos[peg], site_xpos[tip], w)
     for i in range(6):
-        out[IO_CONTACT + i] = -w[i]
-        out[IO_COMMAND + i] = P[P_WRENCH + i]
+        ft[i] = -w[i]
+        cmd[i] = P[P_WRENCH + i]
     b, r = int(Q[Q_TIP_BODY]), int(Q[Q_ROOT])
     p = site_xpos[tip]
     d0, d1, d2 = p[0] - subtree_com[r, 0], p[1] - subtree_com[r, 1], p[2] - subtree_com[r, 2]
     w0, w1, w2 = cvel[b, 0], cvel[b, 1], cvel[b, 2]
-    out[IO_TWIST] = cvel[b, 3] - (d1 * w2 - d2 * w1)
-    out[IO_TWIST + 1] = cvel[b, 4] - (d2 * w0 - d0 * w2)
-    out[IO_TWIST + 2] = cvel[b, 5] - (d0 * w1 - d1 * w0)
-    out[IO_TWIST + 3], out[IO_TWIST + 4], out[IO_TWIST + 5] = w0, w1, w2
-    return True
+    twist[0] = cvel[b, 3] - (d1 * w2 - d2 * w1)
+    twist[1] = cvel[b, 4] - (d2 * w0 - d0 * w2)
+    twist[2] = cvel[b, 5] - (d0 * w1 - d1 * w0)
+    twist[3], twist[4], twist[5] = w0, w1, w2

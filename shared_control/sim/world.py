@@ -399,15 +399,15 @@ class World:
 
         ``out`` is a preallocated float64 array (18,) (or longer; the rest is untouched):
         ``out[0:6]`` = :meth:`contact_wrench_from_flange`, ``out[6:12]`` = :meth:`commanded_wrench`,
-        ``out[12:18]`` = :meth:`twist_peg_true` (the layout ``IO_*`` of :mod:`shared_control.sim._kernels`),
-        the same values bit for bit, without allocating (about 3 us instead of about 11 us for the three
-        calls on a loaded machine). The twist repeats MuJoCo's ``mj_objectVelocity`` (the body's ``cvel`` moved from its
+        ``out[12:18]`` = :meth:`twist_peg_true` (:func:`shared_control.sim._kernels.loop_signals`),
+        the same values bit for bit, without allocating. The twist repeats MuJoCo's ``mj_objectVelocity`` (the body's ``cvel`` moved from its
         root's ``subtree_com`` to the tip; tests/test_world_io.py pins the equality).
         """
         if not (isinstance(out, np.ndarray) and out.dtype == np.float64 and out.ndim == 1 and out.flags.c_contiguous
-                and out.flags.writeable and K.loop_signals(*self._io_args, out)):
-            raise InputError(f"out: expected a writable contiguous float64 array of length >= {K.IO_SIZE}, got "
+                and out.flags.writeable and out.shape[0] >= 18):
+            raise InputError(f"out: expected a writable contiguous float64 array of length >= 18, got "
                              f"{getattr(out, 'shape', type(out).__name__)} {getattr(out, 'dtype', '')}".rstrip())
+        K.loop_signals(*self._io_args, out[0:6], out[6:12], out[12:18])
         return out
 
     def loop_kernel_args(self) -> tuple:
@@ -415,7 +415,7 @@ class World:
 
         Returns ``(sensordata, site_xpos, site_xmat, xipos, cvel, subtree_com, P, Q)``: live views into
         MjData, the impedance controller's parameter vector ``P`` and the read's constant vector ``Q``.
-        In compiled code, ``shared_control.sim._kernels.loop_signals(*args, out)`` is
+        In compiled code, ``shared_control.sim._kernels.loop_signals(*args, ft, cmd, twist)`` is
         :meth:`read_loop_signals` and ``load_setpoint(T, twist, ROTATION_TOL, args[6])`` the check and load
         of :meth:`set_setpoint` (it returns False and loads nothing when refused: then call
         :meth:`set_setpoint` for the message). The views stay valid for the world's lifetime.

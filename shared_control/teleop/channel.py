@@ -29,6 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shared_control.errors import InputError
+from shared_control.record import RecordBlock
 from shared_control.teleop import _kernels as K
 
 #: Relative tolerance for "a whole number of ticks".
@@ -91,7 +92,7 @@ class ChannelConfig:
         return (1 - pb) * self.loss_good + pb * self.loss_bad
 
 
-class Channel:
+class Channel(RecordBlock):
     """One direction of the channel, stepped once per tick (see module docstring).
 
     Parameters
@@ -102,15 +103,19 @@ class Channel:
     dim : int
         Length of the sample vector carried by each packet.
     rng : numpy.random.Generator
-        Source of jitter and loss draws (uniforms drawn in blocks of 4096).
+        Source of jitter and loss draws (uniforms drawn in blocks of :attr:`BLOCK`).
     initial : array_like, shape (dim,), optional
         Value the receiver holds before the first packet arrives (zeros by default).
 
-    The ring buffer and the loss chain run in the compiled kernels of
-    :mod:`shared_control.teleop._kernels`.
+    The counters and the loss chain's state are one record (``CHANNEL`` of
+    :mod:`shared_control.teleop._kernels`); the packets in flight ``ring`` (size, dim), their send
+    ticks ``send_ticks`` (size,; -1 empty), the uniforms ``uniforms`` (BLOCK,) and the sample held
+    ``held`` (dim,) are the channel's arrays, ``size = delay + jitter + 1`` ticks.
     """
 
-    _BLOCK = 4096
+    DTYPE = K.CHANNEL
+    #: Uniforms drawn at a time; a compiled loop asks for :meth:`refill` when fewer than 4 are left.
+    BLOCK = 4096
 
     def __init__(self, config: ChannelConfig, tick_s: float, dim: int, rng: np.random.Generator,
                  initial: NDArray[np.float64] | None = None) -> None:
@@ -124,52 +129,59 @@ class Channel:
         self.dim = int(dim)
         self._rng = rng
         size = self.delay_ticks + self.jitter_ticks + 1
-        self._vals = np.zeros((size, self.dim))
-        self._sent = np.full(size, -1, dtype=np.int64)  # send tick of the packet in the slot, -1 = empty
-        self._held = np.zeros(self.dim) if initial is None else np.array(initial, dtype=float).reshape(self.dim)
-        self._I = np.zeros(K.I_LEN, dtype=np.int64)
-        self._I[K.I_DELAY], self._I[K.I_PERIOD], self._I[K.I_JITTER], self._I[K.I_SIZE] = (
-            self.delay_ticks, self.period_ticks, self.jitter_ticks, size)
-        self._I[K.I_HELD] = -1
-        self._F = np.array([config.loss_good, config.loss_bad, config.p_good_to_bad, config.p_bad_to_good])
-        self._u = rng.random(self._BLOCK)
+        self.ring = np.zeros((size, self.dim))
+        self.send_ticks = np.full(size, -1, dtype=np.int64)
+        self.held = np.zeros(self.dim) if initial is None else np.array(initial, dtype=float).reshape(self.dim)
+        self._new_record()
+        c = self.rec
+        c["delay"], c["period"], c["jitter"], c["size"] = self.delay_ticks, self.period_ticks, self.jitter_ticks, size
+        c["held_tick"] = -1
+        c["loss_good"], c["loss_bad"] = config.loss_good, config.loss_bad
+        c["p_good_to_bad"], c["p_bad_to_good"] = config.p_good_to_bad, config.p_bad_to_good
+        self.uniforms = rng.random(self.BLOCK)
 
-    def _refill(self) -> None:
-        if self._I[K.I_UI] > self._BLOCK - 4:
-            self._rng.random(out=self._u)  # in place (the same draws as random(BLOCK)): callers may hold a view
-            self._I[K.I_UI] = 0
+    @property
+    def needs_refill(self) -> bool:
+        """Fewer than 4 uniforms are left (a packet draws at most 3)."""
+        return bool(self.rec["ui"] > self.BLOCK - 4)
+
+    def refill(self) -> None:
+        """Draw a new block of uniforms when they run short (in place: the same draws as ``random(BLOCK)``)."""
+        if self.needs_refill:
+            self._rng.random(out=self.uniforms)
+            self.rec["ui"] = 0
 
     def push(self, tick: int, value: NDArray[np.float64]) -> None:
         """Offer this tick's sample (shape (dim,)); it is sent only on ticks that are multiples of the period."""
-        self._refill()
-        K.channel_push(tick, np.asarray(value, dtype=np.float64), self._vals, self._sent, self._I, self._F, self._u)
+        self.refill()
+        K.channel_push(self.rec, self.ring, self.send_ticks, self.uniforms, tick, np.asarray(value, dtype=np.float64))
 
     def pull(self, tick: int) -> NDArray[np.float64]:
         """The newest sample delivered by ``tick`` (held), shape (dim,), a fresh copy. Call once per
         tick, after push."""
-        K.channel_pull(tick, self._vals, self._sent, self._I, self._held)
-        return self._held.copy()
+        K.channel_pull(self.rec, self.ring, self.send_ticks, tick, self.held)
+        return self.held.copy()
 
     def transfer(self, tick: int, value: NDArray[np.float64]) -> NDArray[np.float64]:
         """:meth:`push` then :meth:`pull` at the same tick, in one compiled call (a fresh copy)."""
-        self._refill()
-        K.channel_transfer(tick, np.asarray(value, dtype=np.float64), self._vals, self._sent, self._I, self._F,
-                           self._u, self._held)
-        return self._held.copy()
+        self.refill()
+        K.channel_transfer(self.rec, self.ring, self.send_ticks, self.uniforms, tick,
+                           np.asarray(value, dtype=np.float64), self.held)
+        return self.held.copy()
 
     @property
     def sent(self) -> int:
-        return int(self._I[K.I_SENT])
+        return int(self.rec["sent"])
 
     @property
     def lost(self) -> int:
-        return int(self._I[K.I_LOST])
+        return int(self.rec["lost"])
 
     @property
     def delivered(self) -> int:
-        return int(self._I[K.I_DELIV])
+        return int(self.rec["delivered"])
 
     @property
     def held_send_tick(self) -> int:
         """Send tick of the sample held now (-1 before the first arrival)."""
-        return int(self._I[K.I_HELD])
+        return int(self.rec["held_tick"])

@@ -27,6 +27,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from shared_control.checks import as_float_array, as_positive
 from shared_control.errors import InputError
+from shared_control.record import RecordBlock
 from shared_control.teleop import _kernels as K
 
 Array = NDArray[np.float64]
@@ -39,12 +40,14 @@ def _rotation(name: str, R: ArrayLike) -> Array:
     return M
 
 
-class Mapping6:
+class Mapping6(RecordBlock):
     """Master (6-DoF) to slave setpoint mapping with scaling, frame alignment and a clutch.
 
-    State in one vector (layout ``A_*`` of :mod:`shared_control.teleop._kernels`), so the haptic
-    loop's compiled kernels use the same mapping.
+    State in one record (``MAP6`` of :mod:`shared_control.teleop._kernels`), so the haptic loop's
+    compiled tick uses the same mapping.
     """
+
+    DTYPE = K.MAP6
 
     def __init__(self, position_scale: float, force_scale: float, torque_scale: float | None = None,
                  R_task_master: ArrayLike | None = None) -> None:
@@ -52,44 +55,42 @@ class Mapping6:
         self.force_scale = as_positive("force_scale", force_scale, allow_zero=True)
         self.torque_scale = self.force_scale if torque_scale is None else as_positive("torque_scale", torque_scale, allow_zero=True)
         R_tm = np.eye(3) if R_task_master is None else _rotation("R_task_master", R_task_master)
-        A = np.zeros(K.A_SIZE)
-        for off in (K.A_RM0, K.A_RT0, K.A_RT):
-            A[off:off + 9] = np.eye(3).ravel()
-        A[K.A_RTM:K.A_RTM + 9] = R_tm.ravel()
-        A[K.A_SP], A[K.A_SF], A[K.A_ST] = self.position_scale, self.force_scale, self.torque_scale
-        self.A = A
-        self._out = np.zeros(12)
+        self._new_record()
+        a = self.rec
+        a["R_m0"] = a["R_t0"] = a["R_t"] = np.eye(3)
+        a["R_tm"] = R_tm
+        a["sp"], a["sf"], a["st"] = self.position_scale, self.force_scale, self.torque_scale
 
     @property
     def R_tm(self) -> Array:
-        return self.A[K.A_RTM:K.A_RTM + 9].reshape(3, 3).copy()
+        return self.rec["R_tm"].copy()
 
     @property
     def engaged(self) -> bool:
-        return bool(self.A[K.A_ENG])
+        return bool(self.rec["engaged"])
 
     def engage(self, p_master: ArrayLike, R_master: ArrayLike, p_task: ArrayLike, R_task: ArrayLike) -> None:
         """Clutch in: take the current master pose and slave setpoint as the new reference pair."""
-        A = self.A
-        A[K.A_PM0:K.A_PM0 + 3] = as_float_array("p_master", p_master, (3,))
-        A[K.A_RM0:K.A_RM0 + 9] = _rotation("R_master", R_master).ravel()
-        A[K.A_PT0:K.A_PT0 + 3] = A[K.A_PT:K.A_PT + 3] = as_float_array("p_task", p_task, (3,))
-        A[K.A_RT0:K.A_RT0 + 9] = A[K.A_RT:K.A_RT + 9] = _rotation("R_task", R_task).ravel()
-        A[K.A_ENG] = 1.0
+        a = self.rec
+        a["p_m0"] = as_float_array("p_master", p_master, (3,))
+        a["R_m0"] = _rotation("R_master", R_master)
+        a["p_t0"] = a["p_t"] = as_float_array("p_task", p_task, (3,))
+        a["R_t0"] = a["R_t"] = _rotation("R_task", R_task)
+        a["engaged"] = 1.0
 
     def release(self) -> None:
         """Clutch out: the setpoint stays where it is until :meth:`engage`."""
-        self.A[K.A_ENG] = 0.0
+        self.rec["engaged"] = 0.0
 
     def setpoint(self, p_master: Array, R_master: Array) -> tuple[Array, Array]:
         """``(p_task, R_task)`` of the slave for the master pose (frozen while declutched)."""
-        K.map6_setpoint(self.A, np.asarray(p_master, dtype=float), np.asarray(R_master, dtype=float), self._out)
-        return self._out[:3].copy(), self._out[3:12].reshape(3, 3).copy()
+        K.map6_setpoint(self.rec, np.asarray(p_master, dtype=float), np.asarray(R_master, dtype=float))
+        return self.rec["p_t"].copy(), self.rec["R_t"].copy()
 
     def wrench_to_master(self, force_task: Array, torque_task: Array) -> tuple[Array, Array]:
         """Scaled force (3,) and torque (3,) to display on the master, in the master's base frame."""
         f, t = np.empty(3), np.empty(3)
-        K.map6_wrench(self.A, np.asarray(force_task, dtype=float), np.asarray(torque_task, dtype=float), f, t)
+        K.map6_wrench(self.rec, np.asarray(force_task, dtype=float), np.asarray(torque_task, dtype=float), f, t)
         return f, t
 
 

@@ -36,10 +36,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shared_control.errors import DataFileError, InputError
+from shared_control.record import RecordBlock
 from shared_control.teleop import _kernels as K
-
-_EYE9 = np.eye(3).ravel()
-_EYE9.setflags(write=False)
 from shared_control.teleop._axis import ExactAxis
 
 #: Default haptic tick [s] (1 kHz).
@@ -93,45 +91,57 @@ class JoystickParams:
             raise InputError(f"range_m: expected [low, high] with low < high, got {list(self.range_m)}")
 
 
-class Joystick1Dof:
+class Joystick1Dof(RecordBlock):
     """A 1-DoF force-reflecting joystick (INTERACT style).
 
     ``m x'' = sat(F_cmd) + F_hand - b x' - f_c`` with ``|sat(F)| <= max_force_N``, Coulomb friction
     ``f_c`` (implicit, stick-slip), inelastic end stops at ``range_m`` and an encoder of resolution
-    ``encoder_m``. The tick is the compiled :func:`shared_control.teleop._kernels.joystick_step`
-    (compiled loops call it too).
+    ``encoder_m``. The state is one record (``JOYSTICK`` of :mod:`shared_control.teleop._kernels`); the
+    tick is :func:`~shared_control.teleop._kernels.joystick_record_step` on it.
     """
 
-    def __init__(self, params: JoystickParams, tick_s: float = HAPTIC_TICK_S, x0_m: float = 0.0) -> None:
+    DTYPE = K.JOYSTICK
+
+    def __init__(self, params: JoystickParams, tick_s: float = HAPTIC_TICK_S, x0_m: float = 0.0,
+                 v0_m_s: float = 0.0) -> None:
         self.params = params
         self.tick_s = float(tick_s)
-        self._axis = ExactAxis(params.mass_kg, tick_s)
+        self.axis = ExactAxis(params.mass_kg, tick_s)
         lo, hi = params.range_m
         if not lo <= x0_m <= hi:
             raise InputError(f"x0_m: expected a start inside range_m {list(params.range_m)}, got {x0_m!r}")
-        self.position_m = float(x0_m)
-        self.velocity_m_s = 0.0
-        self.force_applied_N = 0.0  #: motor force after saturation, held over the last tick
-        self.hand_force_N = 0.0  #: force of the hand on the handle at the end of the last tick
-        self.friction_N = 0.0
-        self.saturated = False
-        self.at_limit = False
+        self._new_record()
+        j = self.rec
+        j["x"], j["v"] = x0_m, v0_m_s
+        j["coulomb"], j["max_force"], j["lo"], j["hi"] = params.coulomb_N, params.max_force_N, lo, hi
+        j["encoder"] = params.encoder_m
+        self._gains: tuple[float, float] | None = None
+
+    position_m = property(lambda self: float(self.rec["x"]), doc="Position [m].")
+    velocity_m_s = property(lambda self: float(self.rec["v"]), doc="Velocity [m/s].")
+    friction_N = property(lambda self: float(self.rec["friction"]), doc="Coulomb friction over the last tick [N].")
+    force_applied_N = property(lambda self: float(self.rec["f"]), doc="Motor force after saturation, held over the last tick [N].")
+    hand_force_N = property(lambda self: float(self.rec["f_hand"]), doc="Force of the hand on the handle at the end of the last tick [N].")
+    saturated = property(lambda self: bool(self.rec["saturated"]))
+    at_limit = property(lambda self: bool(self.rec["at_limit"]))
 
     @property
     def position_measured(self) -> float:
         """Encoder reading [m]: the position rounded to ``encoder_m`` (unchanged if 0)."""
-        q = self.params.encoder_m
-        return round(self.position_m / q) * q if q > 0.0 else self.position_m
+        return float(K.joystick_measured(self.rec))
+
+    def hold(self, hand: Hand) -> None:
+        """The exact step's coefficients for the hand's gains (recomputed only when they change)."""
+        gains = (hand.stiffness, hand.damping)
+        if gains != self._gains:
+            self.rec["lin"] = self.axis.coefficients(hand.stiffness, self.params.damping_Ns_per_m + hand.damping)
+            self._gains = gains
 
     def step(self, force_command_N: float, hand: Hand = LET_GO) -> None:
         """Advance one tick with the motor force ``force_command_N`` held, the hand as given."""
-        p = self.params
-        pxx, pxv, pvx, pvv, gx, gv = self._axis.coefficients(hand.stiffness, p.damping_Ns_per_m + hand.damping)
-        lo, hi = p.range_m
-        (self.position_m, self.velocity_m_s, self.friction_N, self.force_applied_N, self.hand_force_N, self.saturated,
-         self.at_limit) = K.joystick_step(pxx, pxv, pvx, pvv, gx, gv, self.position_m, self.velocity_m_s,
-                                          force_command_N, hand.force, hand.anchor, hand.stiffness, hand.damping,
-                                          float(p.coulomb_N), float(p.max_force_N), float(lo), float(hi))
+        self.hold(hand)
+        K.joystick_record_step(self.rec, float(force_command_N), float(hand.force), float(hand.anchor),
+                               float(hand.stiffness), float(hand.damping))
 
 
 class Hand6(NamedTuple):
@@ -204,88 +214,86 @@ class Impedance6Params:
             raise InputError(f"angle_limits_rad: expected 3 limits in (0, pi], got {list(self.angle_limits_rad)}")
 
 
-class Impedance6Dof:
+class Impedance6Dof(RecordBlock):
     """A 6-DoF impedance-type master: ``m p'' = F``, ``J w' = tau`` (isotropic), in its base frame.
 
     Translation per axis as :class:`Joystick1Dof` (no dry friction); rotation with the angular
     velocity ``w`` in the base frame, ``R+ = exp(dtheta) R`` with ``dtheta`` the exact rotation of the
     damped inertia under the held torque (the hand's rotational spring is sampled at the tick).
-    The tick runs in the compiled kernel :func:`shared_control.teleop._kernels.master6_tick`; the
-    state lives in one vector (layout ``M_*`` there) and the attributes below read it.
+    The state, the hand held and the step's coefficients are one record (``MASTER6`` of
+    :mod:`shared_control.teleop._kernels`); the tick is
+    :func:`~shared_control.teleop._kernels.master6_step` on it.
     """
+
+    DTYPE = K.MASTER6
 
     def __init__(self, params: Impedance6Params, tick_s: float = HAPTIC_TICK_S) -> None:
         self.params = params
         self.tick_s = float(tick_s)
         self._lin = ExactAxis(params.mass_kg, tick_s)
         self._rot = ExactAxis(params.inertia_kgm2, tick_s)
-        S = np.zeros(K.M_SIZE)
-        S[K.M_R:K.M_R + 9] = np.eye(3).ravel()
-        S[K.M_RM:K.M_RM + 9] = np.eye(3).ravel()
-        S[K.M_SHAPE] = WORKSPACE_SHAPES.index(params.workspace)
-        S[K.M_WS:K.M_WS + len(params.workspace_m)] = params.workspace_m
-        S[K.M_ANG:K.M_ANG + 3] = params.angle_limits_rad
-        S[K.M_FMAX], S[K.M_TMAX] = params.max_force_N, params.max_torque_Nm
-        S[K.M_RES], S[K.M_RESR] = params.resolution_m, params.resolution_rad
-        self._S = S
-        self._hand_key: Hand6 | None = None
-        self._H = np.zeros(K.H_SIZE)
-        self._C = np.zeros(K.C_SIZE)
-        self._hand_b = 0.0
-        self._coef_key: tuple | None = None
-        self._zero = np.zeros(3)
+        self._new_record()
+        m = self.rec
+        m["R"] = m["R_meas"] = np.eye(3)
+        m["workspace"] = WORKSPACE_SHAPES.index(params.workspace)
+        m["workspace_m"][:len(params.workspace_m)] = params.workspace_m
+        m["angle_limits"] = params.angle_limits_rad
+        m["max_force"], m["max_torque"] = params.max_force_N, params.max_torque_Nm
+        m["resolution_m"], m["resolution_rad"] = params.resolution_m, params.resolution_rad
+        self._gains: tuple[float, float, float] | None = None
+        self._hand: Hand6 | None = None
+        self.hold(None)
 
-    # state, read from the vector (copies)
-    position_m = property(lambda self: self._S[K.M_P:K.M_P + 3].copy(), doc="Position [m], base frame (3,).")
-    velocity_m_s = property(lambda self: self._S[K.M_V:K.M_V + 3].copy(), doc="Velocity [m/s] (3,).")
-    R = property(lambda self: self._S[K.M_R:K.M_R + 9].reshape(3, 3).copy(), doc="Handle orientation (3, 3).")
-    omega_rad_s = property(lambda self: self._S[K.M_W:K.M_W + 3].copy(), doc="Angular velocity [rad/s], base frame.")
-    force_applied_N = property(lambda self: self._S[K.M_F:K.M_F + 3].copy(), doc="Motor force after saturation.")
-    torque_applied_Nm = property(lambda self: self._S[K.M_T:K.M_T + 3].copy(), doc="Motor torque after saturation.")
-    hand_force_N = property(lambda self: self._S[K.M_HF:K.M_HF + 3].copy(), doc="Force of the hand on the handle.")
-    force_saturated = property(lambda self: bool(self._S[K.M_FLAGS]))
-    torque_saturated = property(lambda self: bool(self._S[K.M_FLAGS + 1]))
-    at_workspace_limit = property(lambda self: bool(self._S[K.M_FLAGS + 2]))
-    at_angle_limit = property(lambda self: bool(self._S[K.M_FLAGS + 3]))
+    # state, read from the record (copies)
+    position_m = property(lambda self: self.rec["p"].copy(), doc="Position [m], base frame (3,).")
+    velocity_m_s = property(lambda self: self.rec["v"].copy(), doc="Velocity [m/s] (3,).")
+    R = property(lambda self: self.rec["R"].copy(), doc="Handle orientation (3, 3).")
+    omega_rad_s = property(lambda self: self.rec["w"].copy(), doc="Angular velocity [rad/s], base frame.")
+    force_applied_N = property(lambda self: self.rec["f"].copy(), doc="Motor force after saturation.")
+    torque_applied_Nm = property(lambda self: self.rec["t"].copy(), doc="Motor torque after saturation.")
+    hand_force_N = property(lambda self: self.rec["f_hand"].copy(), doc="Force of the hand on the handle.")
+    force_saturated = property(lambda self: bool(self.rec["force_saturated"]))
+    torque_saturated = property(lambda self: bool(self.rec["torque_saturated"]))
+    at_workspace_limit = property(lambda self: bool(self.rec["at_workspace_limit"]))
+    at_angle_limit = property(lambda self: bool(self.rec["at_angle_limit"]))
 
     def pose_measured(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """``(p, R)`` as the encoders report them: position per axis and rotation vector rounded."""
-        S = self._S
-        return S[K.M_PM:K.M_PM + 3].copy(), S[K.M_RM:K.M_RM + 9].reshape(3, 3).copy()
+        return self.rec["p_meas"].copy(), self.rec["R_meas"].copy()
 
-    def _pack_hand(self, hand: Hand6 | None) -> None:
-        """Hand vector and step coefficients; every slot of ``H`` is written, ``C`` only when the gains change."""
-        H, C = self._H, self._C
+    def hold(self, hand: Hand6 | None) -> None:
+        """The hand on the handle from now on (``None``: let go): its wrench, anchor and gains into the
+        record, the exact step's coefficients recomputed when the gains change."""
+        h = self.rec["hand"]
         if hand is None:
-            H[:] = 0.0
-            H[K.H_R:K.H_R + 9] = _EYE9
-            k = b = br = 0.0
+            z = np.zeros(3)
+            K.master6_set_hand(self.rec, z, z, z, np.eye(3), 0.0)
+            gains = (0.0, 0.0, 0.0)
         else:
-            H[K.H_F:K.H_F + 3] = hand.force
-            H[K.H_T:K.H_T + 3] = hand.torque
-            H[K.H_P:K.H_P + 3] = hand.anchor_p
-            H[K.H_R:K.H_R + 9] = np.asarray(hand.anchor_R, dtype=float).ravel()
-            H[K.H_KR] = hand.rot_stiffness
-            k, b, br = hand.stiffness, hand.damping, hand.rot_damping
-        key = (k, b, br)
-        if key != self._coef_key:  # the operator hands a new Hand6 each tick, mostly with the same gains
+            K.master6_set_hand(self.rec, np.asarray(hand.force, dtype=float), np.asarray(hand.torque, dtype=float),
+                               np.asarray(hand.anchor_p, dtype=float), np.asarray(hand.anchor_R, dtype=float),
+                               float(hand.rot_stiffness))
+            gains = (float(hand.stiffness), float(hand.damping), float(hand.rot_damping))
+        if gains != self._gains:
+            k, b, br = gains
             p = self.params
-            C[0:6] = self._lin.coefficients(k, p.damping_Ns_per_m + b)
-            C[6:12] = self._rot.coefficients(0.0, p.damping_Nms_per_rad + br)
-            C[12] = k
-            self._coef_key = key
-        self._hand_b = b
-        self._hand_key = hand
+            h["k"], h["b"], h["b_rot"] = k, b, br
+            self.rec["lin"] = self._lin.coefficients(k, p.damping_Ns_per_m + b)
+            self.rec["rot"] = self._rot.coefficients(0.0, p.damping_Nms_per_rad + br)
+            self._gains = gains
+        self._hand = hand
+
+    @property
+    def hand_gains(self) -> tuple[float, float, float] | None:
+        """``(stiffness, damping, rot_damping)`` of the hand whose coefficients the record holds."""
+        return self._gains
 
     def step(self, force_N: NDArray[np.float64], torque_Nm: NDArray[np.float64], hand: Hand6 | None = None) -> None:
-        """Advance one tick with motor ``force_N`` (3,) and ``torque_Nm`` (3,) held, base frame.
-
-        The hand is packed for the kernel only when a different ``Hand6`` object is passed.
-        """
-        if hand is not self._hand_key or self._hand_key is None:
-            self._pack_hand(hand)
-        K.master6_tick(self._S, self._C, np.asarray(force_N, dtype=np.float64),
-                       np.asarray(torque_Nm, dtype=np.float64), self._H, self._hand_b)
+        """Advance one tick with motor ``force_N`` (3,) and ``torque_Nm`` (3,) held, base frame, the hand
+        as given (taken with :meth:`hold` when it is another object than the last)."""
+        if hand is not self._hand or hand is None:
+            self.hold(hand)
+        K.master6_step(self.rec, np.asarray(force_N, dtype=np.float64), np.asarray(torque_Nm, dtype=np.float64))
 
 
 def load_presets() -> dict[str, JoystickParams | Impedance6Params]:

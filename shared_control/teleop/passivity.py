@@ -36,44 +36,45 @@ import math
 import numpy as np
 
 from shared_control.errors import InputError
+from shared_control.record import RecordBlock
 from shared_control.teleop import _kernels as K
 
 PASSIVITY_METHODS = ("none", "tdpa", "wave")
 
 
-class EnergyPort:
+class EnergyPort(RecordBlock):
     """Passivity observer and controller at one port (impedance causality), energies in J.
 
     The controller decides on the predicted work ``F v T``. Given the displacement the device
     really made over the last tick (``displacement_m``), the observer replaces the prediction by
     the exact work of the held force, ``F(k-1) (x(k) - x(k-1))`` (the position-based observer of Ryu,
-    Kwon & Hannaford 2004), so no sampling bias accumulates in the books. The books live in one
-    vector (layout ``E_*`` of :mod:`shared_control.teleop._kernels`), run by compiled kernels.
+    Kwon & Hannaford 2004), so no sampling bias accumulates in the books. The books are one record
+    (``PORT`` of :mod:`shared_control.teleop._kernels`), run by compiled steps.
     """
 
-    __slots__ = ("tick_s", "E")
+    DTYPE = K.PORT
 
     def __init__(self, tick_s: float) -> None:
         if not tick_s > 0:
             raise InputError(f"tick_s: expected a number > 0, got {tick_s!r}")
         self.tick_s = float(tick_s)
-        self.E = np.zeros(K.E_SIZE)
-        self.E[K.E_TICK] = self.tick_s
+        self._new_record()
+        self.rec["tick"] = self.tick_s
 
-    energy_in_J = property(lambda self: float(self.E[K.E_IN]), doc="Energy into the network at this port [J].")
-    energy_out_J = property(lambda self: float(self.E[K.E_OUT]), doc="Energy out of the network at this port [J].")
-    dissipated_J = property(lambda self: float(self.E[K.E_DISS]), doc="Energy the controller dissipated [J].")
-    active = property(lambda self: bool(self.E[K.E_ACTIVE]), doc="The controller acted on the last tick.")
+    energy_in_J = property(lambda self: float(self.rec["E_in"]), doc="Energy into the network at this port [J].")
+    energy_out_J = property(lambda self: float(self.rec["E_out"]), doc="Energy out of the network at this port [J].")
+    dissipated_J = property(lambda self: float(self.rec["dissipated"]), doc="Energy the controller dissipated [J].")
+    active = property(lambda self: bool(self.rec["active"]), doc="The controller acted on the last tick.")
 
     def correct(self, displacement_m: float) -> None:
         """Replace the last tick's predicted work by the exact one, ``F(k-1) * displacement_m``
         (for a force set by :meth:`control`)."""
-        K.port_correct_work(self.E, self.E[K.E_LASTF] * displacement_m)
+        K.port_correct_work(self.rec, float(self.rec["last_f"]) * displacement_m)
 
     def correct_work(self, work_J: float) -> None:
         """Replace the last tick's predicted work by ``work_J``, the work the network really did on
         the device (e.g. ``F(k-1) . (p(k) - p(k-1))`` for a force vector set through :meth:`scale`)."""
-        K.port_correct_work(self.E, work_J)
+        K.port_correct_work(self.rec, float(work_J))
 
     def scale(self, power_W: float, budget_in_J: float) -> float:
         """Factor in [0, 1] for this tick's output (force or wrench) given the power it would deliver.
@@ -81,19 +82,18 @@ class EnergyPort:
         ``power_W`` is ``F . v`` (any dimension), ``budget_in_J`` the energy the other side has put in.
         The closed form of the series damper: ``F' = F budget / (P T)`` when ``P T`` exceeds it.
         """
-        return K.port_scale(self.E, power_W, budget_in_J)
+        return K.port_scale(self.rec, float(power_W), float(budget_in_J))
 
     def control(self, force: float, velocity: float, budget_in_J: float) -> float:
         """The force to apply this tick, given the energy the other side has put in (``budget_in_J``)."""
-        f = force * K.port_scale(self.E, force * velocity, budget_in_J)
-        self.E[K.E_LASTF] = f
+        f = force * K.port_scale(self.rec, float(force * velocity), float(budget_in_J))
+        self.rec["last_f"] = f
         return f
 
     def observe_input(self, power_in_W: float) -> None:
         """Count power flowing *into* the network at a port that has no controller (e.g. the slave
         side of a position-force loop): only the positive part is added to ``energy_in_J``."""
-        if power_in_W > 0.0:
-            self.E[K.E_IN] += power_in_W * self.tick_s
+        K.port_observe_input(self.rec, float(power_in_W))
 
 
 class WaveMaster:

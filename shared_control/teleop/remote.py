@@ -16,18 +16,9 @@ It is conservative: in a static press the slave port takes in almost nothing, so
 moves back the displayed force is chopped (seen: with a 4 N push the board force settles near 16 N
 instead of 8 N at a 0.5 force scale). Transparency at zero delay is measured without it.
 
-The 6-DoF tick runs its master side in two compiled kernels (:mod:`shared_control.teleop._kernels`:
-mapping, TDPA books and controller, master integration), the same code the classes use. Between two
-world steps it makes one compiled call (``remote6_world_tick``): the world's signals read as
-``World.read_loop_signals`` does, the tick on the loop's state packed in two arrays
-(:mod:`shared_control.teleop._arena`), and the next tick's setpoint checked and loaded as
-``World.set_setpoint`` does (through ``World.loop_kernel_args``). The world therefore holds the
-setpoint of tick ``k + 1`` as soon as loop tick ``k`` returns. The 1-DoF tick makes two compiled
-calls around the world step (``remote1_world_out``: mapping, channel m->s, setpoint loaded;
-``remote1_world_in``: signals, channel s->m, force mapping, TDPA books) and steps the joystick in
-Python. Both give the results of the per-call sequence above bit for bit
-(tests/test_remote_fast.py); the whole loop costs about 7-12 us a tick beyond ``World.step``
-(``shared-control bench loop``).
+Each tick is a sequence of the blocks' own methods (no compiled loop of its own): the trial's
+compiled tick (:mod:`shared_control.trial.tick`) runs the same blocks' steps in the same order, with
+guidance and vision added.
 
 A 1-DoF joystick moves the peg along ``axis_world`` about a reference pose (:class:`Mapping1`);
 a 6-DoF device moves it in full (:class:`Mapping6`). The world owns the slave's impedance
@@ -42,9 +33,6 @@ from time import perf_counter
 import numpy as np
 from numpy.typing import NDArray
 
-from shared_control.checks import ROTATION_TOL
-from shared_control.teleop import _kernels as K
-from shared_control.teleop._arena import pack
 from shared_control.teleop.channel import Channel, ChannelConfig
 from shared_control.teleop.mapping import Mapping1, Mapping6
 from shared_control.teleop.masters import Hand, Hand6, Impedance6Dof, Joystick1Dof
@@ -110,77 +98,56 @@ class RemoteLoop:
         self.port_m = EnergyPort(master.tick_s)
         self.port_s = EnergyPort(master.tick_s)
         self._tdpa = config.passivity == "tdpa"
+        self._f_last = np.zeros(3)
         self._x_last = np.zeros(3)
-        self._T_set = T0.copy()
-        self._fwd_buf = np.zeros(13)
-        self._bwd_buf = np.zeros(4)
-        self.f_env_on_peg = np.zeros(3)  #: true environment force on the peg (taskboard sensor) at the last tick
         self.f_feedback = np.zeros(3)  #: force displayed on the master (master frame) at the last tick
         #: set ``time_world`` to accumulate the wall time spent in ``World.step`` (bench loop)
         self.time_world = False
         self.world_time_s = 0.0
-        self._io = np.zeros(K.IO_LEN)  # the world's loop signals of the tick (World.read_loop_signals)
+        self._io = np.zeros(18)  # the world's loop signals of the tick (World.read_loop_signals)
+        self._T_set = T0.copy()
         world.set_setpoint(T0)
-        self._Fa, self._Ia = pack(self)  # the tick's state in two arrays for its compiled calls
-        self._wargs = world.loop_kernel_args()
 
     def step(self, hand: Hand | Hand6 | None = None) -> None:
-        """One tick of the whole loop."""
-        if not self.one_dof:
-            self._step6(hand)
-            return
-        # 1-DoF: two compiled calls around the world step (see remote1_world_out / _in), the joystick's
-        # own step in Python; the order of operations is that of the module docstring
+        """One tick of the whole loop (module docstring)."""
         k, w, m, mp = self.tick, self.world, self.master, self.mapping
-        flags = K.remote1_world_out(self._Fa, self._Ia, self._wargs[6], ROTATION_TOL, k, m.position_measured,
-                                    mp.p_ref, mp.R_ref, mp.axis, mp.position_scale, mp.x_master0, Channel._BLOCK)
-        if flags:
-            self._flags(flags)
+        # master -> slave
+        p, R = mp.setpoint(m.position_measured) if self.one_dof else mp.setpoint(*m.pose_measured())
+        held = self.fwd.transfer(k, np.concatenate([p, R.ravel(), [self.port_m.energy_in_J]]))
+        self._T_set[:3, 3], self._T_set[:3, :3] = held[:3], held[3:12].reshape(3, 3)
+        w.set_setpoint(self._T_set)
         if self.time_world:
             t0 = perf_counter()
             w.step()
             self.world_time_s += perf_counter() - t0
         else:
             w.step()
-        # wrist F/T (and the slave port's input energy) back, feedback force, passivity, motor
-        f = K.remote1_world_in(self._Fa, self._Ia, *self._wargs, k, self._tdpa, mp.axis, mp.force_scale,
-                               m.position_m, m.velocity_m_s)
-        m.step(f, hand if hand is not None else Hand())
-        self.f_feedback[0] = f
-        self.tick += 1
-
-    def _flags(self, flags: int) -> None:
-        if flags & K.TICK_REFUSED:
-            self.world.set_setpoint(self._T_set)  # raises with the reason
-        self.fwd._refill()  # each refills only if its own uniforms run short, as before its next transfer
-        self.bwd._refill()
-
-    def _step6(self, hand: Hand6 | None) -> None:
-        # One compiled call between world steps: this tick's signals read from the world, its wrench
-        # in (master side), the next tick's setpoint out and loaded into the world; the order of
-        # operations is that of the 1-DoF path.
-        k, m, w, fwd, bwd = self.tick, self.master, self.world, self.fwd, self.bwd
-        if hand is not m._hand_key or hand is None:
-            m._pack_hand(hand)
-        if k == 0:  # nothing has come back yet: only the outgoing half
-            fwd._refill()
-            K.remote6_outgoing(m._S, self.mapping.A, self.port_m.E, self._fwd_buf, 0,
-                               fwd._vals, fwd._sent, fwd._I, fwd._F, fwd._u, fwd._held, self._T_set)
-            w.set_setpoint(self._T_set)
-            fwd._refill()
-            bwd._refill()
-        if self.time_world:
-            t0 = perf_counter()
-            w.step()
-            self.world_time_s += perf_counter() - t0
+        # slave -> master: the wrist F/T force and the slave port's input energy
+        io = w.read_loop_signals(self._io)
+        if self._tdpa:
+            self.port_s.observe_input(-float(io[6:9] @ io[12:15]))
+        back = self.bwd.transfer(k, np.concatenate([io[:3], [self.port_s.energy_in_J]]))
+        if self.one_dof:
+            f = mp.force_to_master(back[:3])
+            if self._tdpa:
+                x = m.position_m
+                if k:
+                    self.port_m.correct_work(self._f_last[0] * (x - self._x_last[0]))
+                self._x_last[0] = x
+                f *= self.port_m.scale(f * m.velocity_m_s, back[3])
+            m.step(f, hand if hand is not None else Hand())
+            self._f_last[0] = self.f_feedback[0] = f
         else:
-            w.step()
-        # World.read_loop_signals, the slave port's books, remote6_between on the arenas (see _arena),
-        # World.set_setpoint of tick k + 1 (the world holds it from now on)
-        flags = K.remote6_world_tick(self._Fa, self._Ia, *self._wargs, ROTATION_TOL, k, m._hand_b, self._tdpa,
-                                     Channel._BLOCK)
-        if flags:
-            self._flags(flags)
+            f, _ = mp.wrench_to_master(back[:3], np.zeros(3))
+            if self._tdpa:
+                x = m.position_m
+                if k:
+                    self.port_m.correct_work(float(self._f_last @ (x - self._x_last)))
+                self._x_last[:] = x
+                f = f * self.port_m.scale(float(f @ m.velocity_m_s), back[3])
+            m.step(f, np.zeros(3), hand)
+            self._f_last[:] = f
+            self.f_feedback[:] = f
         self.tick += 1
 
     def environment_force_along(self, axis: Array) -> float:

@@ -15,8 +15,7 @@ the trial's clock starts. The loop runs in integer ticks of the physics step (1 
     video: the true T_peg_hole through its own copy of the backward link (one frame per video period)
     truth for the metrics: environment force (taskboard sensor), insertion depth, estimate error
 
-A 6-DoF master renders the feedback force and the whole guidance wrench (no feedback torque, as in
-:class:`~shared_control.teleop.remote.RemoteLoop`); a 1-DoF joystick the axial components along
+A 6-DoF master renders the feedback force and the whole guidance wrench (no feedback torque); a 1-DoF joystick the axial components along
 the reference's z axis (:meth:`GuidanceField.axial_force`), while the five other DoF are held by the
 slave's impedance about :meth:`GuidanceField.alignment`'s reference with the guidance's stiffness,
 at least ``arm.alignment_floor`` (with guidance ``none``: about the start pose with the arm's
@@ -27,13 +26,14 @@ Random generators: ``numpy.random.SeedSequence(seed).spawn(len(STREAMS))``; chil
 component ``STREAMS[i]``. A child's draws depend only on the seed and its index, so adding a
 component at the end of :data:`STREAMS` changes no other component's draws.
 
-Execution (:mod:`shared_control.trial.loop`): with a 6-DoF master, Python runs per tick only the
-operator, ``World.step`` and ``perception.tick``; everything else of the tick above, and the
-outgoing half of the next tick (it does not depend on the hand), is one compiled call
-(:func:`shared_control.trial._kernels.tick6`) on the components' own state vectors, gathered in two
-arenas. Video frames, estimator outputs (the guidance takes them) and camera records stay in
-Python. ``tests/test_trial_loop.py`` checks the compiled tick against the components stepped by
-their methods, bit for bit.
+Execution (:mod:`shared_control.trial.loop`): Python runs per tick only the operator,
+``World.step`` and ``perception.tick``; everything else of the tick above, and the outgoing half of
+the next tick (it does not depend on the hand), is one compiled call,
+:func:`shared_control.trial.tick.tick6` (or ``tick1``): read that file for one tick top to bottom.
+Every block keeps its state in a named record, bound for the trial into one loop record. Video
+frames, estimator outputs (the guidance takes them) and camera records stay in Python.
+``tests/test_trial_loop.py`` checks the compiled tick against the components stepped by their
+methods, to a stated tolerance.
 
 Per-tick signals go into preallocated arrays (:class:`Signals`); nothing is written to disk inside
 the loop. A trial whose physics blows up (``SimulationError``, a non-finite state) ends with

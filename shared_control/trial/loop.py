@@ -18,32 +18,19 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from shared_control import checks
 from shared_control.errors import SharedControlError
+from shared_control.operator.motion import min_jerk
 from shared_control.scenario import Scenario
 from shared_control.teleop.channel import Channel
 from shared_control.teleop.mapping import Mapping6
 from shared_control.teleop.passivity import EnergyPort
 from shared_control.trial.one import Loop1
-from shared_control.trial.signals import CONTACT_MIN_N, SIGNALS, Signals  # noqa: F401 (re-exported)
+from shared_control.trial.signals import CONTACT_MIN_N, FINITE_CHECK_TICKS, SIGNALS, Signals  # noqa: F401 (re-exported)
 from shared_control.trial.six import Loop6
 from shared_control.uncertainty import se3
 
 Array = NDArray[np.float64]
-
-def _inv_into(T: Array, out: Array) -> None:
-    """``out = T^-1`` for a rigid transform (4, 4)."""
-    R = T[:3, :3]
-    out[:3, :3] = R.T
-    out[:3, 3] = -(R.T @ T[:3, 3])
-    out[3, 3] = 1.0
-
-
-def _min_jerk(u: float) -> tuple[float, float]:
-    u = min(max(u, 0.0), 1.0)
-    return 10 * u**3 - 15 * u**4 + 6 * u**5, 30 * u**2 - 60 * u**3 + 30 * u**4
-
-
-
 
 def _biased(est: Any, bias_T: Array) -> Any:
     """The estimate with ``T_peg_hole_est exp(hat(bias))`` (a right perturbation in the hole frame)."""
@@ -131,7 +118,7 @@ class TrialLoop(Loop6, Loop1):
         tw = np.zeros(6)
         for k in range(n):
             if n_move > 0 and k < n_move:
-                u, du = _min_jerk((k + 1) / n_move)
+                u, du, _ = min_jerk((k + 1) / n_move)
                 T[:3, 3] = p0 + u * d
                 tw[:3] = d * (du / (n_move * self.tick_s))
             else:
@@ -171,43 +158,9 @@ class TrialLoop(Loop6, Loop1):
         self._derived_signals(k0, k1)
 
     def _derived_signals(self, k0: int = 0, k1: int | None = None) -> None:
-        """Signals filled after the loop: the loop's row table scattered (6-DoF or 1-DoF), contact, gain
-        diagonal, stiffness (6-DoF: constant after the start)."""
+        """Signals derived from others after the loop: contact, the gain diagonal, the 6-DoF slave's
+        stiffness (constant after the start; the 1-DoF tick records its own)."""
         n, A = self.signals.used if k1 is None else k1, self.signals.arrays
-        rows = getattr(self, "_rows", None)
-        if rows is not None and n > k0:  # the 6-DoF tick's rows (layout ROW_* of ._kernels)
-            from shared_control.trial import _kernels as TRK
-            from shared_control.teleop import _kernels as TK
-
-            r = rows[k0:n]
-            for key, col in (("p_master", TK.M_P), ("v_master", TK.M_V), ("w_master", TK.M_W), ("f_felt", TK.M_F),
-                             ("t_guid", TK.M_T), ("f_hand", TK.M_HF), ("p_peg", TRK.ROW_PPEG),
-                             ("f_env", TRK.ROW_FENV), ("f_ft", TRK.ROW_FFT), ("f_fb", TRK.ROW_FFB),
-                             ("f_guid", TRK.ROW_FG)):
-                A[key][k0:n] = r[:, col:col + 3]
-            A["r_master"][k0:n] = se3.so3_log(r[:, TK.M_R:TK.M_R + 9].reshape(n - k0, 3, 3))
-            A["depth_m"][k0:n] = r[:, TRK.ROW_DEPTH]
-            A["f_guid_slave"][k0:n] = r[:, TRK.ROW_FGS:TRK.ROW_FGS + 6]
-            A["gain_scale"][k0:n] = r[:, TRK.ROW_GS:TRK.ROW_GS + 6]
-            A["energy"][k0:n] = r[:, TRK.ROW_EN:TRK.ROW_EN + 5]
-            A["R_peg"][k0:n] = r[:, TRK.ROW_RPEG:TRK.ROW_RPEG + 9].reshape(n - k0, 3, 3)
-            A["qpos"][k0:n] = r[:, TRK.ROW_QPOS:]
-        rows1 = getattr(self, "_rows1", None)
-        if rows1 is not None and n > k0:  # the 1-DoF tick's rows (layout ROW1_* of ._kernels)
-            from shared_control.trial import _kernels as TRK
-
-            r = rows1[k0:n]
-            for key, col, width in (("p_peg", TRK.ROW1_PPEG, 3), ("f_env", TRK.ROW1_FENV, 3), ("f_ft", TRK.ROW1_FFT, 3),
-                                    ("f_felt", TRK.ROW1_FELT, 3), ("f_fb", TRK.ROW1_FFB, 3), ("f_guid", TRK.ROW1_FG, 3),
-                                    ("f_guid_slave", TRK.ROW1_FGS, 6), ("axis", TRK.ROW1_AXIS, 3),
-                                    ("gain_scale", TRK.ROW1_GS, 6), ("stiffness", TRK.ROW1_STIFF, 6),
-                                    ("energy", TRK.ROW1_EN, 5)):
-                A[key][k0:n] = r[:, col:col + width]
-            for key, col in (("f_hand", TRK.ROW1_FHAND), ("v_master", TRK.ROW1_VM), ("p_master", TRK.ROW1_PM)):
-                A[key][k0:n, 0] = r[:, col]  # the joystick: column 0
-            A["depth_m"][k0:n] = r[:, TRK.ROW1_DEPTH]
-            A["R_peg"][k0:n] = r[:, TRK.ROW1_RPEG:TRK.ROW1_RPEG + 9].reshape(n - k0, 3, 3)
-            A["qpos"][k0:n] = r[:, TRK.ROW1_QPOS:]
         fe = A["f_env"][k0:n]
         A["contact"][k0:n] = np.einsum("ij,ij->i", fe, fe) > CONTACT_MIN_N * CONTACT_MIN_N
         A["gain_diag"][k0:n] = A["gain_scale"][k0:n] * np.asarray(self.scenario.guidance.stiffness, dtype=float)
@@ -257,6 +210,32 @@ class TrialLoop(Loop6, Loop1):
         return self._run1(progress) if self.one_dof else self._run6(progress)
 
     # ------------------------------------------------------------------------------------------ shared steps
+    def _fill_consts(self, c: np.void) -> None:
+        """The tick's constants (:data:`~shared_control.trial.tick.CONSTS`) into ``c``."""
+        T_hole = self.T_world_hole_true
+        board = self.world.board_sensor()
+        c["z_hole"] = T_hole[:3, 2]
+        c["d_hole"] = float(T_hole[:3, 2] @ T_hole[:3, 3])
+        c["goal"], c["tol"] = self.scenario.insertion_depth_m, checks.ROTATION_TOL
+        c["board_force"], c["board_torque"], c["board_site"] = board["force_adr"], board["torque_adr"], board["site"]
+        c["board_weight"], c["board_com"] = board["weight"], board["com"]
+        c["sp"], c["sf"], c["tdpa"] = self.sp, self.sf, self.tdpa
+        c["block"], c["check_every"] = Channel.BLOCK, FINITE_CHECK_TICKS
+
+    @staticmethod
+    def _channel_args(ch: Channel) -> tuple:
+        """A channel's arrays as the compiled tick takes them: ``(ring, send_ticks, uniforms, held)``."""
+        return ch.ring, ch.send_ticks, ch.uniforms, ch.held
+
+    def _video(self, k: int) -> None:
+        """The video channel's tick: a frame pushed on its send ticks, and what the operator's screen
+        shows pulled on the ticks something can arrive (without jitter: a send tick plus the delay)."""
+        video, every = self.video, self.video.period_ticks
+        if not k % every:
+            self._video_push(k)
+        if video.jitter_ticks > 0 or not (k - video.delay_ticks % every) % every or k == 0:
+            self._video_pull(k)
+
     def _video_push(self, k: int) -> None:
         """A video frame of the true peg-hole pose and whether it is inserted, into the video channel."""
         w, vb = self.world, self._vb
@@ -284,7 +263,7 @@ class TrialLoop(Loop6, Loop1):
         if est.valid:
             A["est_valid"][k] = 1.0
             self._T_est_rows[k] = est.T_peg_hole_est
-            _inv_into(T_peg, self._T_true_rows[k])
+            self._T_true_rows[k] = se3.inv(T_peg)
 
     def _take_estimate(self, k: int, est: Any) -> None:
         """An estimator output (100 Hz) at tick ``k``: the scenario's bias applied, taken by the guidance
@@ -296,23 +275,25 @@ class TrialLoop(Loop6, Loop1):
         if est is not None:
             self._record_estimate(k, est, T_peg)
 
-    def _rare_flags(self, k: int, fl: int, outgoing, Fa: Array, Ia: NDArray[np.int64], P: Array) -> int:
-        """What a compiled tick's flags ask of Python (``F_*`` of :mod:`._kernels`): the guidance's error
+    def _rare_flags(self, k: int, fl: int, outgoing, fwd: tuple, P: Array) -> int:
+        """What a compiled tick's flags ask of Python (``F_*`` of :mod:`.tick`): the guidance's error
         for a refused pose, the alignment's new stiffness, channel refills and then the next tick's
         ``outgoing`` half; returns the flags, ``F_REFUSED`` added if that setpoint was refused."""
-        from shared_control.trial import _kernels as TRK
+        from shared_control.trial import tick as TT
 
-        if fl & TRK.F_WRENCH:
-            self.guidance.wrench(self._T_peg, self._io[12:18])  # raises with the reason
+        s0 = self._st[0]
+        if fl & TT.F_WRENCH:
+            r = s0["reads"]
+            self.guidance.wrench(r["T_peg"].copy(), r["twist"].copy())  # raises with the reason
             raise SharedControlError("the guidance refused the peg's pose or twist")  # pragma: no cover
-        if fl & TRK.F_STIFF:  # the alignment's stiffness changed (the 1-DoF kernel recorded it as set)
-            self.world.set_stiffness(self._k_align, damping_ratio=np.full(6, self.scenario.arm.damping_ratio))
-        if fl & TRK.F_REFILL_B:
-            self.bwd._refill()
-        if fl & TRK.F_OUT:  # channel m->s refilled first, then the next tick's outgoing half
-            self.fwd._refill()
-            if not outgoing(k + 1, Fa, Ia, P):
-                fl |= TRK.F_REFUSED
+        if fl & TT.F_STIFF:  # the alignment's stiffness changed (the 1-DoF tick recorded it as set)
+            self.world.set_stiffness(s0["k_align"].copy(), damping_ratio=np.full(6, self.scenario.arm.damping_ratio))
+        if fl & TT.F_REFILL_B:
+            self.bwd.refill()
+        if fl & TT.F_OUT:  # channel m->s refilled first, then the next tick's outgoing half
+            self.fwd.refill()
+            if not outgoing(k + 1, s0, fwd, P):
+                fl |= TT.F_REFUSED
         return fl
 
     def _inserted(self, k: int) -> tuple[str, str]:

@@ -51,12 +51,22 @@ SIGNALS: dict[str, tuple[int, ...]] = {
     "energy": (5,),           # TDPA only: master port in, out, dissipated, slave port in [J], master controller active
 }
 
+#: One row of :class:`Signals`: a structured dtype with one field per entry of :data:`SIGNALS` (the loop's
+#: compiled tick writes a row by field name).
+ROW = np.dtype([(name, np.float64, shape) for name, shape in SIGNALS.items()])
+
+
 class Signals:
-    """Preallocated per-tick arrays (``n`` rows; ``used`` of them filled). ``signals["f_env"]`` is a view."""
+    """Preallocated per-tick signals (``n`` rows; ``used`` of them filled).
+
+    ``rows`` (n,) of dtype :data:`ROW` holds them; ``arrays[name]`` and ``signals[name]`` (the filled
+    rows) are views of one field, shape ``(n, *SIGNALS[name])``.
+    """
 
     def __init__(self, n: int, tick_s: float) -> None:
         self.n, self.used, self.tick_s = int(n), 0, float(tick_s)
-        self.arrays = {k: np.zeros((self.n, *s)) for k, s in SIGNALS.items()}
+        self.rows = np.zeros(self.n, dtype=ROW)
+        self.arrays = {k: self.rows[k] for k in SIGNALS}
         for k in ("cov", "est_err", "nees", "T_world_hole_est"):
             self.arrays[k].fill(np.nan)
 

@@ -1,0 +1,408 @@
+"""One tick of the trial's 1 kHz loop, compiled: the 6-DoF master's (:func:`tick6`) and the joystick's (:func:`tick1`).
+
+Python runs the operator's ``act``, ``World.step`` and ``Perception.tick`` (when something is due);
+then one call of :func:`tick6` does the rest of the tick, in the order of the data flow::
+
+    world reads -> guidance -> slave port's books -> packet back over channel s->m -> master side
+    (feedback + guidance, TDPA, master step) -> signal row -> observation -> next tick's outgoing half
+    (master pose -> mapping -> packet over channel m->s -> slave setpoint)
+
+The outgoing half of tick ``k + 1`` is done at the end of tick ``k``: it reads only the master's
+state, not the operator's next hand. Every block's state is a field of one loop record
+(:data:`LOOP6`, :data:`LOOP1`); each step is a call by name on the block's record, the block's own
+compiled step (the methods of its Python class call the same one). The signals go into the row
+``rows[k]`` by field name (:data:`shared_control.trial.signals.ROW`).
+
+Packets (float vectors; a channel carries any vector):
+
+- 6-DoF out, :data:`FWD6` (19): the mapped setpoint ``p_task`` (3), ``R_task`` (9, row-major), the
+  scaled master velocity ``s_p v_m`` (3) and ``w_m`` (3) as the setpoint's twist, the master port's
+  input energy [J].
+- 1-DoF out, :data:`FWD1` (3): the joystick's encoder reading [m], its velocity [m/s], the master
+  port's input energy [J].
+- back, :data:`BACK` (13): the wrist F/T contact force (3) [N], the guidance wrench at the tip (6)
+  [N, Nm] (1-DoF: its axial force in place of ``f_x``), the slave port's input energy [J], the
+  alignment reference's z axis (3) (1-DoF).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from shared_control.guidance import _kernels as GK
+from shared_control.sim import _kernels as SK
+from shared_control.teleop import _kernels as TK
+from shared_control.trial.signals import ROW  # noqa: F401 (the rows' dtype)
+
+f8, i8 = np.float64, np.int64
+
+FWD6, FWD1, BACK = 19, 3, 13  # packet lengths (module docstring)
+
+#: The world's reads after a step: the peg tip's pose, the wrist F/T wrench (weight removed, world,
+#: about the tip), the commanded wrench, the tip's twist, the environment wrench (taskboard sensor),
+#: the insertion depth [m].
+READS = np.dtype([("T_peg", f8, (4, 4)), ("ft", f8, 6), ("cmd", f8, 6), ("twist", f8, 6), ("env", f8, 6),
+                  ("depth", f8)])
+
+#: What the tick needs of the world and the scenario, constant over the trial: the hole's axis and
+#: offset (depth = z . p_tip - d), the depth goal, the rotation tolerance of pose checks, the taskboard
+#: sensor (force and torque addresses, site, weight, centre of mass), the scales, TDPA on, the
+#: channel's uniform block, the finite-state check's period in ticks.
+CONSTS = np.dtype([
+    ("z_hole", f8, 3), ("d_hole", f8), ("goal", f8), ("tol", f8), ("board_force", i8), ("board_torque", i8),
+    ("board_site", i8), ("board_weight", f8, 3), ("board_com", f8, 3), ("sp", f8), ("sf", f8), ("tdpa", i8),
+    ("block", i8), ("check_every", i8),
+])
+
+#: The slave's setpoint as the world loads it: pose (4, 4) and twist (6,), world frame.
+SETPOINT = np.dtype([("T", f8, (4, 4)), ("twist", f8, 6)])
+
+#: The 6-DoF loop: every block's record, the world's reads, the setpoint, the packets, the master
+#: side's TDPA books (last force and position, for the exact work), the operator's observation.
+LOOP6 = np.dtype([
+    ("master", TK.MASTER6), ("mapping", TK.MAP6), ("fwd", TK.CHANNEL), ("bwd", TK.CHANNEL),
+    ("port_m", TK.PORT), ("port_s", TK.PORT), ("guidance", GK.GUIDANCE), ("reads", READS),
+    ("setpoint", SETPOINT), ("out", f8, FWD6), ("back", f8, BACK), ("f_last", f8, 3), ("x_last", f8, 3),
+    ("obs_p", f8, 3), ("obs_R", f8, (3, 3)), ("obs_v", f8, 3), ("obs_w", f8, 3), ("obs_f", f8, 3),
+    ("obs_t", f8, 3), ("c", CONSTS),
+])
+
+#: The 1-DoF loop: as :data:`LOOP6` with the joystick, the alignment (the reference pose whose z axis
+#: is the joystick's axis, the stiffness wanted and the one last set in the world), the joystick's
+#: start, the start pose, the axial stiffness, the alignment floor, the nominal guidance stiffness
+#: and force limit, whether guidance is on, and the observation (encoder, velocity, motor force).
+LOOP1 = np.dtype([
+    ("joystick", TK.JOYSTICK), ("fwd", TK.CHANNEL), ("bwd", TK.CHANNEL), ("port_m", TK.PORT),
+    ("port_s", TK.PORT), ("guidance", GK.GUIDANCE), ("reads", READS), ("setpoint", SETPOINT),
+    ("out", f8, FWD1), ("back", f8, BACK), ("f_last", f8), ("x_last", f8), ("T_ref", f8, (4, 4)),
+    ("k_align", f8, 6), ("k_set", f8, 6), ("x0", f8), ("T_start", f8, (4, 4)), ("k_axial", f8),
+    ("floor", f8, 6), ("k_nom", f8, 6), ("f_guid_max", f8), ("guided", i8), ("obs_x", f8), ("obs_v", f8),
+    ("obs_f", f8), ("c", CONSTS),
+])
+
+# ---- the tick's flags (0: go on)
+F_SUCCESS = 1      # the depth goal reached
+F_NONFINITE = 2    # a non-finite depth or master position (checked every c.check_every ticks)
+F_REFUSED = 4      # the next tick's setpoint was refused (nothing loaded; World.set_setpoint says why)
+F_WRENCH = 8       # the guidance refused the peg pose or twist (GuidanceField.wrench says why); tick stopped
+F_REFILL_B = 16    # channel s->m used up its uniforms: refill before the next tick (Channel.refill)
+F_OUT = 32         # channel m->s needs uniforms: the next tick's outgoing half was not done (refill, outgoing)
+F_STIFF = 64       # 1-DoF: the alignment stiffness changed: World.set_stiffness(k_align) before the next step
+
+
+# ------------------------------------------------------------------------------------------ steps
+@njit(cache=True)
+def read_world(r, c, world):  # pragma: no cover - compiled
+    """The world's truth and loop signals after a step into the reads ``r``: the tip pose
+    (``World.T_world_peg_true``), ``World.read_loop_signals``, ``World.environment_wrench`` from the
+    taskboard sensor, the depth ``z_hole . p_tip - d_hole`` (``World.insertion_depth_m``)."""
+    sd, site_xpos, site_xmat, xipos, cvel, subtree_com, P, Q, _ = world
+    tip = int(Q[SK.Q_TIP])
+    p_tip = site_xpos[tip]
+    for i in range(3):
+        r.T_peg[i, 3] = p_tip[i]
+        for j in range(3):
+            r.T_peg[i, j] = site_xmat[tip, 3 * i + j]
+    r.T_peg[3, 3] = 1.0
+    SK.loop_signals(sd, site_xpos, site_xmat, xipos, cvel, subtree_com, P, Q, r.ft, r.cmd, r.twist)
+    bf, bt, bs = c.board_force, c.board_torque, c.board_site
+    SK.support_to_wrench(sd[bf:bf + 3], sd[bt:bt + 3], site_xmat[bs], site_xpos[bs], c.board_weight, c.board_com,
+                         p_tip, r.env)
+    r.depth = c.z_hole[0] * p_tip[0] + c.z_hole[1] * p_tip[1] + c.z_hole[2] * p_tip[2] - c.d_hole
+
+
+@njit(cache=True)
+def slave_port_books(r, port_s):  # pragma: no cover - compiled
+    """TDPA's slave port counts the power into the network, ``-F_cmd . v_peg`` (``EnergyPort.observe_input``)."""
+    TK.port_observe_input(port_s, -(r.cmd[0] * r.twist[0] + r.cmd[1] * r.twist[1] + r.cmd[2] * r.twist[2]))
+
+
+@njit(cache=True)
+def send_back(k, st, bwd, axial, axis):  # pragma: no cover - compiled
+    """The packet back ``[F/T force, guidance wrench, slave port's E_in, axis]`` (:data:`BACK`) over
+    channel s->m; ``axial`` replaces ``f_x`` of the guidance wrench when ``axis`` (1-DoF) is given."""
+    b, r, g = st.back, st.reads, st.guidance
+    for i in range(3):
+        b[i] = r.ft[i]
+    for i in range(6):
+        b[3 + i] = g.w_world[i]
+    b[9] = st.port_s.E_in
+    if axis is not None:
+        b[3] = axial
+        for i in range(3):
+            b[10 + i] = axis[i]
+    ring, send_ticks, u, held = bwd
+    TK.channel_transfer(st.bwd, ring, send_ticks, u, k, b, held)
+    return held
+
+
+@njit(cache=True)
+def setpoint_from(sp, held, tol, P):  # pragma: no cover - compiled
+    """The 6-DoF setpoint from packet ``held`` (:data:`FWD6`) into ``sp``, checked and loaded as
+    ``World.set_setpoint`` does; False if refused (nothing loaded)."""
+    for i in range(3):
+        sp.T[i, 3] = held[i]
+        for j in range(3):
+            sp.T[i, j] = held[3 + 3 * i + j]
+    for i in range(6):
+        sp.twist[i] = held[12 + i]
+    return SK.load_setpoint(sp.T, sp.twist, tol, P)
+
+
+@njit(cache=True)
+def record_common(row, st, qpos):  # pragma: no cover - compiled
+    """The signals both loops record: depth, tip pose, environment and F/T forces, the guidance wrench
+    and scale diagonal, the TDPA books, the joints."""
+    r, g = st.reads, st.guidance
+    row.depth_m = r.depth
+    for i in range(3):
+        row.p_peg[i] = r.T_peg[i, 3]
+        row.f_env[i] = r.env[i]
+        row.f_ft[i] = r.ft[i]
+        for j in range(3):
+            row.R_peg[i, j] = r.T_peg[i, j]
+    for i in range(6):
+        row.f_guid_slave[i] = g.w_world[i]
+        row.gain_scale[i] = g.S[i, i]
+    if st.c.tdpa:
+        pm, ps = st.port_m, st.port_s
+        row.energy[0], row.energy[1], row.energy[2] = pm.E_in, pm.E_out, pm.dissipated
+        row.energy[3], row.energy[4] = ps.E_in, pm.active
+    for i in range(qpos.size):
+        row.qpos[i] = qpos[i]
+
+
+@njit(cache=True)
+def uniforms_flags(st):  # pragma: no cover - compiled
+    """``F_REFILL_B`` when channel s->m has fewer than 4 uniforms left."""
+    return F_REFILL_B if st.bwd.ui > st.c.block - 4 else 0
+
+
+# ------------------------------------------------------------------------------------------ 6-DoF
+@njit(cache=True)
+def outgoing6(k, st, fwd, P):  # pragma: no cover - compiled
+    """The outgoing half of tick ``k``: master encoders -> mapping -> packet (:data:`FWD6`) over channel
+    m->s -> the slave setpoint, loaded into the world (``P`` the controller's vector); False if refused."""
+    m, o = st.master, st.out
+    TK.map6_setpoint(st.mapping, m.p_meas, m.R_meas)
+    for i in range(3):
+        o[i] = st.mapping.p_t[i]
+        for j in range(3):
+            o[3 + 3 * i + j] = st.mapping.R_t[i, j]
+        o[12 + i] = st.c.sp * m.v[i]
+        o[15 + i] = m.w[i]
+    o[18] = st.port_m.E_in
+    ring, send_ticks, u, held = fwd
+    TK.channel_transfer(st.fwd, ring, send_ticks, u, k, o, held)
+    return setpoint_from(st.setpoint, held, st.c.tol, P)
+
+
+@njit(cache=True)
+def master_side6(k, st, held):  # pragma: no cover - compiled
+    """The packet back on the master: ``f = s_f (f_back + f_guid)``, torque ``s_f t_guid``; with TDPA the
+    exact work of the last tick's force (``EnergyPort.correct_work``) and this tick's scale
+    (``EnergyPort.scale``); the master's step. Returns ``(f_fb, f_g, f)`` before saturation."""
+    m, sf = st.master, st.c.sf
+    f_fb = np.empty(3)
+    f_g = np.empty(3)
+    t_g = np.empty(3)
+    f = np.empty(3)
+    for i in range(3):
+        f_fb[i] = sf * held[i]
+        f_g[i] = sf * held[3 + i]
+        t_g[i] = sf * held[6 + i]
+        f[i] = f_fb[i] + f_g[i]
+    if st.c.tdpa:
+        if k:
+            w = 0.0
+            for i in range(3):
+                w += st.f_last[i] * (m.p[i] - st.x_last[i])
+            TK.port_correct_work(st.port_m, w)
+        st.x_last[:] = m.p
+        s = TK.port_scale(st.port_m, f[0] * m.v[0] + f[1] * m.v[1] + f[2] * m.v[2], held[9])
+        for i in range(3):
+            f[i] *= s
+    TK.master6_step(m, f, t_g)
+    st.f_last[:] = f
+    return f_fb, f_g, f
+
+
+@njit(cache=True)
+def observe6(st):  # pragma: no cover - compiled
+    """The operator's observation of the next tick: the encoders, the twist and the felt wrench."""
+    m = st.master
+    st.obs_p[:] = m.p_meas
+    st.obs_R[:, :] = m.R_meas
+    st.obs_v[:] = m.v
+    st.obs_w[:] = m.w
+    st.obs_f[:] = m.f
+    st.obs_t[:] = m.t
+
+
+@njit(cache=True)
+def tick6(k, st6, fwd, bwd, world, rows, hand_f, hand_t, hand_p, hand_R, hand_k_rot):  # pragma: no cover
+    """Tick ``k`` of the 6-DoF loop after ``World.step`` (and the estimate taken by the guidance), then
+    the outgoing half of tick ``k + 1``. Returns the ``F_*`` flags (0: go on).
+
+    ``st6`` (1,) :data:`LOOP6`; ``fwd``, ``bwd`` the channels' ``(ring, send_ticks, uniforms, held)``;
+    ``world`` the world's ``(sensordata, site_xpos, site_xmat, xipos, cvel, subtree_com, P, Q, qpos)``
+    (``World.loop_kernel_args`` and ``qpos``); ``rows`` the signals (:data:`ROW`); the operator's hand
+    this tick (its gains and their step coefficients are in the master's record).
+    """
+    st = st6[0]
+    c = st.c
+    read_world(st.reads, c, world)                                            # the world's reads
+    if not GK.tick(st.guidance, st.reads.T_peg, st.reads.twist, c.tol):       # guidance
+        return F_WRENCH
+    if c.tdpa:
+        slave_port_books(st.reads, st.port_s)                                 # slave port's books
+    held = send_back(k, st, bwd, 0.0, None)                                   # packet back, channel s->m
+    TK.master6_set_hand(st.master, hand_f, hand_t, hand_p, hand_R, hand_k_rot)
+    f_fb, f_g, f = master_side6(k, st, held)                                  # feedback, TDPA, master step
+    row = rows[k]                                                             # the signal row
+    m = st.master
+    nf2 = f[0] * f[0] + f[1] * f[1] + f[2] * f[2]
+    fa2 = m.f[0] * m.f[0] + m.f[1] * m.f[1] + m.f[2] * m.f[2]
+    r = math.sqrt(fa2 / nf2) if nf2 > 0.0 else 0.0                           # saturation's share
+    for i in range(3):
+        row.f_fb[i] = r * f_fb[i]
+        row.f_guid[i] = r * f_g[i]
+        row.p_master[i] = m.p[i]
+        row.v_master[i] = m.v[i]
+        row.w_master[i] = m.w[i]
+        row.f_felt[i] = m.f[i]
+        row.t_guid[i] = m.t[i]
+        row.f_hand[i] = m.f_hand[i]
+    SK.rotation_log(m.R, row.r_master)
+    record_common(row, st, world[8])
+    flags = uniforms_flags(st)
+    if k % c.check_every == 0 and not (math.isfinite(st.reads.depth) and math.isfinite(m.p[0])
+                                       and math.isfinite(m.p[1]) and math.isfinite(m.p[2])):
+        flags |= F_NONFINITE
+    if st.reads.depth >= c.goal:
+        flags |= F_SUCCESS
+    observe6(st)                                                              # the operator's next view
+    if st.fwd.ui > c.block - 4:
+        return flags | F_OUT
+    if not outgoing6(k + 1, st, fwd, world[6]):                               # next tick's setpoint out
+        flags |= F_REFUSED
+    return flags
+
+
+# ------------------------------------------------------------------------------------------ 1-DoF
+@njit(cache=True)
+def outgoing1(k, st, fwd, P):  # pragma: no cover - compiled
+    """The outgoing half of 1-DoF tick ``k``: the joystick's reading -> packet (:data:`FWD1`) over channel
+    m->s -> the setpoint on the reference's axis, loaded into the world; False if refused.
+
+    With ``z`` the reference's z axis: ``p = p_ref + (z . (p_start - p_ref) + s_p (x_held - x0)) z``
+    (the joystick's start ``x0`` is the start's depth along the axis), the reference's rotation, the
+    twist ``[(s_p v_held) z, 0]``.
+    """
+    o = st.out
+    o[0], o[1], o[2] = st.obs_x, st.obs_v, st.port_m.E_in
+    ring, send_ticks, u, held = fwd
+    TK.channel_transfer(st.fwd, ring, send_ticks, u, k, o, held)
+    T_ref, T, tw, sp = st.T_ref, st.setpoint.T, st.setpoint.twist, st.c.sp
+    ds = 0.0
+    for i in range(3):
+        ds += T_ref[i, 2] * (st.T_start[i, 3] - T_ref[i, 3])
+    ds += sp * (held[0] - st.x0)
+    vs = sp * held[1]
+    for i in range(3):
+        z = T_ref[i, 2]
+        for j in range(3):
+            T[i, j] = T_ref[i, j]
+        T[i, 3] = T_ref[i, 3] + ds * z
+        tw[i] = vs * z
+        tw[3 + i] = 0.0
+    return SK.load_setpoint(T, tw, st.c.tol, P)
+
+
+@njit(cache=True)
+def alignment(k, st):  # pragma: no cover - compiled
+    """``GuidanceField.alignment`` when guided: the stiffness ``max(diag S o k_nom, floor)`` with z the
+    axial stiffness, the reference the field's ``T_ref`` once it has one (else the start pose); on ticks
+    that are multiples of 10, ``F_STIFF`` if that stiffness differs from the one last set (then recorded
+    as set; the caller sets it in the world)."""
+    if st.guided == 0:
+        return 0
+    g = st.guidance
+    for i in range(6):
+        a = g.S[i, i] * st.k_nom[i]
+        b = st.floor[i]
+        st.k_align[i] = a if (a >= b or a != a) else b  # np.maximum (NaN kept)
+    st.k_align[2] = st.k_axial
+    st.T_ref[:, :] = g.T_ref if g.has_ref != 0.0 else st.T_start
+    if k % 10 != 0:
+        return 0
+    changed = False
+    for i in range(6):
+        if st.k_align[i] != st.k_set[i]:
+            changed = True
+    if not changed:
+        return 0
+    st.k_set[:] = st.k_align
+    return F_STIFF
+
+
+@njit(cache=True)
+def tick1(k, st1, fwd, bwd, world, rows, h_force, h_anchor, h_stiffness, h_damping):  # pragma: no cover
+    """Tick ``k`` of the 1-DoF loop after ``World.step``, then the outgoing half of tick ``k + 1``.
+    Returns the ``F_*`` flags (0: go on). Arguments as :func:`tick6`, the hand a ``Hand``'s fields.
+
+    The master side: the axial guidance ``clip(w_hole[2], +-f_max)`` (``GuidanceField.axial_force``),
+    ``f = s_f z . f_back + s_f f_axial``, with TDPA the exact work and the port's scale, then the
+    joystick's step (``Joystick1Dof.step``).
+    """
+    st = st1[0]
+    c, g = st.c, st.guidance
+    read_world(st.reads, c, world)                                            # the world's reads
+    if not GK.tick(g, st.reads.T_peg, st.reads.twist, c.tol):                 # guidance
+        return F_WRENCH
+    lim = st.f_guid_max
+    g_ax = g.w_hole[2]
+    g_ax = g_ax if g_ax < lim else lim
+    g_ax = g_ax if g_ax > -lim else -lim
+    flags = alignment(k, st)                                                  # the slave's alignment
+    if c.tdpa:
+        slave_port_books(st.reads, st.port_s)                                 # slave port's books
+    held = send_back(k, st, bwd, g_ax, st.T_ref[:, 2])                        # packet back, channel s->m
+    sf, j = c.sf, st.joystick                                                 # the joystick side
+    f_fb = sf * (held[10] * held[0] + held[11] * held[1] + held[12] * held[2])
+    f_g = sf * held[3]
+    f = f_fb + f_g
+    if c.tdpa:
+        if k:
+            TK.port_correct_work(st.port_m, st.f_last * (j.x - st.x_last))
+        st.x_last = j.x
+        f *= TK.port_scale(st.port_m, f * j.v, held[9])
+    TK.joystick_record_step(j, f, h_force, h_anchor, h_stiffness, h_damping)
+    st.f_last = f
+    f0 = f_fb + f_g
+    r = j.f / f0 if f0 != 0.0 else 0.0
+    row = rows[k]                                                             # the signal row
+    record_common(row, st, world[8])
+    for i in range(3):
+        z = held[10 + i]
+        row.f_felt[i] = j.f * z
+        row.f_fb[i] = (r * f_fb) * z
+        row.f_guid[i] = (r * f_g) * z
+        row.axis[i] = z
+    row.f_hand[0], row.v_master[0], row.p_master[0] = j.f_hand, j.v, j.x
+    for i in range(6):
+        row.stiffness[i] = world[6][SK.P_KCUR + i]
+    flags |= uniforms_flags(st)
+    if k % c.check_every == 0 and not math.isfinite(st.reads.depth + j.x):
+        flags |= F_NONFINITE
+    if st.reads.depth >= c.goal:
+        flags |= F_SUCCESS
+    st.obs_x, st.obs_v, st.obs_f = TK.joystick_measured(j), j.v, j.f          # the operator's next view
+    if st.fwd.ui > c.block - 4:
+        return flags | F_OUT
+    if not outgoing1(k + 1, st, fwd, world[6]):                               # next tick's setpoint out
+        flags |= F_REFUSED
+    return flags
