@@ -178,8 +178,6 @@ class PegInHole:
         self._vdT = view(K.OUT, (4, 4))
         self._flags = 0
         self._prime = True
-        self._obs: tuple = (None,) * 4  # the observation's arrays last seen (_bind)
-        self._obs_buf: np.ndarray | None = None
         self._glance_at = 0  # the first tick the next glance may be taken (when the hole is seen)
         self._wake = self.limit_ticks  # the first tick a decision or the time-out can be due without a glance or a push
         self._hand_items: tuple = (self._hf, self._ht, self._anchor, self.R_int, a.stiffness_N_per_m,
@@ -229,14 +227,8 @@ class PegInHole:
         if self.one:
             self._flags = K.tick1(S, k, obs.x_m, obs.force_felt_N, obs.T_peg_hole_seen, obs.seen, obs.inserted_seen)
             return Hand(float(S[K.HAND_F1]), float(S[K.HAND_A1]), self.arm.stiffness_N_per_m, self.arm.damping_Ns_per_m)
-        pm, Rm, f3, t3 = obs.p_m, obs.R_master, obs.force_felt3_N, obs.torque_felt_Nm
-        o0, o1, o2, o3 = self._obs
-        if pm is not o0 or Rm is not o1 or f3 is not o2 or t3 is not o3:  # new arrays (the first tick)
-            self._bind(pm, Rm, f3, t3)
-        if self._obs_buf is None:
-            fl = K.tick6(S, k, pm, Rm, f3, t3, obs.T_peg_hole_seen, obs.seen, obs.inserted_seen)
-        else:
-            fl = K.tick6_in(S, k, self._obs_buf, obs.T_peg_hole_seen, obs.seen, obs.inserted_seen)
+        fl = K.tick6(S, k, obs.p_m, obs.R_master, obs.force_felt3_N, obs.torque_felt_Nm, obs.T_peg_hole_seen,
+                     obs.seen, obs.inserted_seen)
         self._flags = fl
         if fl & _F_CLIP:  # near a round workspace's edge: clipped as the plan is, then the hand
             self._clip_workspace(self.p_int)
@@ -244,24 +236,6 @@ class PegInHole:
         # a new Hand6 each tick (a master repacks a hand object it has not seen) of the same arrays and
         # gains; tuple.__new__ skips the NamedTuple's Python-level __new__
         return tuple.__new__(Hand6, self._hand_items)
-
-    def _bind(self, *arrays: np.ndarray) -> None:
-        """Remember the observation's ``p_m, R_master, force_felt3_N, torque_felt_Nm``; when they are
-        contiguous float64 views of one 1-D buffer (as the trial's loop fills them), that buffer and
-        their offsets (``S[OBS_*]``) for :func:`~shared_control.operator._kernels.tick6_in`."""
-        self._obs, self._obs_buf = arrays, None
-        buf = arrays[0].base
-        if not (isinstance(buf, np.ndarray) and buf.ndim == 1 and buf.dtype == np.float64 and buf.flags.c_contiguous):
-            return
-        start, offsets = buf.__array_interface__["data"][0], []
-        for a, size in zip(arrays, (3, 9, 3, 3)):
-            o, r = divmod(a.__array_interface__["data"][0] - start, 8) if a.base is buf else (-1, 1)
-            if (r or o < 0 or o + size > buf.size or a.dtype != np.float64 or not a.flags.c_contiguous
-                    or a.size != size):
-                return
-            offsets.append(o)
-        self._S[K.OBS_P], self._S[K.OBS_R], self._S[K.OBS_F], self._S[K.OBS_T] = offsets
-        self._obs_buf = buf
 
     # ---------------------------------------------------------------- decisions
     def _decide(self, k: int, obs: OperatorObservation, new: bool) -> None:

@@ -114,8 +114,7 @@ def test_arena_slots_do_not_overlap() -> None:
                                              "SEG_DX", "X", "V", "A", "BASE_X", "RESIST", "RING_I", "RING_N",
                                              "HAND_F1", "HAND_A1", "DT", "V_INS", "PSCALE", "CAP", "YIELD", "OMEGA",
                                              "AMP", "HALF", "ANGLE", "WS_SHAPE", "MARGIN", "ARM_K", "ARM_B",
-                                             "ARM_M", "ARM_LIM", "ARM_RB", "FORCE_LIMIT", "OBS_P",
-                                             "OBS_R", "OBS_F", "OBS_T")]
+                                             "ARM_M", "ARM_LIM", "ARM_RB", "FORCE_LIMIT")]
     slots = [(o, 1) for o in scalars] + [(K.WS, 3)]
     slots += [(getattr(K, n), 3) for n in ("P_INT", "V_INT", "A_INT", "W_INT", "SEG_P0", "SEG_DP", "SEG_PHI", "SEG_W",
                                           "AXIS", "LAT1", "LAT2", "BASE_P", "TURN", "HF", "HT", "ANCHOR")]
@@ -130,7 +129,7 @@ def test_compiled_glance_is_se3_exp_after_the_seen_pose() -> None:
     from shared_control.uncertainty import se3
 
     g = np.random.default_rng(7)
-    out, exact = np.empty((4, 4)), 0
+    out = np.empty((4, 4))
     for n in range(600):  # angles from 1e-5 to 0.3 rad: both sides of se3's series threshold (0.01)
         xi = g.normal(size=6) * np.array([5e-4, 5e-4, 1e-3, 1e-2, 1e-2, 1e-2]) * 10.0 ** g.uniform(-3, 1.5)
         T = se3.exp(g.normal(size=6) * [0.05, 0.05, 0.05, 0.3, 0.3, 0.3])
@@ -138,30 +137,6 @@ def test_compiled_glance_is_se3_exp_after_the_seen_pose() -> None:
         K.glance_pose(T, xi, float(np.sin(theta)), float(np.cos(theta)), out)
         want = T @ se3.exp(xi)
         np.testing.assert_allclose(out, want, rtol=0.0, atol=1e-15)
-        exact += np.array_equal(out, want)
-    assert exact > 0  # bit for bit on an AVX-512 machine (numpy's einsum reduction), see glance_pose
-
-
-def test_observation_in_one_buffer_is_read_as_from_separate_arrays() -> None:
-    from shared_control.operator.protocol import OperatorObservation
-
-    ops, obs = [_operator("cylinder", (0.095, 0.065)) for _ in range(2)], [OperatorObservation() for _ in range(2)]
-    buf = np.zeros(40)  # the trial loop's layout: force, torque, position, rotation in one array
-    obs[1].force_felt3_N, obs[1].torque_felt_Nm, obs[1].p_m = buf[18:21], buf[21:24], buf[27:30]
-    obs[1].R_master = buf[30:39].reshape(3, 3)
-    obs[1].R_master[:] = np.eye(3)
-    g = np.random.default_rng(5)
-    for k in range(400):
-        p, f = g.normal(size=3) * 0.01, g.normal(size=3)
-        for ob in obs:
-            ob.tick, ob.seen = k, True
-            ob.p_m[:], ob.force_felt3_N[:], ob.T_peg_hole_seen[:3, 3] = p, f, (0.0, 0.0, 0.03)
-        hands = [op.act(ob) for op, ob in zip(ops, obs)]
-        for a, b in zip(*hands):
-            np.testing.assert_array_equal(a, b)
-    assert ops[0]._obs_buf is None and ops[1]._obs_buf is buf
-    np.testing.assert_array_equal(ops[0]._S[K.P_INT:K.OUT], ops[1]._S[K.P_INT:K.OUT])
-    assert ops[1].phase != "wait"  # the hole was perceived and acted on
 
 
 def test_act_before_reset_is_refused() -> None:

@@ -187,7 +187,7 @@ def test_exported_replay_is_the_master_trajectory(tmp_path):
     comp = build_components(sc, operator=Turn(force=(0.0, 0.0, 0.5), damping=20.0))
     res = run_trial(sc, components=comp)
     sig = res.signals
-    R_end = comp.master._S[6:15].reshape(3, 3)
+    R_end = comp.master.R
     np.testing.assert_allclose(sig["r_master"][-1], se3.so3_log(R_end), atol=1e-12)
     turn = se3.so3_log(se3.so3_exp(sig["r_master"][0]).T @ R_end)
     assert abs(np.linalg.norm(turn) - 0.05) < 0.01  # the handle followed the hand's 0.05 rad turn

@@ -2,7 +2,7 @@
 
 A scripted operator decides rarely (a phase change, a glance at the video) but moves its intent,
 delays what it feels and sees, and computes the hand every 1 ms tick. Those per-tick parts are
-here, in one call a tick (:func:`tick6`, :func:`tick6_in` or :func:`tick1`); the decisions stay in
+here, in one call a tick (:func:`tick6` or :func:`tick1`); the decisions stay in
 the strategy's Python. Numba unboxes each array argument at every call (~0.15 us each), so the
 operator's state lives in one flat float64 arena ``S`` (offsets below; integers such as ticks are
 stored as exact floats) and the strategy's arrays (``p_int``, ``R_int``, the segment, the hand's
@@ -38,12 +38,9 @@ Flash & Hogan 1985)::
     HOLD     v = a = w = 0
 
 and the hand (:mod:`shared_control.operator.arm`): anchor ``h + d`` with ``d = p - h`` shortened
-to ``|d| = max_force / k`` when longer, force ``m a + b v``, torque ``b_r w``. Every expression is
-written in the order the strategy's numpy code evaluated it before it moved here (products as
-``teleop._kernels.mat3_mul``, which rounds as numpy's ``@``), so a trial is the same bit for bit as
-with that code (checked on 12 trials, both masters, every profile). A workspace clip the arena
-cannot reproduce exactly (sphere and cylinder near their edge, where numpy's norm and Python's
-``math.hypot`` decide) is left to the strategy: the call then returns :data:`F_CLIP` without the hand.
+to ``|d| = max_force / k`` when longer, force ``m a + b v``, torque ``b_r w``. A workspace clip near
+a sphere's or cylinder's edge is left to the strategy: the call then returns :data:`F_CLIP` without
+the hand.
 """
 
 from __future__ import annotations
@@ -55,7 +52,6 @@ from numba import njit
 
 from shared_control.operator import motion as _motion
 from shared_control.teleop._kernels import mat3_mul, rotvec_exp_into
-from shared_control.uncertainty._kernels import fma
 
 # ---- phases of the per-tick motion
 HOLD, SEGMENT, INSERT, WIGGLE = 0, 1, 2, 3
@@ -73,8 +69,6 @@ DT, V_INS, PSCALE, CAP, YIELD, OMEGA, AMP, HALF, ANGLE = 17, 18, 19, 20, 21, 22,
 WS_SHAPE, WS, MARGIN = 26, 27, 30                         # shape (0 box, 1 sphere, 2 cylinder, 3 range), sizes (3)
 ARM_K, ARM_B, ARM_M, ARM_LIM, ARM_RB = 31, 32, 33, 34, 35
 FORCE_LIMIT = 36                                           # force_limit_N: F_PUSHED above it
-OBS_P, OBS_R, OBS_F, OBS_T = 37, 38, 39, 40                # offsets of p_m, R_master, felt force, torque in
-#                                                            the buffer of tick6_in (set by the strategy)
 # vectors (row-major 3x3)
 P_INT, V_INT, A_INT, R_INT, W_INT = 44, 47, 50, 53, 62
 SEG_P0, SEG_DP, SEG_R0, SEG_PHI, SEG_W, E = 65, 68, 71, 80, 83, 86
@@ -98,19 +92,13 @@ min_jerk = njit(cache=True)(_motion.min_jerk)
 # ---------------------------------------------------------------- a glance
 @njit(cache=True)
 def glance_pose(T, xi, sin_t, cos_t, out):  # pragma: no cover - compiled
-    """``out = T @ se3.exp(xi)`` (4, 4), as :func:`shared_control.uncertainty.se3.exp` rounds it here.
+    """``out = T @ se3.exp(xi)`` (4, 4), the formula of :func:`shared_control.uncertainty.se3.exp`.
 
-    ``xi`` (6,) ``[rho, phi]``, ``theta = |phi|``; ``sin_t``, ``cos_t`` numpy's ``sin`` and ``cos`` of
-    ``theta`` (numpy's own SIMD maths, which ``math.sin`` need not match bit for bit; ignored below
-    ``theta = 0.01``, where se3's series are used)::
+    ``xi`` (6,) ``[rho, phi]``, ``theta = |phi|``; ``sin_t``, ``cos_t`` the ``sin`` and ``cos`` of
+    ``theta`` (ignored below ``theta = 0.01``, where se3's series are used)::
 
         exp(xi) = [[I + a K + b K^2, (I + b K + c K^2) rho], [0, 1]],   K = hat(phi),
         a = sin t / t, b = (1 - cos t) / t^2, c = (t - sin t) / t^3
-
-    Rounded as numpy does on this machine (AVX-512): ``K^2`` and ``T @ exp`` as BLAS dgemm's FMA chains,
-    the translation as ``einsum``'s 8-lane reduction, ``(J0 rho0 + J2 rho2) + J1 rho1``. (On a CPU
-    without AVX-512 numpy's einsum sums in order instead; this kernel then differs from se3 in the
-    last bit, and a trial stays deterministic.)
     """
     p0, p1, p2 = xi[3], xi[4], xi[5]
     theta = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
@@ -134,12 +122,12 @@ def glance_pose(T, xi, sin_t, cos_t, out):  # pragma: no cover - compiled
             e = 1.0 if i == j else 0.0
             E[i, j] = e + a * Km[i, j] + b * K2[i, j]
             Ji[j] = e + b * Km[i, j] + c * K2[i, j]
-        E[i, 3] = 0.0 + ((Ji[0] * xi[0] + Ji[2] * xi[2]) + Ji[1] * xi[1])
+        E[i, 3] = Ji[0] * xi[0] + Ji[1] * xi[1] + Ji[2] * xi[2]
     E[3, 3] = 1.0
     TE = np.empty((4, 4))  # out may be T
     for i in range(4):
         for j in range(4):
-            TE[i, j] = fma(T[i, 3], E[3, j], fma(T[i, 2], E[2, j], fma(T[i, 1], E[1, j], T[i, 0] * E[0, j])))
+            TE[i, j] = T[i, 0] * E[0, j] + T[i, 1] * E[1, j] + T[i, 2] * E[2, j] + T[i, 3] * E[3, j]
     out[:, :] = TE
 
 
@@ -271,17 +259,6 @@ def tick6(S, k, p_m, R_m, f3, t3, T, seen, ins):  # pragma: no cover - compiled
     workspace and then call :func:`hand6`.
     """
     return _tick6(S, k, p_m, R_m, f3, t3, T, seen, ins)
-
-
-@njit(cache=True)
-def tick6_in(S, k, buf, T, seen, ins):  # pragma: no cover - compiled
-    """:func:`tick6` with ``p_m``, ``R_m``, ``f3``, ``t3`` read from one buffer ``buf`` at ``S[OBS_*]``.
-
-    The trial's loop fills the four in one array: three arrays fewer to unbox a tick (~0.15 us each).
-    """
-    o = int(S[OBS_R])
-    p, f, t = int(S[OBS_P]), int(S[OBS_F]), int(S[OBS_T])
-    return _tick6(S, k, buf[p:p + 3], buf[o:o + 9].reshape((3, 3)), buf[f:f + 3], buf[t:t + 3], T, seen, ins)
 
 
 @njit(cache=True)
