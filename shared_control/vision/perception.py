@@ -31,16 +31,11 @@ consistent, so age adds no error); arm 2's feedback is stale after two of its pe
 :data:`~shared_control.estimation.chain.ROBOT_GROWTH` (an arm moving at ~cm/s); the calibrations
 are static. :attr:`Estimate.valid` is false while any link is stale.
 
-Cost (``shared-control bench perception --cpu-time``, a shared and loaded 2-core machine, so
-indicative): a camera frame ~100 us (the ray-cast score ~65 us, the rest one compiled call: the
-covariance, the draw, both deliveries), arm 2's feedback ~2.6 us (one compiled call), an estimator
-output ~14 us, a tick with nothing due 0.2 us (one comparison): ~3 us per 1 kHz tick from the parts.
-Inside the default trial (``shared-control bench trial --cpu-time --breakdown --repeats 1``) the
-same work costs ~8.5 us per tick (9.5 with the bench's timer; 12.8-13.4 before the compiled paths),
-because between two due ticks the loop's other work evicts this code and its data from the caches:
-measured per call there, a camera frame ~250-290 us (the ray cast ~120 us), a feedback-plus-estimator
-tick ~45 us (the estimator's LAPACK inverse ~10 us of it, ~2 us warm). Ticks with nothing due can be
-skipped by the caller (:meth:`due`, :attr:`next_due`): ~0.3 us per tick in a trial.
+Cost: a tick with nothing due is one comparison; a camera frame (the ray-cast score and one
+compiled call for the covariance, the draw and both deliveries), arm 2's feedback (one compiled
+call) and an estimator output do the work. ``shared-control bench perception`` measures each part,
+``shared-control bench trial --breakdown`` the same work inside a trial. Ticks with nothing due can
+be skipped by the caller (:meth:`due`, :attr:`next_due`).
 
 Randomness: ``rng`` is split (``Generator.spawn``) into the calibration draw (at construction) and
 the frame stream (per frame: one uniform for the drop, six normals for the error, whether used or
