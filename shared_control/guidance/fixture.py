@@ -33,13 +33,21 @@ False sets the target to 0; the gains fade to zero at the bounded rate (within
 ``1 / max_gain_rate`` s, times at most ``sqrt(6)`` for a full 6x6 scale), still pulling toward the
 last valid reference while they fade, so the wrench never jumps. A later valid estimate raises
 them again at the same rate. Before the first valid estimate there is no reference and no wrench.
-A valid but stale estimate is the estimator's business: it grows the covariance with the age, so
-``precision`` guidance fades by itself.
 
-Cost (measured by ``shared-control bench guidance`` on the shared, loaded 2-core machine):
-``update`` + ``wrench`` about 3-5 us of CPU per 1 kHz tick (two compiled calls: the rate-limited
-blend and the wrench with its pose check); a tick that takes a new estimate about 20 us (anchoring,
-checks, the compiled target scale ``(I + Z_g)^-1`` by Cholesky; numpy eigh for ``thesis``).
+Lost vision. In a trial the estimate is :class:`~shared_control.vision.perception.Perception`'s:
+its camera link (and the arm-1 pose paired with each frame) has no growth rate, so the covariance
+does *not* grow while frames are dropped or the hole is not found; the last pose is kept as it was
+and the estimate stays valid. Once the camera link is older than one and a half frame periods it
+is ``STALE`` and the estimate's ``valid`` is False, so the rule above applies: the target drops to
+0 and the gains fade at the bounded rate. The only link whose covariance grows with age there is
+arm 2's feedback (:data:`~shared_control.estimation.chain.ROBOT_GROWTH`), refreshed every robot
+period. An :class:`~shared_control.estimation.estimator.EstimatorOutput` passed directly is valid
+unless a link is ``MISSING``; its covariance is grown by its links' own rates, whatever they are.
+
+Cost: ``update`` + ``wrench`` are two compiled calls per tick (the rate-limited blend and the
+wrench with its pose check); a tick that takes a new estimate also anchors and checks it and
+computes the target scale ``(I + Z_g)^-1`` (compiled, by Cholesky; numpy ``eigh`` for ``thesis``).
+``shared-control bench guidance`` measures both.
 
 1-DoF master. The master renders only the axial part, :meth:`GuidanceField.axial_force`; the
 other five DoF are the slave's, held by its impedance controller around :meth:`alignment`'s
