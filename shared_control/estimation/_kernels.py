@@ -3,8 +3,8 @@ compound, safeguarded precision.
 
 The same maths as :func:`shared_control.estimation.estimator._compound_first_order` and
 :meth:`ChainEstimator.precision`, and the bookkeeping of :meth:`ChainEstimator.tick` over the
-sources' state rows (:mod:`.sources`), in one numba call so a tick costs a few microseconds and the
-same number of operations whatever the inputs. Compiled with ``cache=True`` on first use.
+sources' state rows (:mod:`.sources`), in one numba call that does the same number of operations
+whatever the inputs. Compiled with ``cache=True`` on first use.
 """
 
 from __future__ import annotations
@@ -16,11 +16,10 @@ from shared_control.estimation.sources import EVENTS, NONE, NOT_FOUND, STAMP
 from shared_control.uncertainty._kernels import fma
 
 
-# The small products below replace numba's ``@`` (a BLAS call and a fresh array, ~0.3 us each warm and
-# several times that in a trial, where the BLAS code and buffers are out of cache). They round as the
-# BLAS kernels ``@`` reaches on this machine (scipy's OpenBLAS dgemm: an FMA chain over k from the
-# first product; for ``R^T p``, dgemv transposed: the same chain), so the results are the same bit
-# for bit (tests/test_estimator.py and tests/test_vision_kernels.py check it against ``@``).
+# The small products below replace numba's ``@`` (a BLAS call and a fresh array per product). They
+# round as the OpenBLAS kernels ``@`` reaches through scipy (dgemm: an FMA chain over k from the
+# first product; for ``R^T p``, dgemv transposed: the same chain), so with that BLAS the results are
+# the same bit for bit (tests/test_estimator.py and tests/test_vision_kernels.py check it against ``@``).
 @nb.njit(cache=True, nogil=True)
 def mat_mul(A, B, out):  # pragma: no cover - compiled
     """``out = A @ B`` (n, m) @ (m, p), m >= 1; ``out`` must not alias ``A`` or ``B``."""

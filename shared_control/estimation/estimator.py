@@ -32,11 +32,9 @@ estimator returns
 Deterministic: the outputs are a function of the deliveries and their ticks only.
 
 Cost: with the numba backend a tick is one compiled call (:func:`._kernels.tick_chain`: the sources'
-ages and flags from their state rows, the compound, the precision), ~6 us of ~12 us warm; the arrays
-of the outputs are views of preallocated read-only blocks (:data:`OUTPUT_BLOCK` outputs each), so a
-tick allocates only the output object. Inside a trial the same tick costs ~30-40 us of CPU: between
-two outputs the loop's other work evicts this code and LAPACK's from the caches (measured; the
-inverse alone ~10 us there against ~2 us warm).
+ages and flags from their state rows, the compound, the precision); the arrays of the outputs are
+views of preallocated read-only blocks (:data:`OUTPUT_BLOCK` outputs each), so a tick allocates
+only the output object. ``shared-control bench estimator`` measures it.
 """
 
 from __future__ import annotations
