@@ -4,7 +4,8 @@
 first value pushed until ``n`` pushes have been made). Preallocated ring buffer: no allocation per
 tick. A voluntary correction to a felt force step comes after the short- and long-latency
 stretch reflexes (about 30 and 50-100 ms; Hammond 1956, J. Physiol. 132) at roughly 150-250 ms,
-the band issue 6 gives and the profile schema allows; where in it an operator lies is an estimate.
+the band the operator profile allows for ``reaction_time_s``; where in it an operator lies is an
+estimate.
 """
 
 from __future__ import annotations
