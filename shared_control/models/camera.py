@@ -16,9 +16,9 @@ Three interchangeable ways to get the 3x3 covariance of the object's position in
     spot is a uniform distribution over its diameter (variance ``B^2 / 12``); in depth the matcher's
     sub-pixel accuracy ``sigma_d`` of a sharp image degrades in proportion to the blur radius
     ``B / 2`` once that exceeds a pixel, ``sigma_d' = sigma_d sqrt(1 + (B/2)^2)``. This is the form
-    that reproduces issue 3's quoted N35-like depth figures (0.50 / 1.12 / 2.59 mm at 0.65 / 1.0 /
-    1.5 m with the default parameters); without the blur term the same parameters give 0.37 / 0.88 /
-    1.99 mm.
+    that reproduces the reference depth figures of an N35-like camera (0.50 / 1.12 / 2.59 mm at
+    0.65 / 1.0 / 1.5 m with the default parameters, to 1 %; tests/test_models.py); without the blur
+    term the same parameters give 0.37 / 0.88 / 1.99 mm.
 
 ``"thesis"`` (thesis eq. 2.6 and 2.9, from a vendor-style look-up table)
     ``sigma_x^2 = sigma_y^2 = Ob(d) Px(d) e_rproj`` (Ob in px, Px in mm, the product read as mm^2,
