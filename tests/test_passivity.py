@@ -32,7 +32,7 @@ def pp_run(delay_s: float, n: int = 4000, **kw) -> dict:
 
 def test_stiff_position_position_delay_limit_analysis_vs_simulation():
     crit = STIFF.critical_round_trip_s() / 2
-    assert crit == pytest.approx(7.35e-3, abs=0.01e-3)  # the 7.35 ms
+    assert crit == pytest.approx(7.35e-3, abs=0.01e-3)  # one-way, continuous loop with exact delays
     assert STIFF.discrete_critical_ticks() == 7  # sampled: stable to 6 ticks, unstable from 7
     assert STIFF.llewellyn_limit_s() == pytest.approx(5.40e-3, abs=0.01e-3)
     first_unstable = None
