@@ -3,7 +3,7 @@
 A scripted operator decides rarely (a phase change, a glance at the video) but moves its intent,
 delays what it feels and sees, and computes the hand every 1 ms tick. Those per-tick parts are
 here, in one call a tick (:func:`tick6`, :func:`tick6_in` or :func:`tick1`); the decisions stay in
-the strategy's Python. Numba unboxes each array argument at every call (~0.15 us each), so the
+the strategy's Python. Numba unboxes each array argument at every call (a cost per argument), so the
 operator's state lives in one flat float64 arena ``S`` (offsets below; integers such as ticks are
 stored as exact floats) and the strategy's arrays (``p_int``, ``R_int``, the segment, the hand's
 buffers, ...) are views into it. The call returns flags of what the coming tick's decisions will
@@ -107,7 +107,7 @@ def glance_pose(T, xi, sin_t, cos_t, out):  # pragma: no cover - compiled
         exp(xi) = [[I + a K + b K^2, (I + b K + c K^2) rho], [0, 1]],   K = hat(phi),
         a = sin t / t, b = (1 - cos t) / t^2, c = (t - sin t) / t^3
 
-    Rounded as numpy does on this machine (AVX-512): ``K^2`` and ``T @ exp`` as BLAS dgemm's FMA chains,
+    Rounded as numpy does on a CPU with AVX-512: ``K^2`` and ``T @ exp`` as BLAS dgemm's FMA chains,
     the translation as ``einsum``'s 8-lane reduction, ``(J0 rho0 + J2 rho2) + J1 rho1``. (On a CPU
     without AVX-512 numpy's einsum sums in order instead; this kernel then differs from se3 in the
     last bit, and a trial stays deterministic.)
@@ -277,7 +277,7 @@ def tick6(S, k, p_m, R_m, f3, t3, T, seen, ins):  # pragma: no cover - compiled
 def tick6_in(S, k, buf, T, seen, ins):  # pragma: no cover - compiled
     """:func:`tick6` with ``p_m``, ``R_m``, ``f3``, ``t3`` read from one buffer ``buf`` at ``S[OBS_*]``.
 
-    The trial's loop fills the four in one array: three arrays fewer to unbox a tick (~0.15 us each).
+    The trial's loop fills the four in one array: three arrays fewer to unbox a tick.
     """
     o = int(S[OBS_R])
     p, f, t = int(S[OBS_P]), int(S[OBS_F]), int(S[OBS_T])

@@ -11,9 +11,9 @@ vertical field of view ``fovy``, square pixels and the principal point at the ce
 ``f = (H / 2) / tan(fovy / 2)``, ``K = [[f, 0, W/2], [0, f, H/2], [0, 0, 1]]`` (at the camera's own
 640 x 480 this is :attr:`World.camera_matrix`). Images are rendered after the fact from the
 recorded joint positions (the scene is posed by ``qpos`` alone), so the loop renders nothing.
-Shadows are off (they cost ~90 % of a frame with software OpenGL:
-~30 ms instead of ~360 ms at 320 x 240 on this machine). Without an OpenGL backend (``MUJOCO_GL=egl``
-works headless; ``osmesa`` too) the view keeps the projected geometry and the text log says why.
+Shadows are off (with software OpenGL they are most of a frame's rendering time). Without an
+OpenGL backend (``MUJOCO_GL=egl`` works headless; ``osmesa`` too) the view keeps the projected
+geometry and the text log says why.
 """
 
 from __future__ import annotations

@@ -75,9 +75,8 @@ class RecordSettings:
     block_s : int
         Simulated seconds per streamed block (sent and flushed together; a trial killed mid-way
         loses at most its last block). Whole seconds: the trial loop reports progress once a second.
-        Default 4: each block costs a few tens of milliseconds of Rerun calls whatever its length, and
-        with 2 s blocks a 12 s trial's recording cost 1.12-1.22x its wall time on this machine, with
-        4 s blocks 1.06-1.10x (``shared-control bench recording``).
+        Default 4: each block has a fixed cost in Rerun calls whatever its length, so longer blocks
+        cost less per simulated second (``shared-control bench recording`` measures it).
     """
 
     images: bool = True

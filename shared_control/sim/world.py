@@ -61,11 +61,10 @@ At construction the peg hangs aligned over the hole, ``Scene.start_height_m`` ab
 the setpoint there and the thesis's stiffness (3500 N/m, 250 Nm/rad, critically damped); arm 1
 holds the first pose of its camera path. Sensor values are those of the last completed tick.
 
-Costs (``shared-control bench world``; a loaded 2-core machine, CPU time): one :meth:`World.step`
-is 1.4-1.5 times a bare ``mj_step`` (about 24 us in free motion, 31-38 us with the peg pressed in
-the hole); :meth:`set_setpoint` with a float64 (4, 4) array and one sensor read add a few us
-(:meth:`set_setpoint` about 2 us, :meth:`contact_wrench_from_flange` 2-5 us, :meth:`twist_peg_true`
-about 4 us, :meth:`read_loop_signals` for all three loop reads about 3 us).
+Costs: one :meth:`World.step` is ``mj_step1``, the controller's update and ``mj_step2`` (plus arm
+1's joint targets while its camera path moves); the setpoint and each sensor read are small
+additions, and :meth:`read_loop_signals` does all three loop reads in one compiled call.
+``shared-control bench world`` measures each against a bare ``mj_step``.
 
 Same scene and same calls give the same trajectory bit for bit (no randomness inside).
 """
@@ -400,9 +399,9 @@ class World:
         ``out`` is a preallocated float64 array (18,) (or longer; the rest is untouched):
         ``out[0:6]`` = :meth:`contact_wrench_from_flange`, ``out[6:12]`` = :meth:`commanded_wrench`,
         ``out[12:18]`` = :meth:`twist_peg_true` (the layout ``IO_*`` of :mod:`shared_control.sim._kernels`),
-        the same values bit for bit, without allocating (about 3 us instead of about 11 us for the three
-        calls on a loaded machine). The twist repeats MuJoCo's ``mj_objectVelocity`` (the body's ``cvel`` moved from its
-        root's ``subtree_com`` to the tip; tests/test_world_io.py pins the equality).
+        the same values bit for bit, without allocating (one call instead of three). The twist repeats
+        MuJoCo's ``mj_objectVelocity`` (the body's ``cvel`` moved from its root's ``subtree_com`` to
+        the tip; tests/test_world_io.py pins the equality).
         """
         if not (isinstance(out, np.ndarray) and out.dtype == np.float64 and out.ndim == 1 and out.flags.c_contiguous
                 and out.flags.writeable and K.loop_signals(*self._io_args, out)):

@@ -9,10 +9,9 @@ noise, without building the grid in numpy: each grid point (``HoleSurface.surfac
 centres at the spacing ``correlation_width * Px(z)``) is generated and tested for facing the camera;
 the facing ones get their noise variances in elementwise (vectorised) loops, then are added in grid
 order to ``H = sum A_i^T A_i`` and ``M = sum A_i^T R^T S_i R A_i`` (``A_i = [I, -skew(q_i)]``);
-``Sigma_fit = H^-1 M H^-1``. A frame costs ~30-40 us at 0.45 m (420 facing points; ~90 us when each
-point was finished before the next was tested, same results bit for bit) instead of a millisecond
-of numpy calls; ``tests/test_vision.py`` checks it against the model to round-off. Compiled with
-``cache=True`` on first use.
+``Sigma_fit = H^-1 M H^-1``, one compiled call per frame instead of numpy calls per step (about
+420 facing points at 0.45 m); ``tests/test_vision.py`` checks it against the model to round-off.
+Compiled with ``cache=True`` on first use.
 """
 
 from __future__ import annotations
@@ -128,8 +127,8 @@ def _ill_conditioned(H, Hi):  # pragma: no cover - compiled
     """``np.linalg.cond(H) > 1e12`` for the symmetric H (6, 6), with ``H^-1`` into ``Hi`` when not.
 
     The inverse is needed anyway; when ``|H|_F |H^-1|_F <= COND_SURELY_BELOW`` (every measurable
-    frame, cond ~1e4) the answer is no without the SVD (~8 us warm, ~20 in a trial); otherwise, or
-    when H is singular, the SVD decides, as it always did.
+    frame, cond ~1e4) the answer is no without the SVD; otherwise, or when H is singular, the SVD
+    decides, as ``np.linalg.cond`` does.
     """
     try:
         Hi[:, :] = np.linalg.inv(H)

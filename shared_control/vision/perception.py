@@ -421,8 +421,8 @@ class Perception:
 
     def _next_draws(self) -> None:
         """The next FRAME_BLOCK frames' draws, each one uniform (the drop) then six normals (the error),
-        in that order from the frame stream, as a frame used to draw them itself: the same numbers,
-        and the generator's code stays in cache for the block (a lone draw costs ~10 us in a trial)."""
+        in that order from the frame stream: the same numbers as frames drawing their own one by one,
+        drawn in one batch so the generator's code stays in cache for the block."""
         rng = self._frame_rng
         block = [(rng.random(), rng.standard_normal(6)) for _ in range(FRAME_BLOCK)]
         block.reverse()  # popped from the end
@@ -459,7 +459,7 @@ class Perception:
     def _estimate(self, tick: int) -> None:
         out = self.estimator.tick(tick)
         self.last_output = out
-        bits = out.flags._value_  # a plain int (int() of a Flag costs ~1 us in a trial)
+        bits = out.flags._value_  # a plain int (cheaper to test than the Flag)
         if bits & _MISSING:
             return  # no estimate until every link has had a valid sample (the first found frame)
         self.estimate = Estimate._trusted(out.T, out.cov, out.precision, not bits & _STALE, bits, tick)
