@@ -280,7 +280,7 @@ def test_perturb_is_T_exp_minus_xi():
 
 
 def test_small_products_round_as_numpy_matmul():
-    """The compiled products that replaced ``@`` give its results bit for bit (the trials depend on it):
+    """The compiled products that stand in for ``@`` give its results bit for bit (the trials depend on it):
     n x n products for n = 3, 4, 6, and ``R^T p`` on the views of a (4, 4) pose, as numpy evaluates them."""
     rng = np.random.default_rng(3)
     for n in (3, 4, 6):
