@@ -34,7 +34,7 @@ Hidden contact force (after Smisek et al. 2015, "Haptic guidance can hide forces
     feedback's one-tick transport lag then counts nearly every pulse as hidden although the hand
     receives the same impulse a millisecond later. A hand does not resolve force within a few
     milliseconds, so the smoothed figures are the ones to compare between conditions; the per-tick ones
-    are the issue's definition, kept as they are.
+    are the metric's primary definition, reported unchanged beside them.
 Effort
     ``hand_rms_N``: RMS of the hand's force on the handle; ``hand_work_J``: ``sum F_hand . v dt``
     (net work of the hand on the handle), ``hand_positive_work_J`` its positive part.

@@ -1,4 +1,4 @@
-"""The loop analysis and the analyze command: the issue's figures, verdicts, the scenario
+"""The loop analysis and the analyze command: the reference figures, verdicts, the scenario
 sections' validation (messages pinned), position-force against simulation, transparency."""
 
 from __future__ import annotations

@@ -27,7 +27,7 @@ def psd_eigs(A):
     return np.linalg.eigvalsh(0.5 * (A + A.T))
 
 
-# ------------------------------------------------------------------ the two numbers
+# ----------------------------- the two specified numbers: sigma = tolerance / 10 and 10 x tolerance
 def test_tight_covariance_is_within_one_percent_of_fixed():
     K_fixed = gain_matrix(cfg("fixed"), np.zeros((6, 6)))
     np.testing.assert_array_equal(K_fixed, np.diag(K_NOM))

@@ -16,7 +16,7 @@ from shared_control.teleop.masters import (
 )
 
 T = 1e-3
-WALL = JoystickParams(mass_kg=0.2, damping_Ns_per_m=2.0)  # the issue's wall device: no friction, no limits
+WALL = JoystickParams(mass_kg=0.2, damping_Ns_per_m=2.0)  # the reference wall device: no friction, no limits
 
 
 def simulate_wall(K: float, delay_ticks: int, n: int = 6000) -> np.ndarray:
@@ -32,7 +32,7 @@ def simulate_wall(K: float, delay_ticks: int, n: int = 6000) -> np.ndarray:
     return xs
 
 
-def test_wall_analysis_matches_colgate_and_the_issue():
+def test_wall_analysis_matches_colgate_and_the_reference_figures():
     assert wall_stiffness_limit(0.2, 2.0, 0.0, T, 0) == pytest.approx(4006.7, abs=0.5)
     assert wall_stiffness_limit(0.2, 2.0, 0.0, T, 1) == pytest.approx(1337.0, abs=0.5)
     assert colgate_bound(2.0, 0.0, T) == pytest.approx(4000.0)

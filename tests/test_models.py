@@ -164,8 +164,8 @@ def test_camera_stereo_formulas_by_hand():
     assert fov == pytest.approx(58.0, rel=0.03)
 
 
-def test_camera_against_the_issue_facts():
-    """Issue 3's camera facts (f = 6 mm, b = 100 mm, 5.3 um, 0.1 px, f/4 focused at 1 m).
+def test_camera_against_the_reference_figures():
+    """The N35-like camera's reference figures (f = 6 mm, b = 100 mm, 5.3 um, 0.1 px, f/4 focused at 1 m).
 
     Depth 0.50 / 1.12 / 2.59 mm at 0.65 / 1.0 / 1.5 m: reproduced to 1 % (rounding of the quoted
     figures) with the blur-degraded disparity accuracy; the plain z^2 sigma_d / (f_px b) gives
@@ -181,9 +181,9 @@ def test_camera_against_the_issue_facts():
     # "about 0.4 to 0.7 mm lateral and 0.5 to 1.1 mm depth at 0.65 to 1.0 m": depth yes, lateral lower
     assert 0.49e-3 < p.sigma_depth(0.65) < p.sigma_depth(1.0) < 1.13e-3
     assert 0.3e-3 < p.sigma_lateral(0.65) < p.sigma_lateral(1.0) < 0.42e-3
-    # the thesis's measured 1.79 mm (Table 4.1, x at 1.053 m) is about 2 pixel footprints (issue fact)
+    # the thesis's measured 1.79 mm (Table 4.1, x at 1.053 m) is about 2 pixel footprints
     assert 0.0017918 / p.pixel_footprint(1.053) == pytest.approx(1.93, abs=0.02)
-    # the smallest feature (7 px) at the range limit is ~9 mm (issue fact)
+    # the smallest feature (7 px) at the range limit is ~9 mm
     assert 7 * p.pixel_footprint(1.51) / MM == pytest.approx(9.3, abs=0.2)
 
 

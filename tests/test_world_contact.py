@@ -58,7 +58,7 @@ def test_static_contact_diagnostics(pressed):
     np.testing.assert_allclose(d, -world.T_world_hole_true()[:3, 2], atol=0.01)
 
 
-# the whole grid of the issue: clearance (mm) x chamfer (mm) x lateral offset (mm)
+# the whole specified grid: clearance (mm) x chamfer (mm) x lateral offset (mm)
 GRID = list(itertools.product((1.0, 0.5, 0.2, 0.15), (0.0, 1.0), (0.0, 0.3, 1.0, 2.0)))
 
 

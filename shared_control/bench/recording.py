@@ -25,7 +25,7 @@ import time
 from pathlib import Path
 
 COMMAND = "bench recording"
-#: The bound on the recording's cost without images (issue 8) and on a 30 s file with defaults.
+#: The bounds: a trial's wall time recorded without images over unrecorded; a 30 s file's size [MB], defaults.
 MAX_RATIO = 1.15
 MAX_MB_30S = 20.0
 

@@ -22,7 +22,7 @@ import numpy as np
 from shared_control.sim.params import Scene
 from shared_control.sim.world import World
 
-#: Stiffness of the insertion script [N/m, Nm/rad] (the issue's 3000 N/m; the thesis's 250 Nm/rad).
+#: Stiffness of the insertion script [N/m, Nm/rad] (3000 N/m translational as specified; the thesis's 250 Nm/rad).
 INSERTION_STIFFNESS = (3000.0, 3000.0, 3000.0, 250.0, 250.0, 250.0)
 
 

@@ -5,10 +5,10 @@ built and raises :class:`~shared_control.errors.InputError` naming the field, th
 what is allowed. Every rate runs on the one 1 kHz clock (:mod:`shared_control.estimation.clock`),
 so each must be a whole number of ticks: 1000 / rate an integer.
 
-The vision default is 12.5 Hz (80 ticks), not the 15 Hz the issue names: 1000 / 15 = 66.7 ticks is
+The vision default is 12.5 Hz (80 ticks), not the 15 Hz specified: 1000 / 15 = 66.7 ticks is
 not a whole number, and the two nearest whole periods, 66 and 67 ticks, are 15.15 and 14.93 Hz. The
 N35 datasheet gives 10 frames/s (``ensenso_n35.toml``); 12.5 Hz, the nearest round rate with a whole
-period, lies between the datasheet's 10 and the issue's 15.
+period, lies between the datasheet's 10 and the specified 15.
 
 Error-model scales (the thesis's sensitivity knob, eq. 3.43: a component's covariance times alpha):
 ``camera`` scales the vision covariance (camera plus fit); ``matching`` scales the excess of the
