@@ -3,17 +3,25 @@
 Numba's on-disk cache (``@njit(cache=True)``) recognises a stale entry by its own file's
 modification time and size only. A kernel that calls a kernel of another module keeps the callee's
 old machine code when only the callee's file changes, so a source tree updated by ``git pull`` can
-run old arithmetic without a word (it happened here: after a rotation log moved into
-``sim/_kernels.py``, a developer tree's trials differed from a fresh clone's until its caches were
-removed). :func:`configure` therefore points numba at
-``<base>/<digest>``, the digest covering every module that compiles kernels and every package module
-they import from (constants compiled into a kernel come from there): any change to any of them
-starts from an empty cache (the first run after it compiles for about a minute), and a
-checkout of an older version finds its own folder again.
+run old arithmetic without a word. :func:`configure` therefore points numba at ``<base>/<digest>``,
+the digest covering every module that compiles kernels and every package module they import from
+(constants compiled into a kernel come from there): any change to any of them starts from an empty
+cache (the next run compiles every kernel again), and a checkout of an older version finds its own
+folder again.
 
 ``<base>`` is ``$NUMBA_CACHE_DIR`` when the user set it, else ``$XDG_CACHE_HOME/shared-control/numba``
 (``~/.cache/...``). Folders of other digests untouched for :data:`PRUNE_AFTER_DAYS` are removed. If
 the folder cannot be created, numba's default (``__pycache__`` next to the sources) stays.
+
+Who calls it. Importing the package does nothing to the environment or the disk. :func:`configure`
+runs at the process entry points, before any kernel module is imported: the ``shared-control``
+command (:func:`shared_control.cli.main`); library users call
+:func:`shared_control.configure_numba_cache`. It exports ``NUMBA_CACHE_DIR`` (numba reads it when
+its configuration loads, at ``import numba``; an already imported numba is told through
+``numba.config.CACHE_DIR``) and marks the digest in ``SHARED_CONTROL_NUMBA_DIGEST``, so child
+processes keep their parent's folder, and a child of another version of the sources takes its own
+folder under the same base. A kernel module imported before the call keeps the cache folder numba
+chose at its import (numba fixes it when the decorator runs); :func:`configure` warns then.
 """
 
 from __future__ import annotations
@@ -24,9 +32,10 @@ import re
 import shutil
 import sys
 import time
+import warnings
 from pathlib import Path
 
-#: The modules that define compiled kernels (relative to the package); tests/test_paths.py checks the list.
+#: The modules that define compiled kernels (relative to the package); tests/test_numba_cache.py checks the list.
 KERNEL_MODULES = ("estimation/_kernels.py", "guidance/_kernels.py", "operator/_kernels.py", "sim/_kernels.py",
                   "teleop/_axis.py", "teleop/_kernels.py", "trial/_kernels.py", "uncertainty/_kernels.py",
                   "vision/_kernels.py")
@@ -67,8 +76,19 @@ def kernel_digest(package: Path | None = None) -> str:
     return h.hexdigest()[:16]
 
 
-def configure() -> Path | None:
-    """Point numba's cache at the folder of this version's kernels; returns it (None: numba's default)."""
+def _kernel_module_names() -> list[str]:
+    """The importable names of :data:`KERNEL_MODULES` (``shared_control.sim._kernels``, ...)."""
+    return [__package__ + "." + rel[:-3].replace("/", ".") for rel in KERNEL_MODULES]
+
+
+def configure(*, stacklevel: int = 2) -> Path | None:
+    """Point numba's cache at the folder of this version's kernels; returns it (None: numba's default).
+
+    Call before any kernel module is imported (module docstring). Idempotent: a process whose
+    environment already names this digest's folder (a second call, or a child of a configured
+    process) keeps it, and nothing is created or pruned. ``stacklevel``: the warning's, as for
+    :func:`warnings.warn` (2: the caller's line).
+    """
     digest = kernel_digest()
     if os.environ.get(_MARK) == digest and os.environ.get("NUMBA_CACHE_DIR"):
         return Path(os.environ["NUMBA_CACHE_DIR"])
@@ -84,6 +104,11 @@ def configure() -> Path | None:
         os.utime(folder)  # in use: not pruned
     except OSError:
         return None
+    loaded = [name for name in _kernel_module_names() if name in sys.modules]
+    if loaded:
+        warnings.warn(f"numba cache configured after {', '.join(loaded)} were imported: their kernels keep "
+                      "the cache folder numba chose then; configure it before importing them",
+                      RuntimeWarning, stacklevel=stacklevel)
     os.environ["NUMBA_CACHE_DIR"] = str(folder)
     os.environ[_MARK] = digest
     if "numba" in sys.modules:  # numba read its configuration at import: tell it directly

@@ -8,6 +8,9 @@ parser imports every command module.
 
 Any :class:`~shared_control.errors.SharedControlError` becomes one paragraph on stderr and exit
 code 2; nothing else is caught, so a bug still shows its traceback.
+
+:func:`main` is the process entry point: it configures numba's kernel cache
+(:func:`shared_control.configure_numba_cache`) before any command module is imported.
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ import sys
 from collections.abc import Sequence
 from types import ModuleType
 
-from shared_control import __version__
+from shared_control import __version__, configure_numba_cache
 from shared_control.errors import SharedControlError
 
 #: Packages whose modules are commands. A module there without ``COMMAND`` is a helper, not a command.
@@ -75,6 +78,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command ``argv`` (default: ``sys.argv[1:]``); returns the exit code."""
+    configure_numba_cache()  # before build_parser imports the command modules
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

@@ -1,10 +1,17 @@
-"""Suite-wide test settings: deterministic hypothesis runs, headless matplotlib and MuJoCo rendering."""
+"""Suite-wide test settings: numba's kernel cache, deterministic hypothesis runs, headless
+matplotlib and MuJoCo rendering."""
 
 import os
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 # Headless rendering for the camera-image tests: MuJoCo reads this once, when first imported.
 os.environ.setdefault("MUJOCO_GL", "egl")
+
+import shared_control  # noqa: E402
+
+# The kernels' cache folder of this version of their sources, as the command line uses: before
+# any test module imports a kernel module (numba fixes a kernel's cache folder when it is defined).
+shared_control.configure_numba_cache()
 
 from hypothesis import HealthCheck, settings  # noqa: E402
 
