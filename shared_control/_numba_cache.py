@@ -15,7 +15,8 @@ the folder cannot be created, numba's default (``__pycache__`` next to the sourc
 
 Who calls it. Importing the package does nothing to the environment or the disk. :func:`configure`
 runs at the process entry points, before any kernel module is imported: the ``shared-control``
-command (:func:`shared_control.cli.main`); library users call
+command (:func:`shared_control.cli.main`), the study's local worker processes and its Dask workers
+(:mod:`shared_control.study.runner`); library users call
 :func:`shared_control.configure_numba_cache`. It exports ``NUMBA_CACHE_DIR`` (numba reads it when
 its configuration loads, at ``import numba``; an already imported numba is told through
 ``numba.config.CACHE_DIR``) and marks the digest in ``SHARED_CONTROL_NUMBA_DIGEST``, so child
@@ -115,6 +116,17 @@ def configure(*, stacklevel: int = 2) -> Path | None:
         sys.modules["numba"].config.CACHE_DIR = str(folder)
     _prune(folder)
     return folder
+
+
+def is_configured() -> bool:
+    """Whether this process (or the parent it inherited its environment from) ran :func:`configure`."""
+    return bool(os.environ.get(_MARK))
+
+
+def inherit() -> Path | None:
+    """In a worker process: configure as the parent did (its mark is in the environment), else
+    leave numba's default, which the parent then has too. Returns the folder, or None."""
+    return configure(stacklevel=3) if is_configured() else None
 
 
 def _prune(keep: Path) -> None:

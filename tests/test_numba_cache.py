@@ -117,6 +117,16 @@ def test_importing_every_module_changes_neither_the_environment_nor_the_disk(tmp
     assert not (tmp_path / "xdg" / "shared-control").exists()
 
 
+def test_a_worker_configures_only_as_its_parent_did(tmp_path):
+    code = ("import os, numba\nfrom shared_control import _numba_cache\n"
+            "print(_numba_cache.inherit(), repr(numba.config.CACHE_DIR), os.environ.get('NUMBA_CACHE_DIR'))")
+    default = _python("import numba; print(repr(numba.config.CACHE_DIR))", _child_env(tmp_path))
+    assert _python(code, _child_env(tmp_path)) == f"None {default} None"  # the parent kept numba's default
+    folder = tmp_path / "mine" / NC.kernel_digest()
+    env = _child_env(tmp_path, NUMBA_CACHE_DIR=str(folder), **{NC._MARK: NC.kernel_digest()})
+    assert _python(code, env) == f"{folder} {str(folder)!r} {folder}"
+
+
 def test_configuring_after_a_kernel_module_was_imported_warns(tmp_path):
     code = ("import warnings\nimport shared_control.sim._kernels\nimport shared_control\n"
             "with warnings.catch_warnings(record=True) as w:\n"
@@ -137,3 +147,14 @@ def test_old_folders_of_other_versions_are_pruned(tmp_path):
     NC._prune(keep)
     assert keep.is_dir() and recent.is_dir() and not old.exists()
 
+
+def test_dask_workers_configure_as_the_submitting_process_did(tmp_path):
+    pytest.importorskip("distributed")
+    code = ("import os, pickle\nfrom shared_control.study._dask import NumbaCachePlugin\n"
+            "pickle.loads(pickle.dumps(NumbaCachePlugin(configure=False))).setup(None)\n"
+            "print(os.environ.get('NUMBA_CACHE_DIR'))\n"
+            "pickle.loads(pickle.dumps(NumbaCachePlugin(configure=True))).setup(None)\n"
+            "print(os.environ.get('NUMBA_CACHE_DIR'))")
+    out = subprocess.run([sys.executable, "-c", code], env=_child_env(tmp_path), capture_output=True, text=True,
+                         check=True, cwd=PACKAGE.parent).stdout.split()
+    assert out == ["None", str(tmp_path / "xdg" / "shared-control" / "numba" / NC.kernel_digest())]

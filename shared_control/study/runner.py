@@ -13,11 +13,14 @@ an error with the reason, and a fresh worker takes its place; the study goes on.
 SIGINT and die with the parent (Linux ``PR_SET_PDEATHSIG``); on SIGINT the parent kills them and
 returns what is stored (trials in flight are lost and rerun next time).
 
-Compiled kernels: numba compiles the trial's kernels on first use (30-50 s on a fresh install; the
-cache in ``__pycache__`` makes later processes load them in about a second). :func:`warm_up` runs
-a 0.3 s trial of each kind in the study in the parent first, so the cache is written once by one
-process; workers are forked from the warmed parent (Linux) and inherit the compiled code, so no
-worker compiles or loads anything and no two processes write the cache at once.
+Compiled kernels: numba compiles the trial's kernels on first use and keeps them in its on-disk
+cache (:mod:`shared_control._numba_cache`), from which later processes load them. :func:`warm_up`
+runs a 0.3 s trial of each kind in the study in the parent first, so the cache is written once by
+one process; workers are forked from the warmed parent (Linux) and inherit the compiled code, so
+no worker compiles or loads anything and no two processes write the cache at once. A worker
+started fresh (``spawn``, elsewhere) configures the cache as the parent did
+(:func:`shared_control._numba_cache.inherit`) before it imports any kernel module; Dask workers
+do so through :class:`shared_control.study._dask.NumbaCachePlugin`.
 
 Dask engine (:func:`run_dask`): the same trial function submitted to a ``distributed`` cluster
 (an address, or ``"local"`` for a LocalCluster of ``jobs`` single-threaded worker processes); the
@@ -41,6 +44,7 @@ from multiprocessing.connection import wait
 from pathlib import Path
 from typing import Any
 
+from shared_control import _numba_cache
 from shared_control.study.design import TrialSpec
 
 #: Seconds of simulated time of the warm-up trial (enough to call every kernel of the loop once).
@@ -195,6 +199,8 @@ def _die_with_parent() -> None:
 
 
 def _worker_main(conn, parent_pid: int) -> None:
+    """A local worker process: run the trials its pipe sends, one at a time, until None or EOF."""
+    _numba_cache.inherit()  # a spawned worker imports the kernel modules after this, with its first trial
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _die_with_parent()
     if os.getppid() != parent_pid:  # the parent died before prctl took effect
@@ -362,7 +368,9 @@ def run_dask(specs: list[TrialSpec], store, *, address: str, jobs: int | None = 
     """Run the specs not yet in ``store`` on a Dask ``distributed`` cluster at ``address`` (or ``"local"``).
 
     The kernels are compiled once in this process first (the cache on disk then serves workers on
-    this machine); then one warm-up trial per kind runs on the cluster before the rest fan out.
+    the same host); every worker configures numba's cache as this process did
+    (:class:`~shared_control.study._dask.NumbaCachePlugin`); then one warm-up trial per kind runs
+    on the cluster before the rest fan out.
     """
     from shared_control.errors import InputError
 
@@ -390,6 +398,9 @@ def run_dask(specs: list[TrialSpec], store, *, address: str, jobs: int | None = 
         progress.t0 = time.perf_counter()
     futures: dict[Any, TrialSpec] = {}
     try:
+        from shared_control.study._dask import NumbaCachePlugin
+
+        client.register_plugin(NumbaCachePlugin(configure=_numba_cache.is_configured()))
         client.run(_dask_warm)
         for s in todo:
             futures[client.submit(execute, s, record, key=f"trial-{s.trial_id}", pure=False)] = s
