@@ -17,9 +17,10 @@ from shared_control.uncertainty._kernels import fma
 
 
 # The small products below replace numba's ``@`` (a BLAS call and a fresh array per product). They
-# round as the OpenBLAS kernels ``@`` reaches through scipy (dgemm: an FMA chain over k from the
-# first product; for ``R^T p``, dgemv transposed: the same chain), so with that BLAS the results are
-# the same bit for bit (tests/test_vision.py checks it against ``@``).
+# follow the FMA chains of the OpenBLAS kernels numpy's ``@`` reaches (dgemm: an FMA chain over k
+# from the first product; for ``R^T p``, dgemv transposed: the same chain). OpenBLAS picks its
+# kernels by CPU, so the results equal ``@`` bit for bit only where it picks those kernels
+# (tests/test_vision.py checks it against ``@``).
 @nb.njit(cache=True, nogil=True)
 def mat_mul(A, B, out):  # pragma: no cover - compiled
     """``out = A @ B`` (n, m) @ (m, p), m >= 1; ``out`` must not alias ``A`` or ``B``."""
