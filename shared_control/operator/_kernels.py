@@ -3,7 +3,7 @@
 A scripted operator decides rarely (a phase change, a glance at the video) but moves its intent,
 delays what it feels and sees, and computes the hand every 1 ms tick. Those per-tick parts are
 here, in one call a tick (:func:`tick6` or :func:`tick1`); the decisions stay in
-the strategy's Python. Numba unboxes each array argument at every call (~0.15 us each), so the
+the strategy's Python. Numba unboxes each array argument at every call (a cost per argument), so the
 operator's state lives in one flat float64 arena ``S`` (offsets below; integers such as ticks are
 stored as exact floats) and the strategy's arrays (``p_int``, ``R_int``, the segment, the hand's
 buffers, ...) are views into it. The call returns flags of what the coming tick's decisions will
