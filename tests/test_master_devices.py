@@ -12,7 +12,15 @@ from shared_control.analysis.loop import colgate_bound, wall_stiffness_limit
 from shared_control.errors import InputError
 from shared_control.teleop.bilateral1d import growth_ratio
 from shared_control.teleop.masters import (
-    LET_GO, Hand6, Impedance6Dof, Impedance6Params, Joystick1Dof, JoystickParams, hold, let_go6, preset,
+    LET_GO,
+    Hand6,
+    Impedance6Dof,
+    Impedance6Params,
+    Joystick1Dof,
+    JoystickParams,
+    hold,
+    let_go6,
+    preset,
 )
 
 T = 1e-3

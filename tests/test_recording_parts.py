@@ -17,8 +17,13 @@ from shared_control.metrics import jams
 from shared_control.recording import RecordSettings, TrialRecorder, load, merge_side_by_side, sigma_scale
 from shared_control.recording.camera import intrinsics
 from shared_control.recording.events import jam_intervals
-from shared_control.recording.uncertainty import (axis_cone, position_ellipsoids, precision_colors, precision_fraction,
-                                                  project_ellipsoid)
+from shared_control.recording.uncertainty import (
+    axis_cone,
+    position_ellipsoids,
+    precision_colors,
+    precision_fraction,
+    project_ellipsoid,
+)
 from shared_control.uncertainty import se3
 
 rr.set_strict_mode(True)

@@ -68,9 +68,8 @@ def test_geometry_helpers():
 
 
 def test_a_hole_arm_2_cannot_reach_over_is_refused_when_the_world_is_built():
-    from shared_control.sim.world import World
-
     from shared_control.sim.params import CameraPath
+    from shared_control.sim.world import World
 
     # right above arm 2's base: within the wrist's reach (the scene accepts it), but the arm would
     # have to fold onto itself

@@ -10,8 +10,14 @@ import pytest
 from shared_control.errors import ScenarioError
 from shared_control.paths import OPERATORS_DIR
 from shared_control.scenario import parse_scenario
-from shared_control.study.design import (build_design, check_key, default_operators, parse_gains, parse_sweep,
-                                         scenario_schema)
+from shared_control.study.design import (
+    build_design,
+    check_key,
+    default_operators,
+    parse_gains,
+    parse_sweep,
+    scenario_schema,
+)
 
 SHORT = Path(__file__).parent / "data" / "study" / "short.toml"
 

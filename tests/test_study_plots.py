@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from shared_control.study.plots import make_plots
 from shared_control.study.stats import analyze

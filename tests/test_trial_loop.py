@@ -265,8 +265,8 @@ def test_compiled_1dof_tick_equals_the_components_stepped_by_their_methods(case)
 
 @pytest.mark.parametrize("name", ["lab_6dof", "interact_joystick"])
 def test_an_arena_slot_of_another_length_is_refused(name):
-    from shared_control.trial import _kernels as TRK
     from shared_control.errors import SharedControlError
+    from shared_control.trial import _kernels as TRK
 
     sc = dataclasses.replace(load_scenario(name), time_limit_s=0.05)
     loop = TrialLoop(sc, build_components(sc))

@@ -23,7 +23,7 @@ def _cpu_line() -> list[int] | None:
 class StealMeter:
     """``with StealMeter() as s: ...`` then ``s.fraction``: steal / all CPU time in between (``None`` off Linux)."""
 
-    def __enter__(self) -> "StealMeter":
+    def __enter__(self) -> StealMeter:
         self._a = _cpu_line()
         self.fraction: float | None = None
         return self

@@ -61,7 +61,7 @@ def run(n_batch: int = 100000, repeats: int = 7, seed: int = 1, calls: int = 200
     ``calls`` is the number of calls per timed repeat of the fast single-chain methods (slower
     ones use a fraction of it); ``mc_runs`` the Monte-Carlo sample count.
     """
-    from shared_control.uncertainty import _kernels, compound, montecarlo, se3
+    from shared_control.uncertainty import _kernels, compound, montecarlo
     from shared_control.uncertainty.pose import UncertainPose
 
     t0 = time.perf_counter()

@@ -80,6 +80,7 @@ def measure(scenario, repeats: int = 1, cpu: bool = False, breakdown: bool = Fal
     A 0.3 s trial runs first so that compiled kernels are loaded before anything is timed.
     """
     import dataclasses
+
     import mujoco
 
     from shared_control.sim.world import World

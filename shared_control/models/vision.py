@@ -10,7 +10,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-
 from numpy.typing import ArrayLike
 
 from shared_control import checks

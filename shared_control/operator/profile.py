@@ -43,9 +43,9 @@ import numpy as np
 from scipy.special import ndtr, ndtri
 
 from shared_control.errors import ScenarioError
-from shared_control.paths import OPERATORS_DIR  # the shipped operators/ folder (strategies are looked up there too)
 from shared_control.operator.arm import ARM_BOUNDS, ArmParams
 from shared_control.operator.perception import PERCEPTION_BOUNDS, PerceptionParams
+from shared_control.paths import OPERATORS_DIR  # the shipped operators/ folder (strategies are looked up there too)
 
 SECTIONS = ("operator", "arm", "perception", "strategy", "replay")
 DISTRIBUTIONS = {"fixed": ("value",), "uniform": ("low", "high"), "normal": ("mean", "sd", "low", "high")}

@@ -254,7 +254,12 @@ class TrialRecorder:
         import rerun as rr
 
         from shared_control.recording.scene import quat_xyzw
-        from shared_control.recording.uncertainty import axis_cone, position_ellipsoids, precision_colors, precision_fraction
+        from shared_control.recording.uncertainty import (
+            axis_cone,
+            position_ellipsoids,
+            precision_colors,
+            precision_fraction,
+        )
 
         H, C = A["T_world_hole_est"][pr], A["cov"][pr]
         ok = np.isfinite(H).all(axis=(1, 2)) & np.isfinite(C).all(axis=(1, 2))

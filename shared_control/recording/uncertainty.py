@@ -29,7 +29,6 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-
 Array = NDArray[np.float64]
 _FLIP = np.array([[0.0, 1.0], [-1.0, 0.0]])
 

@@ -165,11 +165,10 @@ def run_trials(seed: int, n_trials: int = 1000, distances=DISTANCES, hand_eye_er
     (covariance 0), so robot and vision alone are checked, without the hand-eye's ~1.5 deg
     rotational error dominating the spread.
     """
-    from shared_control.uncertainty.pose import UncertainPose
-
-    from shared_control.uncertainty import se3
     from shared_control.errors import InputError
+    from shared_control.uncertainty import se3
     from shared_control.uncertainty.consistency import nees, nees_bounds
+    from shared_control.uncertainty.pose import UncertainPose
 
     vision, vision_thesis, hand_eye, robot, links, est_cls = _setup()
     he_est = hand_eye.pose()

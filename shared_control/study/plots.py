@@ -32,8 +32,15 @@ from pathlib import Path
 from typing import Any
 
 from shared_control.errors import InputError
-from shared_control.study.stats import (KEY_METRICS, POOLED, SUCCESS, StudyStats, metric_value, prepare_records,
-                                        sweep_key)
+from shared_control.study.stats import (
+    KEY_METRICS,
+    POOLED,
+    SUCCESS,
+    StudyStats,
+    metric_value,
+    prepare_records,
+    sweep_key,
+)
 from shared_control.study.stats_tables import label
 
 COLOURS = {"none": "#7f7f7f", "fixed": "#1f77b4", "precision": "#ff7f0e", "thesis": "#2ca02c"}

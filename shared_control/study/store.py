@@ -142,7 +142,7 @@ class ResultsStore:
         self._conn = self._connect(create)
 
     @classmethod
-    def open(cls, path: str | Path) -> "ResultsStore":
+    def open(cls, path: str | Path) -> ResultsStore:
         """An existing store (error if missing, not a store or of an unknown schema; older schemas migrate)."""
         return cls(path, create=False)
 
@@ -214,7 +214,7 @@ class ResultsStore:
             self._conn.close()
             self._conn = None
 
-    def __enter__(self) -> "ResultsStore":
+    def __enter__(self) -> ResultsStore:
         return self
 
     def __exit__(self, *exc: object) -> None:
