@@ -34,6 +34,8 @@ from shared_control.teleop.config import TeleopScenario
 MARGIN = 0.05
 #: Largest sampled state (delay registers) for which the sampled poles are computed.
 MAX_DISCRETE_STATES = 900
+#: Frequencies (rad/s) of the Bode plot.
+PLOT_W = np.logspace(-1, 3.5, 2000)
 
 
 def _verdict(value: float, limit: float) -> str:
@@ -123,7 +125,7 @@ def analyze(sc: TeleopScenario) -> dict[str, Any]:
     return analyze_coupled(sc)
 
 
-def plot(sc: TeleopScenario, path: Path, w: np.ndarray = np.logspace(-1, 3.5, 2000)) -> Path:
+def plot(sc: TeleopScenario, path: Path, w: np.ndarray = PLOT_W) -> Path:
     """Bode plot of the loop gain with the exact delay, Llewellyn's eta and |Z_t| vs |Z_e|, as PNG."""
     import matplotlib
 

@@ -335,7 +335,7 @@ def main(args: argparse.Namespace) -> int:
             r = trial(cs, p, *case, args.seed)
             r["case"] = "/".join(case)
             rows[n]["trials"].append(r)
-    for n, row in rows.items():
+    for row in rows.values():
         tr = row["trials"]
         if tr:
             row["summary"] = {

@@ -16,6 +16,7 @@ Every file written is checked with ``rerun rrd verify`` (analytics off: ``CI=1``
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import statistics
@@ -113,10 +114,8 @@ def main(args: argparse.Namespace) -> int:
     sc = load_scenario(args.scenario)
     out = Path(args.out)
     res = measure(sc, out, args.repeats, not args.no_30s)
-    try:
+    with contextlib.suppress(OSError):  # os.getloadavg is not on every platform
         res["load_average"] = list(os.getloadavg())
-    except OSError:  # pragma: no cover - not on every platform
-        pass
     (out / "recording.json").write_text(json.dumps(res, indent=1))
     if args.json:
         print(json.dumps(res, indent=1))

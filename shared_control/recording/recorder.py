@@ -84,7 +84,7 @@ def _flatten(d: dict, prefix: str = "") -> dict[str, Any]:
 
 def _num(v: Any) -> Any:
     """Numbers as float (booleans and strings as they are): ``AnyValues`` fixes a field's type per process."""
-    if isinstance(v, bool) or isinstance(v, str):
+    if isinstance(v, (bool, str)):
         return v
     if isinstance(v, (int, float)):
         return float(v)

@@ -99,7 +99,7 @@ class RecordPlan:
             from shared_control.recording import repair
 
             repair(final)
-        except Exception:  # noqa: BLE001 - a file cut inside a block stays as it is (readable to its last block)
+        except Exception:  # a file cut inside a block stays as it is (readable to its last block)
             pass
         return str(final)
 

@@ -114,7 +114,7 @@ def _plain_metric(v: Any) -> Any:
         return v
     if hasattr(v, "item"):  # numpy scalar
         v = v.item()
-    if isinstance(v, bool) or isinstance(v, int):
+    if isinstance(v, (bool, int)):
         return v
     if isinstance(v, float):
         return v

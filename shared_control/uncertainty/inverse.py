@@ -362,7 +362,7 @@ def _max_det_below(bounds: Array, gap_tol: float) -> tuple[Array, float, float]:
     centre ``Z_i = (B_i - X)^-1 / t`` is dual feasible with gap ``sum_i tr(Z_i (B_i - X)) = 6 N / t``.
     Returns ``S``, ``log det S`` and the certified gap.
     """
-    n, d = bounds.shape[0], 6
+    d = 6
     L = np.linalg.cholesky(bounds[0])
     Li = np.linalg.inv(L)
     B = Li @ bounds @ Li.T
