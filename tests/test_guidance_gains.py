@@ -212,7 +212,8 @@ def test_thesis_and_precision_modes_differ_as_documented():
     [
         (dict(stiffness=[1000, -5, 0, 2, 2, 2]), r"GuidanceConfig\.stiffness\[1\] \(y\): got -5\.0 N/m; allowed: a finite number >= 0"),
         (dict(damping=[20, 20, 0, 0, 0, -1]), r"GuidanceConfig\.damping\[5\] \(rz\): got -1\.0 Nms/rad; allowed: a finite number >= 0"),
-        (dict(tolerance=[2.5e-4, 0, 1e-3, 0.01, 0.01, 0.02]), r"GuidanceConfig\.tolerance\[1\] \(y\): got 0\.0 m; allowed: a finite number > 0"),
+        (dict(tolerance=[2.5e-4, 0, 1e-3, 0.01, 0.01, 0.02]),
+         r"GuidanceConfig\.tolerance\[1\] \(y\): got 0\.0 m; allowed: a finite number > 0"),
         (dict(tolerance=[1, 1, 1, 1, 1, float("nan")]), r"GuidanceConfig\.tolerance\[5\] \(rz\): got nan rad"),
         (dict(stiffness=[1, 2, 3]), r"GuidanceConfig\.stiffness: expected 6 numbers \[N/m x3, Nm/rad x3\].*got shape \(3,\)"),
         (dict(mode="strong"), r"GuidanceConfig\.mode: unknown mode 'strong'; allowed: none, fixed, precision, thesis"),

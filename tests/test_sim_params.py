@@ -28,7 +28,8 @@ def test_taskboard_refuses_impossible_geometry(kwargs, message):
 
 
 def test_a_peg_longer_than_the_reach_is_refused():
-    with pytest.raises(ModelBuildError, match=r"Taskboard.peg_length_m: 0.9 m puts the wrist .* allowed: 0.774 m \(98 % of the LWR 4\+'s 0.790 m reach"):
+    with pytest.raises(ModelBuildError, match=r"Taskboard.peg_length_m: 0.9 m puts the wrist .* allowed: 0.774 m "
+                                              r"\(98 % of the LWR 4\+'s 0.790 m reach"):
         Scene(taskboard=Taskboard(peg_length_m=0.9))
 
 

@@ -7,8 +7,9 @@ warmed parent). Reported: each run's wall time, the sum of its trials' wall and 
 time barely moves with the machine's load; wall time stretches), the speed-up (target >= 1.7x
 with 2 jobs on 2 cores), the load average before and after (other processes on the machine slow the parallel run
 most), the CPU time the hypervisor gave to other guests ("steal", :class:`shared_control.bench.StealMeter`:
-on a shared virtual machine two busy workers may get much less than two cores), and whether the two stores hold the same trials with identical statuses and metrics
-(compared as their stored JSON text, so NaN equals NaN and 0.1 must be bit for bit 0.1).
+on a shared virtual machine two busy workers may get much less than two cores), and whether the two
+stores hold the same trials with identical statuses and metrics (compared as their stored JSON text,
+so NaN equals NaN and 0.1 must be bit for bit 0.1).
 """
 
 from __future__ import annotations

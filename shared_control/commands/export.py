@@ -1,9 +1,10 @@
 """Export a study's results store to CSV and/or Parquet: one row per trial, one column per metric.
 
-DB is a store, e.g. logs/studies/demo/results.sqlite. One row per trial: its condition (gain mode, operator, sweep values, seed), status and reason,
-wall time, code version and one column per metric (shared_control/study/export.py). --format csv,
-parquet or csv,parquet (default: both); files results.csv / results.parquet go to --out (default:
-the database's folder). An older store is migrated first; a file that is not a store is refused.
+DB is a store, e.g. logs/studies/demo/results.sqlite. One row per trial: its condition (gain mode,
+operator, sweep values, seed), status and reason, wall time, code version and one column per metric
+(shared_control/study/export.py). --format csv, parquet or csv,parquet (default: both); files
+results.csv / results.parquet go to --out (default: the database's folder). An older store is
+migrated first; a file that is not a store is refused.
 """
 
 from __future__ import annotations

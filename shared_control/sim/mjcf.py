@@ -214,9 +214,11 @@ def build_mjcf(scene: Scene) -> str:
             f'  <pair geom1="peg" geom2="{n}" condim="3" friction="{_f(mu)} {_f(mu)} 0.005 0.0001 0.0001" '
             f'solref="{_v(c.solref)}" solimp="{_v(c.solimp)}" solreffriction="{_v(c.solreffriction)}" '
             f'margin="{_f(c.margin_m)}"/>' for n in names) + "\n</contact>"
+    option = (f'<option timestep="{_f(c.timestep_s)}" integrator="{c.integrator}" cone="{c.cone}" '
+              f'impratio="{_f(c.impratio)}" noslip_iterations="{c.noslip_iterations}" gravity="0 0 {_f(-GRAVITY)}">')
     xml = f"""<mujoco model="shared_control_remote_site">
 <compiler angle="degree" autolimits="true"/>
-<option timestep="{_f(c.timestep_s)}" integrator="{c.integrator}" cone="{c.cone}" impratio="{_f(c.impratio)}" noslip_iterations="{c.noslip_iterations}" gravity="0 0 {_f(-GRAVITY)}">
+{option}
   <flag multiccd="{'enable' if c.multiccd else 'disable'}"/>
 </option>
 <size memory="8M"/>
