@@ -6,7 +6,7 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 # Headless rendering for the camera-image tests: MuJoCo reads this once, when first imported.
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from hypothesis import HealthCheck, settings  # noqa: E402
+from hypothesis import HealthCheck, settings
 
 # Derandomized and database-free: the same examples on every machine, so CI cannot flake.
 settings.register_profile(

@@ -236,7 +236,7 @@ def _stream(seed, n_ticks=600):
                 pending.append((now + int(rng.integers(20, 80)), Sample(UncertainPose(T, poses["camera"].cov, "cam1", "knob"), now, seq)))
                 if rng.random() < 0.2:
                     pending.append((now + 90, pending[-1][1]))  # duplicate
-        for due, s in [p for p in pending if p[0] == now]:
+        for _due, s in [p for p in pending if p[0] == now]:
             est.publish("camera", s, now)
         pending = [p for p in pending if p[0] != now]
         if est.due(now):

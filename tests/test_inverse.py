@@ -116,7 +116,7 @@ def test_requirement_tighter_than_the_suffix_alone_is_infeasible_along_that_axis
     assert res.verdict == ("infeasible: the requirement cannot be met even by a perfect component, "
                            "along translation y (1.00): eigenvalue -1e-06")
     with pytest.raises(InfeasibleError, match=r"^infeasible: .* along translation y \(1\.00\): eigenvalue -1e-06$"):
-        res.spec  # never a negative variance as a specification
+        _ = res.spec  # never a negative variance as a specification
 
 
 @given(chains(), st.floats(0.05, 0.9))
@@ -131,7 +131,7 @@ def test_infeasible_requirements_never_yield_a_spec(chain, shrink):
         np.testing.assert_allclose(res.upper_bound @ d.vector, d.eigenvalue * d.vector, atol=1e-12)
         assert d.description
     with pytest.raises(InfeasibleError, match=r"^infeasible: the requirement cannot be met"):
-        res.spec
+        _ = res.spec
 
 
 def test_requirement_met_exactly_by_a_perfect_component_is_feasible_with_zero_spec():
@@ -273,7 +273,8 @@ def test_workspace_infeasible_pose_is_named():
         (dict(T_component=np.stack([np.eye(4), np.diag([1.0, 1, -1, 1])])), InputError,
          r"^T_component\[1\]: rotation part has determinant -1"),
         (dict(cov_suffix=np.stack([np.eye(6), -np.eye(6)])), InputError, r"^cov_suffix\[1\]: covariance is not positive"),
-        (dict(cov_required=np.stack([np.eye(6)] * 2)), InputError, r"stacks must share one length N \(or be single\), got lengths \[2, 3\]"),
+        (dict(cov_required=np.stack([np.eye(6)] * 2)), InputError,
+         r"stacks must share one length N \(or be single\), got lengths \[2, 3\]"),
         (dict(gap_tol=0.0), InputError, r"^gap_tol: expected a finite number > 0"),
         (dict(T_prefix="a"), InputTypeError, r"^T_prefix: expected an array of numbers"),
     ],

@@ -36,7 +36,8 @@ def test_compiled_delay_line_is_a_delay_line_6dof(n: int) -> None:
         seen, ins = bool(g.random() < 0.7), bool(g.random() < 0.3)
         row = np.concatenate([T.ravel(), [float(seen), float(ins)], p, R.ravel(), f3, t3])
         want = ref.push(row).copy()
-        flags = K.prime6(S, p, R, f3, t3, T, seen, ins) if k == 0 or n == 0 else flags
+        if k == 0 or n == 0:
+            flags = K.prime6(S, p, R, f3, t3, T, seen, ins)
         # what the decisions of tick k read: the observation of tick max(0, k - n)
         np.testing.assert_array_equal(S[K.OUT:K.OUT + K.W], want)
         resist = -(want[30] * 0.0 + want[31] * 0.6 + want[32] * 0.8)
@@ -131,7 +132,7 @@ def test_compiled_glance_is_se3_exp_after_the_seen_pose() -> None:
 
     g = np.random.default_rng(7)
     out, exact = np.empty((4, 4)), 0
-    for n in range(600):  # angles from 1e-5 to 0.3 rad: both sides of se3's series threshold (0.01)
+    for _ in range(600):  # angles from 1e-5 to 0.3 rad: both sides of se3's series threshold (0.01)
         xi = g.normal(size=6) * np.array([5e-4, 5e-4, 1e-3, 1e-2, 1e-2, 1e-2]) * 10.0 ** g.uniform(-3, 1.5)
         T = se3.exp(g.normal(size=6) * [0.05, 0.05, 0.05, 0.3, 0.3, 0.3])
         theta = np.linalg.norm(xi[3:])

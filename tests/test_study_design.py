@@ -47,7 +47,7 @@ def test_pairs_differ_only_in_the_gain_mode():
     by_seed: dict[int, list] = {}
     for t in d.trials:
         by_seed.setdefault(t.seed, []).append(t)
-    for seed, ts in by_seed.items():
+    for ts in by_seed.values():
         assert sorted(t.gains for t in ts) == ["fixed", "none", "precision"]
         dicts = [t.scenario.to_dict() for t in ts]
         for x in dicts:

@@ -55,7 +55,7 @@ def test_pairs_share_their_draws(reference):
         by_seed.setdefault(r["seed"], []).append(r)
     assert sorted(by_seed) == [5, 6, 7]
     cal = []
-    for seed, rs in by_seed.items():
+    for rs in by_seed.values():
         assert sorted(r["gains"] for r in rs) == ["fixed", "precision"]
         assert rs[0]["calibration"] == rs[1]["calibration"] and rs[0]["calibration"]
         assert rs[0]["operator_draw"]["parameters"] == rs[1]["operator_draw"]["parameters"]
@@ -116,10 +116,11 @@ def test_resume_runs_only_missing_trials(reference, tmp_path):
 
 def test_dask_local_cluster_equals_local(reference, tmp_path):
     distributed = pytest.importorskip("distributed")
-    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cluster:
-        with ResultsStore(tmp_path / "results.sqlite") as st:
-            s = runner.run_dask(list(_design().trials), st, address=cluster.scheduler_address)
-            rows = st.rows()
+    with (distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                                   dashboard_address=None) as cluster,
+          ResultsStore(tmp_path / "results.sqlite") as st):
+        s = runner.run_dask(list(_design().trials), st, address=cluster.scheduler_address)
+        rows = st.rows()
     assert s.ran == 6 and not s.interrupted
     assert _key(rows) == _key(reference)
 
