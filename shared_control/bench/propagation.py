@@ -22,7 +22,8 @@ import json
 import os
 import time
 from collections.abc import Callable
-from typing import Any
+from functools import partial
+from typing import Any, Literal
 
 import numpy as np
 
@@ -88,13 +89,13 @@ def run(n_batch: int = 100000, repeats: int = 7, seed: int = 1, calls: int = 200
     m = min(n_batch, 20000)
     thr_cpu: dict[str, float] = {}
     for method in ("first_order", "fourth_order"):
-        t = _best_per_call(lambda method=method: _kernels.chain_batch(Ts, Cs, method), 1, repeats)
+        t = _best_per_call(partial(_kernels.chain_batch, Ts, Cs, method), 1, repeats)
         thr[f"{method} numba"] = n_batch / t
         # per CPU-second of this process: what one core does when the others' load takes it away
-        t = _best_per_call(lambda method=method: _kernels.chain_batch(Ts, Cs, method), 1, repeats, time.process_time)
+        t = _best_per_call(partial(_kernels.chain_batch, Ts, Cs, method), 1, repeats, time.process_time)
         thr_cpu[f"{method} numba"] = n_batch / t
         chain_np = compound._CHAIN[method]
-        t = _best_per_call(lambda chain_np=chain_np: chain_np(Ts[:m], Cs[:m]), 1, max(2, repeats // 2))
+        t = _best_per_call(partial(chain_np, Ts[:m], Cs[:m]), 1, max(2, repeats // 2))
         thr[f"{method} numpy"] = m / t
     T_k, S_k = _kernels.chain_batch(Ts, Cs, "fourth_order")
     _, S_n = compound.compound_chain_fourth_order(Ts[:m], Cs[:m])
@@ -105,10 +106,13 @@ def run(n_batch: int = 100000, repeats: int = 7, seed: int = 1, calls: int = 200
 
     Tb, Cb = banana_chain()
     mc: dict[str, float] = {}
-    for backend in ("numpy", "numba"):
-        mc[backend] = _best_per_call(
-            lambda backend=backend: montecarlo.monte_carlo_chain(Tb, Cb, mc_runs, np.random.default_rng(0),
-                                                                 backend=backend), 1, max(2, repeats // 2))
+
+    def mc_run(backend: Literal["numpy", "numba"]) -> object:
+        return montecarlo.monte_carlo_chain(Tb, Cb, mc_runs, np.random.default_rng(0), backend=backend)
+
+    backends: tuple[Literal["numpy", "numba"], ...] = ("numpy", "numba")
+    for backend in backends:
+        mc[backend] = _best_per_call(partial(mc_run, backend), 1, max(2, repeats // 2))
     out["monte_carlo_runs"] = mc_runs
     out["monte_carlo_100_links_s"] = mc
 
