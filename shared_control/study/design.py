@@ -137,7 +137,9 @@ class Sweep:
 
 def _split_values(text: str) -> list[str]:
     """Split at commas outside brackets and quotes."""
-    out, depth, quote, cur = [], 0, "", []
+    out: list[str] = []
+    cur: list[str] = []
+    depth, quote = 0, ""
     for ch in text:
         if quote:
             quote = "" if ch == quote else quote
@@ -391,7 +393,7 @@ def build_design(scenario: str | Path, *, gains: tuple[str, ...] = ("none", "fix
                                     f"of {source} with {shown}")
     op_sha = {p: hashlib.sha256(p.read_bytes()).hexdigest() for p in paths}
     name = study or base_sc.name
-    specs = []
+    specs: list[TrialSpec] = []
     cond = {(point, p): swept[point].with_operator(p) for point in grid for p in paths}
     digests = {k: v.digest() for k, v in cond.items()}
     for s in seeds:

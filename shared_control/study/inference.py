@@ -28,12 +28,12 @@ def holm(pvalues: Sequence[float | None]) -> list[float | None]:
     With the ``m`` p-values sorted ascending ``p_(1) <= ... <= p_(m)``:
     ``p~_(i) = min(1, max_{j <= i} (m - j + 1) p_(j))``.
     """
-    idx = [i for i, p in enumerate(pvalues) if p is not None]
+    present = [(i, p) for i, p in enumerate(pvalues) if p is not None]
     out: list[float | None] = [None] * len(pvalues)
-    m = len(idx)
+    m = len(present)
     running = 0.0
-    for rank, i in enumerate(sorted(idx, key=lambda i: pvalues[i])):
-        running = max(running, min(1.0, (m - rank) * float(pvalues[i])))
+    for rank, (i, p) in enumerate(sorted(present, key=lambda ip: ip[1])):
+        running = max(running, min(1.0, (m - rank) * float(p)))
         out[i] = running
     return out
 

@@ -96,7 +96,7 @@ def _success_plot(stats: StudyStats, sweeps: list[tuple], path: Path, out: list[
                     r = stats.condition(g, op, sw).success
                 except InputError:  # a missing cell is a gap in the bars
                     continue
-                if r.rate is None:
+                if r.rate is None or r.lo is None or r.hi is None:
                     continue
                 n_total += r.n if op != POOLED else 0
                 xs.append(i + (j - (len(stats.gains) - 1) / 2) * width)
@@ -134,14 +134,14 @@ def _distribution_plot(metric: str, recs: list[dict], stats: StudyStats, sweeps:
                             alpha=0.6, zorder=1)
             ticks = []
             for i, g in enumerate(stats.gains):
-                v = [values[g][s] for s in sorted(values[g])]
-                n_total += len(v)
-                ticks.append(f"{g}\nn={len(v)}")
-                if not v:
+                vals = [values[g][s] for s in sorted(values[g])]
+                n_total += len(vals)
+                ticks.append(f"{g}\nn={len(vals)}")
+                if not vals:
                     continue
-                ax.boxplot([v], positions=[i], widths=0.5, showfliers=False, manage_ticks=False,
+                ax.boxplot([vals], positions=[i], widths=0.5, showfliers=False, manage_ticks=False,
                            medianprops={"color": "k"}, boxprops={"color": colour(g, stats.gains)}, zorder=2)
-                ax.scatter([i + jitter[s] for s in sorted(values[g])], v, s=12, color=colour(g, stats.gains),
+                ax.scatter([i + jitter[s] for s in sorted(values[g])], vals, s=12, color=colour(g, stats.gains),
                            zorder=3)
             ax.set_xticks(range(len(stats.gains)), ticks, fontsize=8)
             ax.set_xlim(-0.6, len(stats.gains) - 0.4)
@@ -197,11 +197,11 @@ def _sweep_plot(metric: str, stats: StudyStats, sweeps: list[tuple], path: Path,
                 except InputError:  # a missing cell is a gap in the curve
                     continue
                 if metric == SUCCESS:
-                    s = c.success
-                    pts.append((x, s.rate, s.lo, s.hi, s.n))
+                    rate = c.success
+                    pts.append((x, rate.rate, rate.lo, rate.hi, rate.n))
                 else:
-                    s = c.summary(metric)
-                    pts.append((x, s.mean, s.mean_lo, s.mean_hi, s.n))
+                    summary = c.summary(metric)
+                    pts.append((x, summary.mean, summary.mean_lo, summary.mean_hi, summary.n))
             pts = [p for p in pts if p[1] is not None]
             if not pts:
                 continue

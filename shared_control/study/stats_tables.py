@@ -110,7 +110,7 @@ def _header(st: StudyStats) -> list[str]:
 
 def _success_cell(c: Condition) -> str:
     s = c.success
-    if s.rate is None:
+    if s.rate is None or s.lo is None or s.hi is None:
         return "-"
     return f"{s.k}/{s.n} {100 * s.rate:.0f}% [{100 * s.lo:.0f}-{100 * s.hi:.0f}]"
 

@@ -139,7 +139,7 @@ class ResultsStore:
             self.path.parent.mkdir(parents=True, exist_ok=True)
         elif self.path.is_dir():
             raise DataFileError(f"{self.path}: is a folder, not a results store (expected an SQLite file)")
-        self._conn = self._connect(create)
+        self._conn: sqlite3.Connection | None = self._connect(create)
 
     @classmethod
     def open(cls, path: str | Path) -> ResultsStore:
@@ -182,7 +182,7 @@ class ResultsStore:
                                 f"meta table; tables: {', '.join(sorted(tables)) or 'none'})")
         raw = meta.get("schema_version")
         try:
-            version = int(raw)
+            version = int(raw) if raw is not None else None
         except (TypeError, ValueError):
             version = None
         known = f"this shared-control reads schema versions 1 to {SCHEMA_VERSION}"
@@ -221,9 +221,16 @@ class ResultsStore:
         self.close()
 
     @property
+    def _db(self) -> sqlite3.Connection:
+        """The open connection (a closed store refuses to be read or written)."""
+        if self._conn is None:
+            raise DataFileError(f"{self.path}: the results store is closed")
+        return self._conn
+
+    @property
     def meta(self) -> dict[str, str]:
         """The meta table (format, schema_version, created_utc, ...)."""
-        return dict(self._conn.execute("SELECT key, value FROM meta"))
+        return dict(self._db.execute("SELECT key, value FROM meta"))
 
     def add(self, row: dict[str, Any]) -> None:
         """Write one finished trial in its own transaction (a row of :data:`COLUMNS`; JSON columns as data).
@@ -242,17 +249,17 @@ class ResultsStore:
         vals.setdefault("finished_utc", time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
         args = [(_dumps(vals[c]) if vals.get(c) is not None else None) if c in _JSON_COLUMNS else vals.get(c)
                 for c in COLUMNS]
-        with self._conn:  # BEGIN ... COMMIT (or ROLLBACK on error)
-            self._conn.execute("BEGIN IMMEDIATE")
-            self._conn.execute(f"INSERT OR REPLACE INTO trials ({', '.join(COLUMNS)}) VALUES "
-                               f"({', '.join('?' * len(COLUMNS))})", args)
+        with self._db:  # BEGIN ... COMMIT (or ROLLBACK on error)
+            self._db.execute("BEGIN IMMEDIATE")
+            self._db.execute(f"INSERT OR REPLACE INTO trials ({', '.join(COLUMNS)}) VALUES "
+                             f"({', '.join('?' * len(COLUMNS))})", args)
 
     def statuses(self) -> dict[str, str]:
         """``{trial_id: status}`` of every stored trial."""
-        return dict(self._conn.execute("SELECT trial_id, status FROM trials"))
+        return dict(self._db.execute("SELECT trial_id, status FROM trials"))
 
     def __len__(self) -> int:
-        return int(self._conn.execute("SELECT COUNT(*) FROM trials").fetchone()[0])
+        return int(self._db.execute("SELECT COUNT(*) FROM trials").fetchone()[0])
 
     def rows(self, study: str | None = None) -> list[dict[str, Any]]:
         """Every stored trial with all columns (JSON decoded), in design order (study, ordinal, id)."""
@@ -263,7 +270,7 @@ class ResultsStore:
             params = (study,)
         sql += " ORDER BY study, ordinal, trial_id"
         out = []
-        for r in self._conn.execute(sql, params):
+        for r in self._db.execute(sql, params):
             d = dict(zip(COLUMNS, r))
             for c in _JSON_COLUMNS:
                 d[c] = json.loads(d[c]) if d[c] is not None else None
