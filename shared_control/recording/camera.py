@@ -22,11 +22,15 @@ import io
 import math
 import os
 import sys
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from shared_control.recording.uncertainty import precision_colors, project_ellipsoid
+
+if TYPE_CHECKING:
+    import mujoco
 
 Array = NDArray[np.float64]
 
@@ -69,7 +73,7 @@ class CameraView:
         self.K = intrinsics(self.width, self.height, camera.fovy_deg)
         self.images = bool(images)
         self.quality = int(jpeg_quality)
-        self._renderer = None
+        self._renderer: mujoco.Renderer | None = None
         self.gl_error: str | None = None
 
     def log_static(self, rec) -> None:

@@ -43,12 +43,15 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from shared_control.errors import InputTypeError
 from shared_control.recording.settings import RecordSettings, sigma_scale
+
+if TYPE_CHECKING:
+    import rerun as rr
 
 APPLICATION_ID = "shared-control"
 #: Arrow length per newton at the peg [m/N] and at the master handle [m/N].
@@ -128,7 +131,7 @@ class TrialRecorder:
         self.on_flush = on_flush
         self.blocks = 0
         self.images = 0
-        self._rec = None
+        self._rec: rr.RecordingStream | None = None
 
     # ------------------------------------------------------------------ start
     def start(self, loop, progress=None):
@@ -196,7 +199,8 @@ class TrialRecorder:
         from shared_control.uncertainty import se3
 
         T = self.T_world_hole_true
-        rec.log("world/hole_true", rr.Transform3D(translation=T[:3, 3], quaternion=xyzw(se3.rotation_to_quaternion(T[:3, :3]))),
+        q = rr.Quaternion(xyzw=xyzw(se3.rotation_to_quaternion(T[:3, :3])))
+        rec.log("world/hole_true", rr.Transform3D(translation=T[:3, 3], quaternion=q),
                 rr.TransformAxes3D(axis_length=0.03), static=True)
         rec.log("world/hole_est", rr.TransformAxes3D(axis_length=0.04), static=True)
         probs = self.settings.probabilities
@@ -221,6 +225,7 @@ class TrialRecorder:
         from shared_control.recording.events import send_events
 
         rec, A, dt, P = self._rec, loop.signals.arrays, self.tick_s, self._periods
+        assert rec is not None, "block() after start()"
         loop.fill_rows(k0, k1)
         vis = k0 + np.flatnonzero(A["vision"][k0:k1, 0] > 0.5)
         pr = _rows(k0, k1, P["pose"])
@@ -312,6 +317,7 @@ class TrialRecorder:
         from shared_control.recording.events import send_events
 
         rec = self._rec
+        assert rec is not None, "finish() after start()"
         self.block(loop, loop.signals.used)
         A = loop.signals.arrays
         send_events(rec, self.events.finish(A, loop.signals.used, loop.success_tick, result.status, result.reason),

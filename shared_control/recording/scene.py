@@ -164,7 +164,8 @@ class SceneModel:
             for kind, ids in by_kind.items():
                 pos, quat = self._local_start(kind, ids, m.geom_pos[ids], m.geom_quat[ids])
                 rec.log(f"{self.entity(b)}/{kind}", self._archetype(kind, ids, pos, xyzw(quat)), static=True)
-            rec.log(self.entity(b), rr.Transform3D(translation=d.xpos[b], quaternion=xyzw(d.xquat[b])), static=True)
+            q = rr.Quaternion(xyzw=xyzw(d.xquat[b]))
+            rec.log(self.entity(b), rr.Transform3D(translation=d.xpos[b], quaternion=q), static=True)
         for entity, ids in self.groups.items():
             kind = entity.rsplit("/", 1)[1]
             labels = [self.body_names[int(m.geom_bodyid[g])] for g in ids]
@@ -250,11 +251,16 @@ class SceneModel:
             last[entity] = flat[-1]
             k = p.shape[1]
             kind = entity.rsplit("/", 1)[1]
-            arch = {"boxes": rr.Boxes3D, "ellipsoids": rr.Ellipsoids3D, "capsules": rr.Capsules3D,
-                    "cylinders": rr.Cylinders3D}[kind]
-            pos_field = "translations" if kind == "capsules" else "centers"
-            cols = arch.columns(**{pos_field: p.reshape(-1, 3), "quaternions": q.reshape(-1, 4)}).partition([k] * n)
-            rec.send_columns(entity, indexes=[tcol], columns=cols)
+            centres, quats = p.reshape(-1, 3), q.reshape(-1, 4)
+            if kind == "boxes":
+                cols = rr.Boxes3D.columns(centers=centres, quaternions=quats)
+            elif kind == "ellipsoids":
+                cols = rr.Ellipsoids3D.columns(centers=centres, quaternions=quats)
+            elif kind == "capsules":
+                cols = rr.Capsules3D.columns(translations=centres, quaternions=quats)
+            else:
+                cols = rr.Cylinders3D.columns(centers=centres, quaternions=quats)
+            rec.send_columns(entity, indexes=[tcol], columns=cols.partition([k] * n))
         cam = Tc[:, :3, :].reshape(n, 12)
         if "camera" not in last or np.abs(cam - last["camera"]).max() > STILL:
             last["camera"] = cam[-1]

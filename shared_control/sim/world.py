@@ -198,7 +198,7 @@ class World:
         self._io_q[K.Q_WEIGHT:K.Q_WEIGHT + 3] = self._peg_weight
         self._io_args = (d.sensordata, d.site_xpos, d.site_xmat, d.xipos, d.cvel, d.subtree_com, self.controller.P,
                          self._io_q)
-        self._renderer = None
+        self._renderer: mujoco.Renderer | None = None
         W = mujoco.mjtWarning
         self._bad = tuple(d.warning[k] for k in (W.mjWARN_BADQPOS, W.mjWARN_BADQVEL, W.mjWARN_BADQACC))  # live views
         self._warn0 = sum(int(x.number) for x in self._bad)
@@ -214,6 +214,7 @@ class World:
         T = T_world_peg
         if not (isinstance(T, np.ndarray) and T.dtype == np.float64 and T.shape == (4, 4)):
             T = _check_pose("T_world_peg", T)
+        tw: ArrayLike
         if twist is None:
             tw = _ZERO6
         else:
