@@ -53,7 +53,7 @@ def build(distances) -> list[dict]:
 
     card = []
     for method in METHODS:
-        cam = CameraModel.default(method)  # type: ignore[arg-type]
+        cam = CameraModel.default(method)
         recs = [cov_rec(f"{z:g} m (camera axes)", cam.pose(se3.transform(p=[0.0, 0.0, z])).cov)
                 for z in distances if cam.detectable(z)]
         e = entry(cam, recs)

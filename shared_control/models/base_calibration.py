@@ -26,7 +26,7 @@ from shared_control import checks
 from shared_control.models import datafiles
 from shared_control.models.base import Parameter
 from shared_control.uncertainty import se3
-from shared_control.uncertainty.compound import compose
+from shared_control.uncertainty.compound import Method, compose
 from shared_control.uncertainty.pose import UncertainPose
 
 Array = NDArray[np.float64]
@@ -83,14 +83,15 @@ class BaseCalibrationModel:
         mean = self.T_mean if T is None else checks.as_transform("T", T)
         return UncertainPose(mean, self.cov_ext, parent, "ext")
 
-    def base2_T_base1(self, T_base2_ext: ArrayLike, T_base1_ext: ArrayLike, method: str = "first_order") -> UncertainPose:
+    def base2_T_base1(self, T_base2_ext: ArrayLike, T_base1_ext: ArrayLike,
+                      method: Method = "first_order") -> UncertainPose:
         """``Base2_T_Base1 = Base2_T_Ext (Base1_T_Ext)^-1`` (eq. 2.20) with both arms' covariance ``cov_ext``.
 
         The inverse is exact; the product is compounded with ``method``.
         """
         a = self.base_T_ext(T_base2_ext, "base2")
         b = self.base_T_ext(T_base1_ext, "base1").inverse()
-        return compose(a, b, method=method)  # type: ignore[arg-type]
+        return compose(a, b, method=method)
 
     def pose(self, T, *, parent: str | None = "base2", child: str | None = "base1", **context: float) -> UncertainPose:
         """``Base2_T_Base1 = T`` with eq. 2.20's covariance, arm 2 calibrated to the mean of the runs

@@ -54,7 +54,7 @@ from shared_control.uncertainty.pose import UncertainPose
 
 Array = NDArray[np.float64]
 Method = Literal["stereo", "thesis", "experimental"]
-METHODS = ("stereo", "thesis", "experimental")
+METHODS: tuple[Method, ...] = ("stereo", "thesis", "experimental")
 
 PARAMETERS_FILE = "ensenso_n35.toml"
 LUT_FILE = "ensenso_n35_lut.csv"
@@ -97,9 +97,8 @@ class StereoParameters:
                 raise DataFileError(f"{p}: key {k!r}: expected a value > 0, got {v!r}")
         if values["focus_distance"] <= values["focal_length"]:
             raise DataFileError(f"{p}: key 'focus_distance': must exceed the focal length")
-        values["width"] = int(values["width"])
-        values["height"] = int(values["height"])
-        return cls(**values, sources={k: datafiles.source_of(doc, k) for k in kinds})
+        width, height = int(values.pop("width")), int(values.pop("height"))
+        return cls(**values, width=width, height=height, sources={k: datafiles.source_of(doc, k) for k in kinds})
 
     @property
     def f_px(self) -> float:

@@ -39,7 +39,8 @@ def check_score(score: float) -> float:
 class ScoreGain(Protocol):
     """A mapping from matching score to covariance gain (a scalar >= 1 for S in (0, 1])."""
 
-    name: str
+    @property
+    def name(self) -> str: ...
 
     def gain(self, score: float) -> float: ...
 

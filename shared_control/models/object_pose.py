@@ -46,7 +46,7 @@ from shared_control import checks
 from shared_control.errors import DataFileError, InputError
 from shared_control.models import datafiles
 from shared_control.models.base import Parameter
-from shared_control.models.camera import CameraModel
+from shared_control.models.camera import CameraModel, Method
 from shared_control.uncertainty import se3
 from shared_control.uncertainty.pose import UncertainPose
 
@@ -195,8 +195,8 @@ class ObjectPoseModel:
     source: str = "least-squares rigid fit (this module's docstring); thesis future work 1"
 
     @classmethod
-    def default(cls, method: str = "stereo") -> ObjectPoseModel:
-        return cls(CameraModel.default(method), Cylinder.from_file())  # type: ignore[arg-type]
+    def default(cls, method: Method = "stereo") -> ObjectPoseModel:
+        return cls(CameraModel.default(method), Cylinder.from_file())
 
     def visible_points(self, T_cam_obj: Array) -> Array:
         """Model points (object frame) the camera sees, on the correlation-width grid."""

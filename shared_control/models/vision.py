@@ -15,6 +15,7 @@ from numpy.typing import ArrayLike
 from shared_control import checks
 from shared_control.errors import InputError
 from shared_control.models.base import Parameter
+from shared_control.models.camera import Method
 from shared_control.models.matching import MatchingModel, check_score
 from shared_control.models.object_pose import ObjectPoseModel
 from shared_control.uncertainty.pose import UncertainPose
@@ -42,7 +43,7 @@ class VisionModel:
     source: str = "thesis 2.3 (camera, matching) + object_pose (rotational uncertainty)"
 
     @classmethod
-    def default(cls, camera_method: str = "stereo", include_fit: bool = True) -> VisionModel:
+    def default(cls, camera_method: Method = "stereo", include_fit: bool = True) -> VisionModel:
         return cls(ObjectPoseModel.default(camera_method), MatchingModel.default(), include_fit)
 
     def observe(self, T_cam_obj: ArrayLike, score: float, parent: str = "cam1", child: str = "knob") -> Detection:

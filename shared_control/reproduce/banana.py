@@ -30,7 +30,7 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -81,7 +81,8 @@ def _cartesian(mean: np.ndarray, cov: np.ndarray) -> list[float]:
     return [float(mean[0]), float(np.sqrt(max(cov[0, 0], 0.0))), float(mean[1]), float(np.sqrt(max(cov[1, 1], 0.0)))]
 
 
-def compute(runs: int = 10000, seed: int = DEFAULT_SEED, backend: str = "numpy") -> dict[str, Any]:
+def compute(runs: int = 10000, seed: int = DEFAULT_SEED,
+            backend: Literal["numpy", "numba"] = "numpy") -> dict[str, Any]:
     """Every number of the report, as a JSON-ready dict (SI units, m and rad)."""
     Ts, Cs = banana_chain()
     Ts_first, Cs_first = banana_chain(error_first=True)

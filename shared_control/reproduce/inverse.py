@@ -78,7 +78,7 @@ def random_chains(seed: int, n: int = N_RANDOM_CHAINS) -> dict[str, float]:
     def link():
         return UncertainPose(se3.exp(np.r_[rng.uniform(-0.8, 0.8, 3), rng.normal(size=3)]), cov())
 
-    errs = {"corrected": [], "thesis": []}
+    errs: dict[str, list[float]] = {"corrected": [], "thesis": []}
     for _ in range(n):
         chain = [link() for _ in range(rng.integers(1, 4))]
         k = len(chain)
@@ -135,7 +135,7 @@ def workspace_example(chain: list[UncertainPose], k: int, seed: int, n: int = N_
         "nominal_bound_sigma_mm_deg": (np.sqrt(np.clip(np.diag(nominal.upper_bound), 0, None)) * MM_DEG).tolist(),
         "robot_model_sigma_mm_deg": (np.sqrt(np.diag(robot.cov)) * MM_DEG).tolist(),
     }
-    if w.feasible:
+    if w.feasible and w.spec is not None:
         out |= {
             "spec_sigma_mm_deg": (np.sqrt(np.diag(w.spec)) * MM_DEG).tolist(),
             "active_poses": w.active.tolist(),

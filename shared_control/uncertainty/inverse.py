@@ -57,7 +57,7 @@ AXES = ("translation x", "translation y", "translation z", "rotation x", "rotati
 FEASIBILITY_RTOL = 1e-10
 
 
-def _frozen(a: Array) -> Array:
+def _frozen(a: ArrayLike) -> Array:
     a = np.array(a, dtype=float)
     a.setflags(write=False)
     v = a.view()

@@ -154,12 +154,13 @@ class UncertainPose:
         else:
             raise InputError(f"rotation: unknown parameterisation {rotation!r}; allowed: 'rotvec', 'zyx'")
         T = se3.transform(R, v[:3] * lf)
-        if (cov is None) == (std is None):
-            raise InputError("from_vector: give exactly one of cov= and std=")
-        kw = dict(length_unit=length_unit, angle_unit=angle_unit, translation_unit="m", parent=parent, child=child)
-        if cov is not None:
-            return cls.from_cov(T, cov, **kw)
-        return cls.from_std(T, std, **kw)
+        if cov is not None and std is None:
+            return cls.from_cov(T, cov, length_unit=length_unit, angle_unit=angle_unit, translation_unit="m",
+                                parent=parent, child=child)
+        if std is not None and cov is None:
+            return cls.from_std(T, std, length_unit=length_unit, angle_unit=angle_unit, translation_unit="m",
+                                parent=parent, child=child)
+        raise InputError("from_vector: give exactly one of cov= and std=")
 
     @staticmethod
     def _mean_in_si(T: ArrayLike, translation_unit: str) -> Array:

@@ -21,7 +21,7 @@ twist as here, translation first).
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 Array = NDArray[np.float64]
 
@@ -212,7 +212,7 @@ def adjoint_inv(T: Array) -> Array:
     return A
 
 
-def transform(R: Array | None = None, p: Array | None = None) -> Array:
+def transform(R: ArrayLike | None = None, p: ArrayLike | None = None) -> Array:
     """4x4 transform from a rotation matrix (default identity) and a translation (default 0)."""
     T = np.eye(4)
     if R is not None:

@@ -30,7 +30,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from shared_control import checks
 from shared_control.errors import InputError, InputTypeError
-from shared_control.uncertainty.compound import compound_chain
+from shared_control.uncertainty.compound import Method, compound_chain
 from shared_control.uncertainty.pose import UncertainPose
 from shared_control.units import pose_error_scale
 
@@ -123,7 +123,7 @@ def sensitivity_curve(
     *,
     name: str | None = None,
     units: tuple[str, str] = ("m", "rad"),
-    method: str = "first_order",
+    method: Method = "first_order",
 ) -> SensitivityCurve:
     """Scale ``chain[k].cov`` by each alpha (all ``k`` in ``component`` together) and compound.
 
@@ -166,7 +166,8 @@ def sensitivity_curve(
     sigma = np.sqrt(np.clip(np.diagonal(final, axis1=1, axis2=2), 0.0, None))
     slope, intercept, r2 = linear_fit(al, frob)
     label = name or "+".join(str(chain[k].child or k) for k in idx)
-    return SensitivityCurve(label, idx, _frozen(al), _frozen(frob), _frozen(sigma), slope, intercept, r2, tuple(units))
+    return SensitivityCurve(label, idx, _frozen(al), _frozen(frob), _frozen(sigma), slope, intercept, r2,
+                            (units[0], units[1]))
 
 
 def sensitivity_study(
@@ -175,7 +176,7 @@ def sensitivity_study(
     alphas: ArrayLike = THESIS_ALPHAS,
     *,
     units: tuple[str, str] = ("m", "rad"),
-    method: str = "first_order",
+    method: Method = "first_order",
 ) -> dict[str, SensitivityCurve]:
     """One :func:`sensitivity_curve` per named component, in the mapping's order."""
     if not isinstance(components, Mapping) or not components:
@@ -231,7 +232,7 @@ def thesis_study(
     *,
     units: tuple[str, str] = ("m", "rad"),
     thesis_mixed_units: bool = False,
-    method: str = "first_order",
+    method: Method = "first_order",
 ) -> dict[str, SensitivityCurve]:
     """The thesis's sensitivity study: every link of :data:`THESIS_LINKS` and ``"robots"`` (both arms).
 

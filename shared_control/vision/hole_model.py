@@ -76,8 +76,7 @@ class HoleSurface:
         top_n = np.tile([0.0, 0.0, -1.0], (top.shape[0], 1))
         u = _centres(-w, w, s)
         z = _centres(c, H, s)
-        U, Z = np.meshgrid(u, z, indexing="ij")
-        U, Z = U.ravel(), Z.ravel()
+        U, Z = (a.ravel() for a in np.meshgrid(u, z, indexing="ij"))
         walls, normals = [top], [top_n]
         for axis, sign in ((0, 1.0), (0, -1.0), (1, 1.0), (1, -1.0)):
             p = np.empty((U.size, 3))
