@@ -20,10 +20,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from shared_control.errors import InputError
 from shared_control.operator.arm import loaded_master_params
 from shared_control.operator.protocol import OperatorContext, OperatorObservation, handle_peg_rotation
 from shared_control.teleop.mapping import Mapping6
-from shared_control.teleop.masters import Impedance6Dof, Joystick1Dof, preset
+from shared_control.teleop.masters import Impedance6Dof, Impedance6Params, Joystick1Dof, JoystickParams, preset
 
 Array = NDArray[np.float64]
 PHASES = ("wait", "reach", "settle", "align", "insert", "wiggle", "backoff", "done", "replay")
@@ -49,6 +50,8 @@ def run_1dof(operator, seconds: float, start_height_m: float = 0.02, goal_depth_
              stop_when_done: bool = False, time_limit_s: float | None = None) -> Record:
     """Run ``operator`` on the joystick for ``seconds``; see the module docstring."""
     params = loaded_master_params(preset(master), operator.arm)
+    if not isinstance(params, JoystickParams):
+        raise InputError(f"master: {master!r} is not a 1-DoF preset")
     m = Joystick1Dof(params)
     limit = seconds if time_limit_s is None else time_limit_s
     ctx = OperatorContext("1dof", tick_s=m.tick_s, time_limit_s=limit, position_scale=position_scale,
@@ -64,10 +67,11 @@ def run_1dof(operator, seconds: float, start_height_m: float = 0.02, goal_depth_
         x = m.position_m
         depth = position_scale * x - start_height_m
         f = 0.0
-        if jammed and depth > wall_depth_m:
+        if jammed and wall_depth_m is not None and depth > wall_depth_m:
             f = -force_scale * wall_stiffness_N_per_m * (depth - wall_depth_m)
             touched = True
-        if jammed and touched and release_back_m is not None and depth < wall_depth_m - release_back_m:
+        if (jammed and touched and wall_depth_m is not None and release_back_m is not None
+                and depth < wall_depth_m - release_back_m):
             jammed = False
         if external is not None:
             f += external(k)
@@ -101,6 +105,8 @@ def run_6dof(operator, seconds: float, T_world_hole: Array, T_world_peg0: Array,
              stop_when_done: bool = False) -> Record6:
     """Run ``operator`` on a 6-DoF device driving an ideal slave in free space (no contact)."""
     params = loaded_master_params(preset(master), operator.arm)
+    if not isinstance(params, Impedance6Params):
+        raise InputError(f"master: {master!r} is not a 6-DoF preset")
     m = Impedance6Dof(params)
     mp = Mapping6(position_scale, 1.0)
     mp.engage(m.position_m, m.R, T_world_peg0[:3, 3], T_world_peg0[:3, :3])

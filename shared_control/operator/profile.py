@@ -198,9 +198,11 @@ def strategy_module(file: Path, name: Any) -> ModuleType:
             if mod_name in sys.modules:
                 return sys.modules[mod_name]
             spec = importlib.util.spec_from_file_location(mod_name, path)
-            mod = importlib.util.module_from_spec(spec)  # type: ignore[arg-type]
+            if spec is None or spec.loader is None:
+                raise ScenarioError(f"{file}: operator.strategy = {name!r}: {path} cannot be imported")
+            mod = importlib.util.module_from_spec(spec)
             sys.modules[mod_name] = mod
-            spec.loader.exec_module(mod)  # type: ignore[union-attr]
+            spec.loader.exec_module(mod)
             for attr in ("PARAMETERS", "make_operator"):
                 if not hasattr(mod, attr):
                     del sys.modules[mod_name]
@@ -259,4 +261,5 @@ def load_operator(path: str | Path, rng: np.random.Generator):
 
         return ReplayOperator(draw)
     _, _, _, mod = read_profile(draw.profile)
+    assert mod is not None  # only the replay operator has no strategy module
     return mod.make_operator(draw, g_run)

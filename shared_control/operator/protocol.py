@@ -51,7 +51,7 @@ from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from shared_control.errors import InputError
 from shared_control.teleop.masters import Hand, Hand6
@@ -62,7 +62,7 @@ MASTER_KINDS = ("1dof", "6dof")
 WORKSPACE_SHAPES = ("range", "box", "sphere", "cylinder")
 
 
-def _frozen(a: object, shape: tuple[int, ...], name: str) -> Array:
+def _frozen(a: ArrayLike, shape: tuple[int, ...], name: str) -> Array:
     arr = np.array(a, dtype=float, copy=True)
     if arr.shape != shape or not np.all(np.isfinite(arr)):
         raise InputError(f"{name}: expected finite numbers of shape {shape}, got {np.shape(a)}")

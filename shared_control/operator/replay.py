@@ -200,7 +200,7 @@ class ReplayOperator:
         for j, k in enumerate(fnames):
             force[:, j] = np.interp(tk, t, c[k])
         self._pos, self._vel, self._force, self.n_ticks = pos, vel, force, n
-        self._R = se3.so3_exp(pos[:, 3:]) if self.kind == "6dof" else None
+        self._R = se3.so3_exp(pos[:, 3:]) if self.kind == "6dof" else np.empty((0, 3, 3))  # 1-DoF: no rotation
         self._shift_p = np.zeros(3)
         self._shift_R = np.eye(3)
         self._shift_x = 0.0
