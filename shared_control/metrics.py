@@ -132,7 +132,7 @@ def retries(depth: np.ndarray, contact: np.ndarray, tick_s: float) -> int:
     """Number of retries (module docstring)."""
     episodes = _runs(contact > 0.5)
     gap = int(round(RETRY_GAP_S / tick_s))
-    count, prev_max, last_stop = 0, None, None
+    count, prev_max, last_stop = 0, None, 0  # last_stop is read once prev_max is set
     for a, b in episodes:
         if prev_max is not None and a - last_stop >= gap and depth[last_stop:a].min() <= prev_max - RETRY_BACKOFF_M:
             count += 1

@@ -38,6 +38,10 @@ import dataclasses
 import json
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from shared_control.sim.params import ContactSettings
 
 COMMAND = "bench contact"
 
@@ -115,7 +119,7 @@ def parse_setting(spec: str) -> tuple[str, dict]:
     return name or spec, over
 
 
-def make_settings(over: dict):
+def make_settings(over: dict) -> tuple[ContactSettings, dict]:
     """(ContactSettings, model patches) for one setting's overrides."""
     from shared_control.sim.params import ContactSettings
 
@@ -246,17 +250,16 @@ def slide(settings, patches: dict, offset_m: float = 0.001) -> dict:
     from shared_control.sim.world import World
 
     scene = Scene(taskboard=Taskboard(clearance_m=0.0005, chamfer_m=0.001), contact=settings, start_height_m=0.005)
-    w = World(scene)
-    patch_model(w.model, patches)
     rec: list = []
-    step = w.step
 
-    def recording_step(n: int = 1) -> None:
-        for _ in range(n):
-            step()
-            rec.append(w.environment_wrench()[:3])
+    class RecordingWorld(World):  # the environment force after every tick
+        def step(self, n: int = 1) -> None:
+            for _ in range(n):
+                super().step()
+                rec.append(self.environment_wrench()[:3])
 
-    w.step = recording_step
+    w = RecordingWorld(scene)
+    patch_model(w.model, patches)
     r = run_insertion(scene, offset_m, world=w, settle_s=0.1, window_s=0.05)
     f = np.array(rec)
     depth_ok = r.outcome == "inserted"
@@ -326,7 +329,8 @@ def main(args: argparse.Namespace) -> int:
     results = {"mujoco": mujoco.__version__, "seed": args.seed, "clock": "process CPU time",
                "settings": {n: {"overrides": {k: list(v) if isinstance(v, tuple) else v for k, v in o.items()},
                                 "contact": dataclasses.asdict(cs), "patches": p} for n, cs, p, o in settings}}
-    rows = {n: {"press": press(cs, p), "slide": slide(cs, p), "trials": []} for n, cs, p, _ in settings}
+    rows: dict[str, dict[str, Any]] = {n: {"press": press(cs, p), "slide": slide(cs, p), "trials": []}
+                                       for n, cs, p, _ in settings}
     worlds = {n: pressed_world(cs, p) for n, cs, p, _ in settings}
     for n, us in time_pressed(worlds).items():
         rows[n]["press"]["step_cpu_us"] = us

@@ -58,11 +58,11 @@ def main(args: argparse.Namespace) -> int:
             op = load_operator(OPERATORS_DIR / f"{name}.toml", np.random.default_rng(0))
             total = _timed(op, clock)
             if kind == "1dof":
-                rec = run_1dof(op, args.seconds, goal_depth_m=0.03)
+                ticks = run_1dof(op, args.seconds, goal_depth_m=0.03).ticks
             else:
-                rec = run_6dof(op, args.seconds, T_wh, T0, goal_depth_m=0.03)
-            rows.append({"profile": name, "master": kind, "ticks": rec.ticks,
-                         "us_per_tick": 1e6 * total[0] / rec.ticks, "status": op.status})
+                ticks = run_6dof(op, args.seconds, T_wh, T0, goal_depth_m=0.03).ticks
+            rows.append({"profile": name, "master": kind, "ticks": ticks,
+                         "us_per_tick": 1e6 * total[0] / ticks, "status": op.status})
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "operator.json").write_text(json.dumps(rows, indent=2))

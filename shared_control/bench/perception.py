@@ -23,6 +23,7 @@ import argparse
 import json
 import time
 from pathlib import Path
+from typing import Any
 
 COMMAND = "bench perception"
 
@@ -97,7 +98,7 @@ def _costs(repeats: int, ticks: int, clock) -> dict[str, float]:
     return out
 
 
-def _approach() -> list[dict[str, float]]:
+def _approach() -> list[dict[str, Any]]:
     import numpy as np
 
     from shared_control.sim.params import CameraPath, Scene
@@ -111,7 +112,8 @@ def _approach() -> list[dict[str, float]]:
     rows = []
     period = p.config.vision_period
     while w.tick <= 6400:
-        if w.tick % (5 * period) == 0 and p.last_vision is not None and p.last_vision.found:
+        if (w.tick % (5 * period) == 0 and p.last_vision is not None and p.last_vision.found
+                and p.estimate is not None):
             cam = np.sqrt(np.diag(p.estimator.sources["camera"].cov)) * 1e3
             est = np.sqrt(np.diag(p.estimate.cov_hole)) * 1e3
             rows.append({"t_s": w.tick / 1000.0, "distance_m": p.last_vision.distance_m, "score": p.last_vision.score,
@@ -122,7 +124,7 @@ def _approach() -> list[dict[str, float]]:
     return rows
 
 
-def _nees(seeds: int) -> dict[str, float]:
+def _nees(seeds: int) -> dict[str, dict[str, Any]]:
     import numpy as np
 
     from shared_control.sim.world import World
@@ -138,6 +140,7 @@ def _nees(seeds: int) -> dict[str, float]:
         for s in range(seeds):
             p = Perception(w, PerceptionConfig(propagation=method), np.random.default_rng(10_000 + s))
             p.tick(0)
+            assert p.estimate is not None  # the first tick takes a frame
             vals.append(estimate_error(p.estimate, T_true)[1])
         lo, hi = nees_bounds(6, seeds, 0.99)
         out[method] = {"mean_nees": float(np.mean(vals)), "bounds_99": [lo, hi], "seeds": seeds}
@@ -146,8 +149,9 @@ def _nees(seeds: int) -> dict[str, float]:
 
 def main(args: argparse.Namespace) -> int:
     clock = time.process_time if args.cpu_time else time.perf_counter
-    res = {"clock": "cpu" if args.cpu_time else "wall", "costs": _costs(args.repeats, args.ticks, clock),
-           "approach": _approach(), "nees": _nees(args.seeds)}
+    res: dict[str, Any] = {"clock": "cpu" if args.cpu_time else "wall",
+                           "costs": _costs(args.repeats, args.ticks, clock),
+                           "approach": _approach(), "nees": _nees(args.seeds)}
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "perception.json").write_text(json.dumps(res, indent=2) + "\n", encoding="utf-8")

@@ -61,7 +61,11 @@ def measure(scenario, out: Path, repeats: int = 2, long_trial: bool = True) -> d
     warm = dataclasses.replace(scenario, time_limit_s=1.2)
     run_trial(warm)
     run_trial(warm, recorder=TrialRecorder(out / "warmup.rrd", RecordSettings(images=False)))
-    plain, recorded, cpu0, cpu1, rows = [], [], [], [], []
+    plain: list[float] = []
+    recorded: list[float] = []
+    cpu0: list[float] = []
+    cpu1: list[float] = []
+    rows: list[tuple[int, str]] = []
     path = out / f"{scenario.name}-noimages.rrd"
     for i in range(max(1, repeats)):
         for with_rec in ((False, True) if i % 2 == 0 else (True, False)):  # alternate the order (drifting load)

@@ -19,6 +19,7 @@ import json
 import os
 import time
 from pathlib import Path
+from typing import Any
 
 COMMAND = "bench study"
 
@@ -59,7 +60,8 @@ def main(args: argparse.Namespace) -> int:
     t = time.perf_counter()
     warm_up(specs)
     warm_s = time.perf_counter() - t
-    runs, records = {}, {}
+    runs: dict[int, dict[str, Any]] = {}
+    records: dict[int, list[dict[str, Any]]] = {}
     for jobs in (1, args.jobs):
         db = out / f"jobs{jobs}.sqlite"
         for suffix in ("", "-wal", "-shm"):

@@ -179,11 +179,12 @@ def run_prepared(p: Prepared, *, quiet: bool = False, cluster: str | None = None
         signal.signal(signal.SIGTERM, _raise_interrupt)
     try:
         with ResultsStore(p.db) as store:
-            kw = dict(record=plan, progress=progress, code_version=code_version(), retry_errors=retry_errors)
             if cluster is not None:
-                summary = run_dask(specs, store, address=cluster, jobs=p.jobs, **kw)
+                summary = run_dask(specs, store, address=cluster, jobs=p.jobs, record=plan, progress=progress,
+                                   code_version=code_version(), retry_errors=retry_errors)
             else:
-                summary = run_local(specs, store, jobs=p.jobs, timeout_s=p.timeout, **kw)
+                summary = run_local(specs, store, jobs=p.jobs, timeout_s=p.timeout, record=plan, progress=progress,
+                                    code_version=code_version(), retry_errors=retry_errors)
     finally:
         if in_main:
             signal.signal(signal.SIGTERM, old)

@@ -137,7 +137,7 @@ def main(args: argparse.Namespace) -> int:
     sim = res.ticks * sc.tick_s
     print(f"wall time {res.wall_time_s:.2f} s for {sim:.2f} s simulated ({sim / res.wall_time_s:.2f}x real time)")
     print(f"record: {path}")
-    if rrd is not None:
+    if rrd is not None and recorder is not None:
         note = f"; no images: {recorder.camera.gl_error}" if recorder.camera.gl_error else ""
         print(f"recording: {rrd} (open it with: rerun {rrd}){note}")
     if args.export_replay is not None:
