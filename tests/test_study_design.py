@@ -10,8 +10,14 @@ import pytest
 from shared_control.errors import ScenarioError
 from shared_control.paths import OPERATORS_DIR
 from shared_control.scenario import parse_scenario
-from shared_control.study.design import (build_design, check_key, default_operators, parse_gains, parse_sweep,
-                                         scenario_schema)
+from shared_control.study.design import (
+    build_design,
+    check_key,
+    default_operators,
+    parse_gains,
+    parse_sweep,
+    scenario_schema,
+)
 
 SHORT = Path(__file__).parent / "data" / "study" / "short.toml"
 
@@ -41,7 +47,7 @@ def test_pairs_differ_only_in_the_gain_mode():
     by_seed: dict[int, list] = {}
     for t in d.trials:
         by_seed.setdefault(t.seed, []).append(t)
-    for seed, ts in by_seed.items():
+    for ts in by_seed.values():
         assert sorted(t.gains for t in ts) == ["fixed", "none", "precision"]
         dicts = [t.scenario.to_dict() for t in ts]
         for x in dicts:

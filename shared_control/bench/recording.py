@@ -16,6 +16,7 @@ Every file written is checked with ``rerun rrd verify`` (analytics off: ``CI=1``
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import statistics
@@ -60,7 +61,11 @@ def measure(scenario, out: Path, repeats: int = 2, long_trial: bool = True) -> d
     warm = dataclasses.replace(scenario, time_limit_s=1.2)
     run_trial(warm)
     run_trial(warm, recorder=TrialRecorder(out / "warmup.rrd", RecordSettings(images=False)))
-    plain, recorded, cpu0, cpu1, rows = [], [], [], [], []
+    plain: list[float] = []
+    recorded: list[float] = []
+    cpu0: list[float] = []
+    cpu1: list[float] = []
+    rows: list[tuple[int, str]] = []
     path = out / f"{scenario.name}-noimages.rrd"
     for i in range(max(1, repeats)):
         for with_rec in ((False, True) if i % 2 == 0 else (True, False)):  # alternate the order (drifting load)
@@ -113,10 +118,8 @@ def main(args: argparse.Namespace) -> int:
     sc = load_scenario(args.scenario)
     out = Path(args.out)
     res = measure(sc, out, args.repeats, not args.no_30s)
-    try:
+    with contextlib.suppress(OSError):  # os.getloadavg is not on every platform
         res["load_average"] = list(os.getloadavg())
-    except OSError:  # pragma: no cover - not on every platform
-        pass
     (out / "recording.json").write_text(json.dumps(res, indent=1))
     if args.json:
         print(json.dumps(res, indent=1))
