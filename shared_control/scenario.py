@@ -157,19 +157,19 @@ class Scenario:
         """Ticks in the time limit."""
         return int(round(self.time_limit_s / self.tick_s))
 
-    def with_gains(self, mode: str) -> "Scenario":
+    def with_gains(self, mode: str) -> Scenario:
         """The same scenario with guidance mode ``mode`` (``--gains``)."""
         if mode not in GAIN_MODES:
             raise ScenarioError(f"--gains {mode!r}: unknown; allowed: {', '.join(GAIN_MODES)}")
         return dataclasses.replace(self, guidance=dataclasses.replace(self.guidance, mode=mode))
 
-    def with_seed(self, seed: int) -> "Scenario":
+    def with_seed(self, seed: int) -> Scenario:
         """The same scenario with another seed."""
         if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
             raise ScenarioError(f"--seed {seed!r}: expected a whole number >= 0")
         return dataclasses.replace(self, seed=seed)
 
-    def with_operator(self, profile: str | Path) -> "Scenario":
+    def with_operator(self, profile: str | Path) -> Scenario:
         """The same scenario with another operator profile file (checked to exist)."""
         p = Path(profile)
         if not p.is_file():

@@ -7,7 +7,7 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 # Headless rendering for the camera-image tests: MuJoCo reads this once, when first imported.
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import shared_control  # noqa: E402
+import shared_control
 
 # The kernels' cache folder of this version of their sources, as the command line uses: before
 # any test module imports a kernel module (numba fixes a kernel's cache folder when it is defined).

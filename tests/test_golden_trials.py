@@ -9,7 +9,6 @@ the trials' results: ``PYTHONPATH=. python tests/golden_trials.py --update``, th
 from __future__ import annotations
 
 import pytest
-
 from golden_trials import CASES, GOLDEN, TOLERANCES, compare, load, run_case
 
 STORED = load()

@@ -48,13 +48,16 @@ hole in the peg frame (hole z into the hole; aligned at the entry is the identit
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from shared_control.errors import InputError
 from shared_control.teleop.masters import Hand, Hand6
+
+if TYPE_CHECKING:
+    from shared_control.operator.arm import ArmParams
 
 Array = NDArray[np.float64]
 
@@ -189,6 +192,9 @@ class Operator(Protocol):
 
     @property
     def done(self) -> bool: ...
+
+    @property
+    def arm(self) -> ArmParams: ...
 
     def reset(self, context: OperatorContext) -> None: ...
 

@@ -33,8 +33,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from shared_control.errors import InputError
 from shared_control.record import RecordBlock
 from shared_control.teleop import _kernels as K

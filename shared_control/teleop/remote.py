@@ -83,14 +83,17 @@ class RemoteLoop:
         if offset_world_m is not None:
             T0[:3, 3] += np.asarray(offset_world_m, dtype=float)
         self.one_dof = isinstance(master, Joystick1Dof)
-        if self.one_dof:
+        self.mapping: Mapping1 | Mapping6
+        if isinstance(master, Joystick1Dof):
             axis = world.T_world_hole_true()[:3, 2] if axis_world is None else axis_world
-            self.mapping = Mapping1(axis, config.position_scale, config.force_scale, master.position_measured)
-            self.mapping.set_reference(T0[:3, 3], T0[:3, :3])
+            m1 = Mapping1(axis, config.position_scale, config.force_scale, master.position_measured)
+            m1.set_reference(T0[:3, 3], T0[:3, :3])
+            self.mapping = m1
         else:
-            self.mapping = Mapping6(config.position_scale, config.force_scale)
+            m6 = Mapping6(config.position_scale, config.force_scale)
             p, R = master.pose_measured()
-            self.mapping.engage(p, R, T0[:3, 3], T0[:3, :3])
+            m6.engage(p, R, T0[:3, 3], T0[:3, :3])
+            self.mapping = m6
         g_f, g_b = rng.spawn(2)
         init = np.concatenate([T0[:3, 3], T0[:3, :3].ravel(), [0.0]])
         self.fwd = Channel(config.forward, master.tick_s, 13, g_f, init)
@@ -112,7 +115,10 @@ class RemoteLoop:
         """One tick of the whole loop (module docstring)."""
         k, w, m, mp = self.tick, self.world, self.master, self.mapping
         # master -> slave
-        p, R = mp.setpoint(m.position_measured) if self.one_dof else mp.setpoint(*m.pose_measured())
+        if isinstance(m, Joystick1Dof) and isinstance(mp, Mapping1):
+            p, R = mp.setpoint(m.position_measured)
+        elif isinstance(m, Impedance6Dof) and isinstance(mp, Mapping6):
+            p, R = mp.setpoint(*m.pose_measured())
         held = self.fwd.transfer(k, np.concatenate([p, R.ravel(), [self.port_m.energy_in_J]]))
         self._T_set[:3, 3], self._T_set[:3, :3] = held[:3], held[3:12].reshape(3, 3)
         w.set_setpoint(self._T_set)
@@ -127,25 +133,25 @@ class RemoteLoop:
         if self._tdpa:
             self.port_s.observe_input(-float(io[6:9] @ io[12:15]))
         back = self.bwd.transfer(k, np.concatenate([io[:3], [self.port_s.energy_in_J]]))
-        if self.one_dof:
-            f = mp.force_to_master(back[:3])
+        if isinstance(m, Joystick1Dof) and isinstance(mp, Mapping1):
+            f1 = mp.force_to_master(back[:3])
             if self._tdpa:
                 x = m.position_m
                 if k:
                     self.port_m.correct_work(self._f_last[0] * (x - self._x_last[0]))
                 self._x_last[0] = x
-                f *= self.port_m.scale(f * m.velocity_m_s, back[3])
-            m.step(f, hand if hand is not None else Hand())
-            self._f_last[0] = self.f_feedback[0] = f
-        else:
+                f1 *= self.port_m.scale(f1 * m.velocity_m_s, back[3])
+            m.step(f1, hand if isinstance(hand, Hand) else Hand())
+            self._f_last[0] = self.f_feedback[0] = f1
+        elif isinstance(m, Impedance6Dof) and isinstance(mp, Mapping6):
             f, _ = mp.wrench_to_master(back[:3], np.zeros(3))
             if self._tdpa:
-                x = m.position_m
+                x3 = m.position_m
                 if k:
-                    self.port_m.correct_work(float(self._f_last @ (x - self._x_last)))
-                self._x_last[:] = x
+                    self.port_m.correct_work(float(self._f_last @ (x3 - self._x_last)))
+                self._x_last[:] = x3
                 f = f * self.port_m.scale(float(f @ m.velocity_m_s), back[3])
-            m.step(f, np.zeros(3), hand)
+            m.step(f, np.zeros(3), hand if isinstance(hand, Hand6) else None)
             self._f_last[:] = f
             self.f_feedback[:] = f
         self.tick += 1

@@ -45,13 +45,20 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from shared_control.scenario import Scenario
 from shared_control.trial.loop import CONTACT_MIN_N, SIGNALS, Signals, TrialLoop  # noqa: F401 (re-exported)
+
+if TYPE_CHECKING:
+    from shared_control.guidance import GuidanceField
+    from shared_control.operator.protocol import Operator
+    from shared_control.sim.world import World
+    from shared_control.teleop.masters import Impedance6Dof, Joystick1Dof
+    from shared_control.vision.perception import Perception
 
 Array = NDArray[np.float64]
 
@@ -97,13 +104,17 @@ class TrialResult:
 
 @dataclass
 class Components:
-    """The parts of one trial, built by :func:`build_components` (tests may build their own)."""
+    """The parts of one trial, built by :func:`build_components` (tests may build their own).
 
-    world: Any
-    master: Any
-    operator: Any
-    perception: Any
-    guidance: Any
+    ``operator`` implements :class:`shared_control.operator.protocol.Operator` (a scripted or
+    replayed profile, or a test's own object with an ``arm``); ``master`` is the scenario's kind.
+    """
+
+    world: World
+    master: Joystick1Dof | Impedance6Dof
+    operator: Operator
+    perception: Perception
+    guidance: GuidanceField
     rngs: dict[str, np.random.Generator]
 
 
@@ -118,7 +129,7 @@ def build_components(scenario: Scenario, operator_path: str | Path | None = None
     from shared_control.operator.arm import loaded_master_params
     from shared_control.operator.profile import load_operator
     from shared_control.sim.world import World
-    from shared_control.teleop.masters import Impedance6Dof, Joystick1Dof
+    from shared_control.teleop.masters import Impedance6Dof, Joystick1Dof, JoystickParams
     from shared_control.vision.perception import Perception
 
     rngs = child_generators(scenario.seed)
@@ -126,7 +137,8 @@ def build_components(scenario: Scenario, operator_path: str | Path | None = None
         operator = load_operator(operator_path or scenario.operator_profile, rngs["operator"])
     world = World(scenario.scene)
     params = loaded_master_params(scenario.master.params(), operator.arm)
-    if scenario.master.kind == "1dof":
+    master: Joystick1Dof | Impedance6Dof
+    if isinstance(params, JoystickParams):
         master = Joystick1Dof(params, scenario.tick_s, x0_m=scenario.master.x0_m)
     else:
         master = Impedance6Dof(params, scenario.tick_s)
@@ -169,8 +181,8 @@ def run_trial(scenario: Scenario, gains: str | None = None, operator_path: str |
 
     metrics = compute_metrics(loop.signals, scenario, loop.success_tick, status)
     op = comp.operator
-    calib = getattr(comp.perception, "calibration", None)
-    calib = calib.as_dict() if hasattr(calib, "as_dict") else {}
+    calibration = getattr(comp.perception, "calibration", None)
+    calib = calibration.as_dict() if calibration is not None and hasattr(calibration, "as_dict") else {}
     res = TrialResult(
         status=status, reason=reason, metrics=metrics, scenario=scenario.to_dict(), scenario_digest=scenario.digest(),
         gains=scenario.guidance.mode, seed=scenario.seed,

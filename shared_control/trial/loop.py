@@ -25,9 +25,9 @@ from shared_control.scenario import Scenario
 from shared_control.teleop.channel import Channel
 from shared_control.teleop.mapping import Mapping6
 from shared_control.teleop.passivity import EnergyPort
-from shared_control.trial.one import Loop1
-from shared_control.trial.signals import CONTACT_MIN_N, FINITE_CHECK_TICKS, SIGNALS, Signals  # noqa: F401 (re-exported)
-from shared_control.trial.six import Loop6
+from shared_control.trial import one, six
+from shared_control.trial import tick as TT
+from shared_control.trial.signals import CONTACT_MIN_N, FINITE_CHECK_TICKS, SIGNALS, Signals
 from shared_control.uncertainty import se3
 
 Array = NDArray[np.float64]
@@ -39,7 +39,7 @@ def _biased(est: Any, bias_T: Array) -> Any:
     return dataclasses.replace(est, T_peg_hole_est=est.T_peg_hole_est @ bias_T)
 
 
-class TrialLoop(Loop6, Loop1):
+class TrialLoop:
     """State and stepping of one trial; :meth:`run` returns ``(status, reason)``."""
 
     _biased = staticmethod(_biased)
@@ -62,6 +62,9 @@ class TrialLoop(Loop6, Loop1):
             raise SharedControlError(f"the world's model has {w.model.nq} joint positions; the signal qpos holds "
                                      f"{SIGNALS['qpos'][0]}")
         self.success_tick: int | None = None
+        #: the tick being run, and the loop record the compiled tick steps (:mod:`shared_control.trial.tick`)
+        self.k = 0
+        self.state = np.zeros(1, dtype=TT.LOOP1 if self.one_dof else TT.LOOP6)
         # the arm's impedance, then the pre-positioning move to the start
         w.set_stiffness(np.asarray(s.arm.stiffness), damping_ratio=np.full(6, s.arm.damping_ratio), immediately=True)
         w.set_stiffness_rate(np.asarray(s.arm.stiffness_rate))
@@ -138,10 +141,10 @@ class TrialLoop(Loop6, Loop1):
         try:
             out = self._run(progress)
         except SharedControlError as exc:
-            self.signals.used = self._k
+            self.signals.used = self.k
             out = "failed", f"{type(exc).__name__}: {exc}"
         except FloatingPointError as exc:
-            self.signals.used = self._k
+            self.signals.used = self.k
             out = "failed", f"non-finite arithmetic: {exc}"
         self._hold_estimate_rows()
         self._derived_signals()
@@ -200,17 +203,17 @@ class TrialLoop(Loop6, Loop1):
 
     def _run(self, progress) -> tuple[str, str]:
         n = self.signals.n
-        self._k = 0
+        self.k = 0
         self._seen = False
         self._vb = np.zeros(17)
         self._est_rows = np.zeros(n, dtype=bool)  # rows written at estimator outputs (held after the loop)
         # the estimate and the truth at each output; the errors are computed in one batch after the loop
         self._T_est_rows = np.zeros((n, 4, 4))
         self._T_true_rows = np.zeros((n, 4, 4))
-        return self._run1(progress) if self.one_dof else self._run6(progress)
+        return one.run1(self, progress) if self.one_dof else six.run6(self, progress)
 
     # ------------------------------------------------------------------------------------------ shared steps
-    def _fill_consts(self, c: np.void) -> None:
+    def fill_consts(self, c: np.void) -> None:
         """The tick's constants (:data:`~shared_control.trial.tick.CONSTS`) into ``c``."""
         T_hole = self.T_world_hole_true
         board = self.world.board_sensor()
@@ -223,11 +226,11 @@ class TrialLoop(Loop6, Loop1):
         c["block"], c["check_every"] = Channel.BLOCK, FINITE_CHECK_TICKS
 
     @staticmethod
-    def _channel_args(ch: Channel) -> tuple:
+    def channel_args(ch: Channel) -> tuple:
         """A channel's arrays as the compiled tick takes them: ``(ring, send_ticks, uniforms, held)``."""
         return ch.ring, ch.send_ticks, ch.uniforms, ch.held
 
-    def _video(self, k: int) -> None:
+    def video_tick(self, k: int) -> None:
         """The video channel's tick: a frame pushed on its send ticks, and what the operator's screen
         shows pulled on the ticks something can arrive (without jitter: a send tick plus the delay)."""
         video, every = self.video, self.video.period_ticks
@@ -265,7 +268,7 @@ class TrialLoop(Loop6, Loop1):
             self._T_est_rows[k] = est.T_peg_hole_est
             self._T_true_rows[k] = se3.inv(T_peg)
 
-    def _take_estimate(self, k: int, est: Any) -> None:
+    def take_estimate(self, k: int, est: Any) -> None:
         """An estimator output (100 Hz) at tick ``k``: the scenario's bias applied, taken by the guidance
         (anchored at the peg's pose of this tick), recorded."""
         if est is not None and self.bias_T is not None:
@@ -275,13 +278,11 @@ class TrialLoop(Loop6, Loop1):
         if est is not None:
             self._record_estimate(k, est, T_peg)
 
-    def _rare_flags(self, k: int, fl: int, outgoing, fwd: tuple, P: Array) -> int:
+    def handle_flags(self, k: int, fl: int, outgoing, fwd: tuple, P: Array) -> int:
         """What a compiled tick's flags ask of Python (``F_*`` of :mod:`.tick`): the guidance's error
         for a refused pose, the alignment's new stiffness, channel refills and then the next tick's
         ``outgoing`` half; returns the flags, ``F_REFUSED`` added if that setpoint was refused."""
-        from shared_control.trial import tick as TT
-
-        s0 = self._st[0]
+        s0 = self.state[0]
         if fl & TT.F_WRENCH:
             r = s0["reads"]
             self.guidance.wrench(r["T_peg"].copy(), r["twist"].copy())  # raises with the reason
@@ -296,24 +297,24 @@ class TrialLoop(Loop6, Loop1):
                 fl |= TT.F_REFUSED
         return fl
 
-    def _inserted(self, k: int) -> tuple[str, str]:
-        return self._end(k, "success", f"inserted to {self.scenario.insertion_depth_m:g} m at {k * self.tick_s:.3f} s")
+    def inserted(self, k: int) -> tuple[str, str]:
+        return self.end(k, "success", f"inserted to {self.scenario.insertion_depth_m:g} m at {k * self.tick_s:.3f} s")
 
-    def _record_vision(self, k: int, lv: Any) -> None:
+    def record_vision(self, k: int, lv: Any) -> None:
         row = self.signals.arrays["vision"][k]
         row[0], row[1], row[2], row[3] = 1.0, lv.found, lv.dropped, lv.score
 
-    def _end(self, k: int, status: str, reason: str) -> tuple[str, str]:
+    def end(self, k: int, status: str, reason: str) -> tuple[str, str]:
         self.signals.used = k + 1
         if status == "success":
             self.success_tick = k
         return status, reason
 
-    def _stopped(self, k: int) -> tuple[str, str]:
+    def stopped(self, k: int) -> tuple[str, str]:
         st = str(getattr(self.operator, "status", "done"))
-        return self._end(k, "gave_up", f"the operator stopped ({st}) at {k * self.tick_s:.3f} s before the insertion depth")
+        return self.end(k, "gave_up", f"the operator stopped ({st}) at {k * self.tick_s:.3f} s before the insertion depth")
 
-    def _timeout(self) -> tuple[str, str]:
+    def timed_out(self) -> tuple[str, str]:
         s = self.scenario
         self.signals.used = self.signals.n
         return "timeout", f"the insertion depth {s.insertion_depth_m:g} m was not reached within {s.time_limit_s:g} s"

@@ -70,10 +70,10 @@ class Signals:
         for k in ("cov", "est_err", "nees", "T_world_hole_est"):
             self.arrays[k].fill(np.nan)
 
-    def __getitem__(self, name: str) -> Array:
+    def __getitem__(self, name: str) -> NDArray[np.float64]:
         return self.arrays[name][: self.used]
 
     @property
     def t_s(self) -> Array:
         """Trial time of each filled row [s]."""
-        return np.arange(self.used) * self.tick_s
+        return np.arange(self.used, dtype=np.float64) * self.tick_s

@@ -63,9 +63,17 @@ from shared_control.models.object_pose import ObjectPoseModel
 from shared_control.models.vision import VisionModel
 from shared_control.uncertainty import se3
 from shared_control.uncertainty.pose import UncertainPose
+from shared_control.vision._kernels import (
+    camera_poses,
+    deliver_camera_frame,
+    deliver_robot_link,
+    hole_fit_covariance,
+    inverse_site_link,
+    mark_delivered,
+    perturb,
+    stereo_position_covariance,
+)
 from shared_control.vision.calibration import CalibrationErrors, calibration_covariances
-from shared_control.vision._kernels import (camera_poses, deliver_camera_frame, deliver_robot_link, hole_fit_covariance,
-                                            inverse_site_link, mark_delivered, perturb, stereo_position_covariance)
 from shared_control.vision.config import PerceptionConfig
 from shared_control.vision.hole_model import HoleSurface
 from shared_control.vision.visibility import RayVisibility
