@@ -32,6 +32,10 @@ from shared_control.uncertainty import se3
 
 Array = NDArray[np.float64]
 
+#: The loop's "no hand read yet".
+_NO_HAND = object()
+
+
 def _biased(est: Any, bias_T: Array) -> Any:
     """The estimate with ``T_peg_hole_est exp(hat(bias))`` (a right perturbation in the hole frame)."""
     import dataclasses
@@ -210,7 +214,64 @@ class TrialLoop:
         # the estimate and the truth at each output; the errors are computed in one batch after the loop
         self._T_est_rows = np.zeros((n, 4, 4))
         self._T_true_rows = np.zeros((n, 4, 4))
-        return one.run1(self, progress) if self.one_dof else six.run6(self, progress)
+        return self._ticks(progress, one.Side1(self) if self.one_dof else six.Side6(self))
+
+    def _ticks(self, progress, side: one.Side1 | six.Side6) -> tuple[str, str]:
+        """The loop over ticks, for either master (``side``: :class:`.six.Side6`, :class:`.one.Side1`):
+        per tick the operator (the hand's arguments when it hands a new one), the world's step,
+        perception when something is due, an estimator output taken and recorded, then one compiled
+        call (``side.tick``: :func:`.tick.tick6` or :func:`.tick.tick1`) for everything else, and what
+        its flags ask for."""
+        w, op, perc, obs = self.world, self.operator, self.perception, self.obs
+        n, st, rows = self.signals.n, self.state, self.signals.rows
+        s0 = st[0]
+        world = (*w.loop_kernel_args(), w.data.qpos)  # live views
+        P = world[6]
+        fwd, bwd = self.channel_args(self.fwd), self.channel_args(self.bwd)
+        tick, outgoing, observe, hand_args = side.tick, side.outgoing, side.observe, side.hand_args
+        F_SUCCESS, F_NONFINITE, F_REFUSED = TT.F_SUCCESS, TT.F_NONFINITE, TT.F_REFUSED
+        second = int(round(1.0 / self.tick_s))
+        last_vision = perc.last_vision
+        last_hand: object = _NO_HAND  # never an operator's answer: the first hand is always read
+        h: tuple = ()
+        raw_est = None
+        self.fwd.refill()
+        refused = not outgoing(0, s0, fwd, P)  # the outgoing half of tick 0
+        for k in range(n):
+            self.k = k
+            obs.tick = k
+            if observe is not None:
+                observe(obs)
+            self.video_tick(k)
+            hand = op.act(obs)
+            if refused:
+                w.set_setpoint(s0["setpoint"]["T"], s0["setpoint"]["twist"])  # raises with the reason
+            if hand is not last_hand:
+                last_hand = hand
+                h = hand_args(hand)
+            w.step()
+            if w.tick >= perc.next_due:  # Perception.tick has something to do (else it returns at once)
+                perc.tick(w.tick)
+            est = perc.estimate
+            if est is not raw_est:  # an estimator output (100 Hz)
+                raw_est = est
+                self.take_estimate(k, est)
+            fl = tick(k, st, fwd, bwd, world, rows, *h)
+            if perc.last_vision is not last_vision:  # a camera frame on this tick
+                last_vision = perc.last_vision
+                self.record_vision(k, last_vision)
+            if fl:
+                fl = self.handle_flags(k, fl, outgoing, fwd, P)
+                refused = bool(fl & F_REFUSED)
+                if fl & F_NONFINITE:
+                    return self.end(k, "failed", f"a non-finite state at tick {k}")
+            if progress is not None and k and not k % second:
+                progress(k / n)
+            if fl & F_SUCCESS:
+                return self.inserted(k)
+            if op.done:
+                return self.stopped(k)
+        return self.timed_out()
 
     # ------------------------------------------------------------------------------------------ shared steps
     def fill_consts(self, c: np.void) -> None:
