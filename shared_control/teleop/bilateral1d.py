@@ -116,6 +116,7 @@ def simulate(
     if abs(slave._axis.tick_s - T) > 1e-15:
         raise InputError(f"slave tick {slave._axis.tick_s!r} s differs from the master tick {T!r} s")
     arch = config.architecture
+    law: PositionPosition | PositionForce | None = None
     if arch == "position_position":
         law = PositionPosition(config.kp, config.kd, config.force_gain)
     elif arch == "position_force":
@@ -160,6 +161,7 @@ def simulate(
             bwd.push(k, fs_vec)
             f_master = sf * fm / sp if sp else 0.0
         else:
+            assert law is not None  # not wave: one of the two laws above
             fm_vec[0], fm_vec[1], fm_vec[2] = xm, vm_s, port_m.energy_in_J
             fwd.push(k, fm_vec)
             m_rem = fwd.pull(k)
@@ -192,7 +194,7 @@ def simulate(
             rec["wave_e_m"][k], rec["wave_e_s"][k], rec["x_sd"][k] = wm.energy_J, ws.energy_J, ws.x_desired
         if not math.isfinite(master.position_m + slave.position_m) or abs(slave.position_m) > 1e3:
             raise SimulationError(f"bilateral loop diverged at tick {k} (x_m={master.position_m!r}, x_s={slave.position_m!r})")
-    rec["t"] = np.arange(n_ticks) * T
+    rec["t"] = np.arange(n_ticks, dtype=np.float64) * T
     return rec
 
 

@@ -313,7 +313,8 @@ def load_presets() -> dict[str, JoystickParams | Impedance6Params]:
                 mass_kg=d["mass_kg"], inertia_kgm2=d["inertia_kgm2"], damping_Ns_per_m=d["damping_Ns_per_m"],
                 damping_Nms_per_rad=d["damping_Nms_per_rad"], workspace=d["workspace"],
                 workspace_m=tuple(d["workspace_m"]),
-                angle_limits_rad=tuple(math.radians(a) for a in d["angle_limits_deg"]),
+                angle_limits_rad=(math.radians(d["angle_limits_deg"][0]), math.radians(d["angle_limits_deg"][1]),
+                                  math.radians(d["angle_limits_deg"][2])),
                 max_force_N=d["max_force_N"], max_torque_Nm=d["max_torque_Nm"], resolution_m=d["resolution_m"],
                 resolution_rad=math.radians(d["resolution_deg"]), name=key,
             )
