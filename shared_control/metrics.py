@@ -64,6 +64,7 @@ from typing import Any
 
 import numpy as np
 
+from shared_control.clock import whole_ticks
 from shared_control.scenario import Scenario
 from shared_control.trial.signals import CONTACT_MIN_N, Signals
 
@@ -116,7 +117,7 @@ def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
 
 def jams(depth: np.ndarray, fmag: np.ndarray, contact: np.ndarray, tick_s: float, stop: int) -> tuple[int, float]:
     """``(count, total time [s])`` of jams before tick ``stop`` (module docstring)."""
-    w = max(1, int(round(JAM_WINDOW_S / tick_s)))
+    w = whole_ticks("JAM_WINDOW_S", JAM_WINDOW_S, tick_s, allow_zero=False, exact=False)
     nwin = stop // w
     stuck = np.zeros(nwin, dtype=bool)
     for i in range(nwin):
@@ -131,7 +132,7 @@ def jams(depth: np.ndarray, fmag: np.ndarray, contact: np.ndarray, tick_s: float
 def retries(depth: np.ndarray, contact: np.ndarray, tick_s: float) -> int:
     """Number of retries (module docstring)."""
     episodes = _runs(contact > 0.5)
-    gap = int(round(RETRY_GAP_S / tick_s))
+    gap = whole_ticks("RETRY_GAP_S", RETRY_GAP_S, tick_s, exact=False)
     count, prev_max, last_stop = 0, None, None
     for a, b in episodes:
         if prev_max is not None and a - last_stop >= gap and depth[last_stop:a].min() <= prev_max - RETRY_BACKOFF_M:

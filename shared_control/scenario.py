@@ -60,7 +60,8 @@ from typing import Any
 
 import numpy as np
 
-from shared_control.errors import ScenarioError, SharedControlError
+from shared_control.clock import whole_ticks
+from shared_control.errors import InputError, ScenarioError, SharedControlError
 from shared_control.paths import OPERATORS_DIR, SCENARIOS_DIR
 from shared_control.sim.controller import DEFAULT_STIFFNESS, DEFAULT_STIFFNESS_RATE
 from shared_control.sim.params import CameraIntrinsics, CameraPath, Scene, Taskboard
@@ -154,8 +155,8 @@ class Scenario:
 
     @property
     def n_ticks(self) -> int:
-        """Ticks in the time limit."""
-        return int(round(self.time_limit_s / self.tick_s))
+        """Ticks in the time limit (the nearest whole number)."""
+        return whole_ticks("scenario.time_limit_s", self.time_limit_s, self.tick_s, exact=False)
 
     def with_gains(self, mode: str) -> "Scenario":
         """The same scenario with guidance mode ``mode`` (``--gains``)."""
@@ -398,8 +399,10 @@ def _teleop(src: str, data: dict[str, Any], tick_s: float) -> tuple[MasterConfig
 def _video_period(src: str, data: dict[str, Any], tick_s: float) -> float:
     t = _table(src, "operator", data, ("profile", "video_period_s"))
     v = _number(src, "operator.video_period_s", t.get("video_period_s", 0.04), lo=tick_s, hi=1.0)
-    if abs(v / tick_s - round(v / tick_s)) > 1e-9:
-        raise _fail(src, "operator.video_period_s", v, f"expected a whole number of ticks of {tick_s:g} s")
+    try:
+        whole_ticks("operator.video_period_s", v, tick_s)
+    except InputError as exc:
+        raise ScenarioError(f"{src}: {exc}") from None
     return v
 
 

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from shared_control.errors import InputError
-from shared_control.teleop.channel import Channel, ChannelConfig, whole_ticks
+from shared_control.clock import whole_ticks
+from shared_control.teleop.channel import Channel, ChannelConfig
 
 T = 1e-3
 

@@ -10,7 +10,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from shared_control.errors import InputError
-from shared_control.estimation import ChainEstimator, Flag, LinkSpec, Sample, period_ticks
+from shared_control.clock import whole_ticks
+from shared_control.estimation import ChainEstimator, Flag, LinkSpec, Sample
 from shared_control.models.thesis_setup import LINKS, sensitivity_covariances, sensitivity_transforms
 from shared_control.models.vision import VisionModel
 from shared_control.uncertainty import se3
@@ -84,9 +85,9 @@ def test_output_frames(frame, skip):
 def test_construction_errors():
     with pytest.raises(InputError, match="output_frame: 'world' is not a frame of the chain; allowed: grip, tool2"):
         ChainEstimator(_links(), output_frame="world")
-    with pytest.raises(InputError, match="rate_hz: 300 Hz is not a whole divisor of the 1000 Hz clock"):
+    with pytest.raises(InputError, match="rate_hz: 300 Hz is 3.333 ticks of the 1000 Hz clock, not a whole number"):
         ChainEstimator(_links(), rate_hz=300)
-    assert period_ticks(100) == 10 and period_ticks(1000) == 1
+    assert whole_ticks("rate_hz", 100, unit="Hz") == 10 and whole_ticks("rate_hz", 1000, unit="Hz") == 1
     bad = _links()
     bad[2], bad[3] = bad[3], bad[2]
     with pytest.raises(InputError, match="links: robot2 ends in frame 'base2' but robot1 starts in 'base1'"):

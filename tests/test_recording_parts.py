@@ -206,9 +206,9 @@ def test_bad_settings_are_refused_with_their_name(kw, err, msg):
 def test_settings_periods_are_whole_ticks():
     s = RecordSettings(signal_rate_hz=250, pose_rate_hz=50, image_rate_hz=0.5)
     assert s.periods(0.001) == {"signal": 4, "pose": 20, "image": 2000}
-    with pytest.raises(InputError, match=r"RecordSettings.signal_rate_hz: 300 Hz is not a whole number of 1 ms ticks"):
+    with pytest.raises(InputError, match=r"RecordSettings.signal_rate_hz: 300 Hz is 3.333 ticks of the 1000 Hz clock, not a whole number"):
         RecordSettings(signal_rate_hz=300).periods(0.001)
-    with pytest.raises(InputError, match=r"RecordSettings.pose_rate_hz: 2000 Hz is not a whole number"):
+    with pytest.raises(InputError, match=r"RecordSettings.pose_rate_hz: expected a rate in \(0, 1000\] Hz, got 2000"):
         RecordSettings(pose_rate_hz=2000).periods(0.001)
     assert RecordSettings().probabilities == (0.6827, 0.95)
     with pytest.raises(InputTypeError, match=r"settings: expected a RecordSettings, got dict"):

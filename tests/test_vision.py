@@ -9,6 +9,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from shared_control.clock import whole_ticks
 from shared_control.errors import InputError, InputTypeError
 from shared_control.models.camera import CameraModel
 from shared_control.models.matching import MatchingModel, ThesisGain
@@ -19,7 +20,7 @@ from shared_control.uncertainty import se3
 from shared_control.estimation._kernels import mat_mul, mat_t_vec
 from shared_control.vision._kernels import camera_poses, hole_fit_covariance, perturb, stereo_position_covariance
 from shared_control.vision.calibration import COMPONENTS, CalibrationErrors, draw_local_error
-from shared_control.vision.config import ErrorScales, PerceptionConfig, rate_period_ticks
+from shared_control.vision.config import ErrorScales, PerceptionConfig
 from shared_control.vision.hole_model import HoleSurface
 from shared_control.vision.visibility import RayVisibility
 
@@ -29,7 +30,7 @@ def test_rates_whole_ticks():
     c = PerceptionConfig()
     assert (c.vision_period, c.estimator_period, c.robot_period) == (80, 10, 10)
     assert PerceptionConfig(vision_rate_hz=20, robot_rate_hz=1000).robot_period == 1
-    assert rate_period_ticks("r", 1000 / 67) == 67
+    assert whole_ticks("r", 1000 / 67, unit="Hz") == 67
 
 
 @pytest.mark.parametrize("field", ["vision_rate_hz", "estimator_rate_hz", "robot_rate_hz"])

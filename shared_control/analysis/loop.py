@@ -42,8 +42,8 @@ import control as ct
 import numpy as np
 from numpy.typing import NDArray
 
+from shared_control.clock import whole_ticks
 from shared_control.errors import InputError
-from shared_control.teleop.channel import whole_ticks
 from shared_control.teleop.config import TeleopScenario
 
 #: Default frequency grid [rad/s] for the frequency-response model.

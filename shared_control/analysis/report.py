@@ -23,7 +23,7 @@ import numpy as np
 from shared_control.analysis.loop import (
     W_GRID, LinearLoop, colgate_bound, wall_closed_loop, wall_stiffness_limit,
 )
-from shared_control.teleop.channel import whole_ticks
+from shared_control.clock import whole_ticks
 from shared_control.teleop.config import TeleopScenario
 
 #: Relative distance to a limit below which the verdict is "marginal".

@@ -52,7 +52,8 @@ def _fmt(v: object) -> str:
 
 def prepare(args: argparse.Namespace):
     """The resolved scenario and the checked operator file, or a ScenarioError (before any trial)."""
-    from shared_control.errors import ScenarioError
+    from shared_control.clock import whole_ticks
+    from shared_control.errors import InputError, ScenarioError
     from shared_control.operator.profile import draw_operator
     from shared_control.scenario import load_scenario
 
@@ -69,11 +70,10 @@ def prepare(args: argparse.Namespace):
             raise ScenarioError(f"--operator {args.operator}: operator file not found")
         sc = sc.with_operator(p)
     if args.export_replay is not None:
-        rate = args.export_rate
-        every = sc.tick_s * rate
-        if not (rate > 0) or abs(1.0 / every - round(1.0 / every)) > 1e-9:
-            raise ScenarioError(f"--export-rate {rate!r}: expected a rate that divides the {1 / sc.tick_s:g} Hz tick "
-                                f"(e.g. 1000, 500, 100, 50)")
+        try:
+            whole_ticks("--export-rate", args.export_rate, sc.tick_s, unit="Hz")
+        except InputError as exc:
+            raise ScenarioError(str(exc)) from None
     record = getattr(args, "record", None)
     if record is not None and record != "none" and not str(record).endswith(".rrd"):
         raise ScenarioError(f"--record {record}: expected 'none' or a path ending in .rrd")
@@ -149,9 +149,10 @@ def export_replay(res, sc, file: Path, rate_hz: float) -> Path:
     """The master's trajectory of a finished trial as a replay CSV (held one second at the end)."""
     import numpy as np
 
+    from shared_control.clock import whole_ticks
     from shared_control.operator.replay import write_trajectory
 
-    every = int(round(1.0 / (rate_hz * sc.tick_s)))
+    every = whole_ticks("--export-rate", rate_hz, sc.tick_s, unit="Hz")
     sig = res.signals
     rows = np.arange(0, sig.used, every)
     if sc.master.kind == "1dof":

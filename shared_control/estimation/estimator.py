@@ -49,7 +49,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from shared_control import checks
 from shared_control.errors import InputError
-from shared_control.estimation.clock import CLOCK_HZ, period_ticks
+from shared_control.clock import CLOCK_HZ, whole_ticks
 from shared_control.estimation.sources import STATE_WIDTH, Flag, Sample, Source
 from shared_control.uncertainty.compound import compound_chain_fourth_order
 from shared_control.uncertainty.pose import UncertainPose
@@ -209,7 +209,7 @@ class ChainEstimator:
             raise InputError(f"backend: unknown backend {backend!r}; allowed: 'numba', 'numpy'")
         checks.as_positive("floor_translation", floor_translation)
         checks.as_positive("floor_rotation", floor_rotation)
-        self.period = period_ticks(rate_hz)
+        self.period = whole_ticks("rate_hz", rate_hz, unit="Hz")
         self.method = method
         self.backend = backend
         self.links = tuple(links)

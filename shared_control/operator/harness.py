@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from shared_control.clock import whole_ticks
 from shared_control.operator.arm import loaded_master_params
 from shared_control.operator.protocol import OperatorContext, OperatorObservation, handle_peg_rotation
 from shared_control.teleop.mapping import Mapping6
@@ -54,7 +55,7 @@ def run_1dof(operator, seconds: float, start_height_m: float = 0.02, goal_depth_
     ctx = OperatorContext("1dof", tick_s=m.tick_s, time_limit_s=limit, position_scale=position_scale,
                           force_scale=force_scale, workspace_shape="range", workspace_m=params.range_m)
     operator.reset(ctx)
-    n = int(round(seconds / m.tick_s))
+    n = whole_ticks("seconds", seconds, m.tick_s, exact=False)
     rec = Record(np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n, np.int8), np.zeros(n))
     obs = OperatorObservation()
     obs.seen = True
@@ -108,7 +109,7 @@ def run_6dof(operator, seconds: float, T_world_hole: Array, T_world_peg0: Array,
                           workspace_shape=params.workspace, workspace_m=params.workspace_m,
                           R_handle_peg=handle_peg_rotation(m.R, np.eye(3), T_world_peg0[:3, :3]))
     operator.reset(ctx)
-    n = int(round(seconds / m.tick_s))
+    n = whole_ticks("seconds", seconds, m.tick_s, exact=False)
     rec = Record6(np.zeros((n, 3)), np.zeros((n, 4, 4)), np.zeros((n, 3)), np.zeros(n, np.int8))
     obs = OperatorObservation()
     obs.seen = True

@@ -26,6 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shared_control.checks import check_within_bounds
+from shared_control.clock import whole_ticks
 
 Array = NDArray[np.float64]
 
@@ -71,7 +72,7 @@ class OperatorPerception:
     def __init__(self, params: PerceptionParams, rng: np.random.Generator, tick_s: float) -> None:
         self.params = params
         self.rng = rng
-        self.period_ticks = max(1, int(round(params.period_s / tick_s)))
+        self.period_ticks = whole_ticks("period_s", params.period_s, tick_s, allow_zero=False, exact=False)
         self._sigma = params.sigma()
         self.bias = rng.standard_normal(6) * params.bias_sigma()  #: drawn once per operator
         self.bias.setflags(write=False)

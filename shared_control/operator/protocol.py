@@ -53,6 +53,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import NDArray
 
+from shared_control.clock import whole_ticks
 from shared_control.errors import InputError
 from shared_control.teleop.masters import Hand, Hand6
 
@@ -135,8 +136,8 @@ class OperatorContext:
 
     @property
     def ticks(self) -> int:
-        """The time limit in whole ticks."""
-        return int(round(self.time_limit_s / self.tick_s))
+        """The time limit in whole ticks (the nearest whole number)."""
+        return whole_ticks("time_limit_s", self.time_limit_s, self.tick_s, exact=False)
 
 
 def handle_peg_rotation(R_master0: Array, R_task_master: Array, R_task_peg0: Array) -> Array:

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from shared_control.clock import whole_ticks
 from shared_control.metrics import JAM_FORCE_N, JAM_PROGRESS_M, JAM_WINDOW_S
 
 Array = NDArray[np.float64]
@@ -38,7 +39,7 @@ class Event:
 
 def jam_intervals(depth: Array, fmag: Array, contact: Array, tick_s: float, stop: int) -> list[tuple[int, int]]:
     """``[(start_tick, stop_tick), ...]`` of the jams before tick ``stop`` (the rule of :func:`shared_control.metrics.jams`)."""
-    w = max(1, int(round(JAM_WINDOW_S / tick_s)))
+    w = whole_ticks("JAM_WINDOW_S", JAM_WINDOW_S, tick_s, allow_zero=False, exact=False)
     stuck = []
     for i in range(stop // w):
         sl = slice(i * w, (i + 1) * w)

@@ -47,6 +47,7 @@ from typing import Any
 
 import numpy as np
 
+from shared_control.clock import whole_ticks
 from shared_control.errors import InputTypeError
 from shared_control.recording.settings import RecordSettings, sigma_scale
 
@@ -177,7 +178,7 @@ class TrialRecorder:
         self._gl_noted = False
         rec.flush()
         n = loop.signals.n
-        every = int(round(st.block_s / loop.tick_s))
+        every = whole_ticks("RecordSettings.block_s", st.block_s, loop.tick_s, exact=False)
 
         def on_progress(frac: float) -> None:
             k = int(round(frac * n))

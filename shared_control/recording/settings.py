@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from shared_control.clock import whole_ticks
 from shared_control.errors import InputError, InputTypeError
 
 
@@ -118,19 +119,11 @@ class RecordSettings:
         """The rates as whole tick counts for a trial ticking every ``tick_s`` seconds.
 
         Returns ``{"signal": n, "pose": n, "image": n}``; raises :class:`InputError` naming the
-        setting when ``1 / (rate tick_s)`` is not a whole number of ticks (or is below one tick).
+        setting when ``1 / (rate tick_s)`` is not a whole number of ticks (or is below one tick),
+        by :func:`shared_control.clock.whole_ticks`.
         """
-        out = {}
-        for key, name in (("signal", "signal_rate_hz"), ("pose", "pose_rate_hz"), ("image", "image_rate_hz")):
-            rate = getattr(self, name)
-            n = 1.0 / (rate * tick_s)
-            k = round(n)
-            if k < 1 or abs(n - k) > 1e-9 * max(1.0, n):
-                raise InputError(
-                    f"RecordSettings.{name}: {rate:g} Hz is not a whole number of {tick_s * 1e3:g} ms ticks "
-                    f"(1 / (rate tick) = {n:.6g}); use a divisor of {1.0 / tick_s:g} Hz")
-            out[key] = int(k)
-        return out
+        return {key: whole_ticks(f"RecordSettings.{name}", getattr(self, name), tick_s, unit="Hz")
+                for key, name in (("signal", "signal_rate_hz"), ("pose", "pose_rate_hz"), ("image", "image_rate_hz"))}
 
     def to_dict(self) -> dict[str, object]:
         """JSON-ready dict of the settings."""

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from shared_control.clock import whole_ticks
 from shared_control.errors import InputError, ModelBuildError
 from shared_control.sim.kinematics import forward, inverse
 from shared_control.sim.params import CameraPath, Scene
@@ -85,8 +86,8 @@ class CameraArm:
         self._T_flange_cam = T_flange_cam
         self._start_tick = 0
         self._dt = scene.contact.timestep_s
-        self._start_tick = int(round(path.start_s / self._dt))
-        self._ticks = max(1, int(round(path.duration_s / self._dt)))
+        self._start_tick = whole_ticks("camera.start_s", path.start_s, self._dt, exact=False)
+        self._ticks = whole_ticks("camera.duration_s", path.duration_s, self._dt, allow_zero=False, exact=False)
         # the targets of every tick of the move, computed once (the 1 kHz loop reads a row)
         self._q_path = None
         if path.kind != "hold" and self._ticks <= _PRECOMPUTE_MAX_TICKS:

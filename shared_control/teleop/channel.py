@@ -22,33 +22,14 @@ whole numbers of ticks, or construction fails naming the value. All random draws
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
+from shared_control.clock import whole_ticks
 from shared_control.errors import InputError
 from shared_control.teleop import _kernels as K
-
-#: Relative tolerance for "a whole number of ticks".
-TICK_RTOL = 1e-9
-
-
-def whole_ticks(name: str, seconds: float, tick_s: float, *, allow_zero: bool = True) -> int:
-    """``seconds / tick_s`` as an int, or :class:`InputError` if it is not a whole number of ticks."""
-    if not (isinstance(seconds, (int, float)) and math.isfinite(seconds)) or seconds < 0:
-        raise InputError(f"{name}: expected a finite number of seconds >= 0, got {seconds!r}")
-    n = seconds / tick_s
-    k = round(n)
-    if abs(n - k) > TICK_RTOL * max(1.0, abs(n)):
-        raise InputError(
-            f"{name}: {seconds!r} s is not a whole number of ticks of {tick_s!r} s "
-            f"({n:.6g} ticks); use a multiple of the tick, e.g. {k * tick_s:.6g} s"
-        )
-    if k == 0 and not allow_zero:
-        raise InputError(f"{name}: expected at least one tick ({tick_s!r} s), got {seconds!r} s")
-    return int(k)
 
 
 @dataclass(frozen=True)

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from shared_control.clock import whole_ticks
 from shared_control.errors import ScenarioError
 from shared_control.teleop.channel import ChannelConfig
 
@@ -172,8 +173,6 @@ def parse_teleop_sections(data: dict[str, Any], source: str = "<scenario>") -> T
         dirs[d] = _section(source, f"channel.{d}", ChannelConfig, merged)
     for d, cfg in dirs.items():
         for key in ("delay_s", "period_s", "jitter_s"):
-            from shared_control.teleop.channel import whole_ticks
-
             try:
                 whole_ticks(f"channel.{d}.{key}", getattr(cfg, key), master.tick_s, allow_zero=key != "period_s")
             except ValueError as exc:

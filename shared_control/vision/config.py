@@ -2,7 +2,7 @@
 
 :class:`PerceptionConfig` is a frozen dataclass the scenario schema absorbs; it checks itself when
 built and raises :class:`~shared_control.errors.InputError` naming the field, the value received and
-what is allowed. Every rate runs on the one 1 kHz clock (:mod:`shared_control.estimation.clock`),
+what is allowed. Every rate runs on the one 1 kHz clock (:mod:`shared_control.clock`),
 so each must be a whole number of ticks: 1000 / rate an integer.
 
 The vision default is 12.5 Hz (80 ticks), not the 15 Hz the issue names: 1000 / 15 = 66.7 ticks is
@@ -23,30 +23,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from shared_control.clock import whole_ticks
 from shared_control.errors import InputError, InputTypeError
-from shared_control.estimation.clock import CLOCK_HZ
 
 CAMERA_METHODS = ("stereo", "thesis", "experimental")
 SCORE_MAPPINGS = ("thesis", "inverse")
 PROPAGATION_METHODS = ("first_order", "fourth_order")
-
-
-def rate_period_ticks(name: str, rate_hz: object) -> int:
-    """Ticks of the 1 kHz clock between runs at ``rate_hz``; refuses a rate whose period is not whole."""
-    if isinstance(rate_hz, bool) or not isinstance(rate_hz, (int, float)):
-        raise InputTypeError(f"{name}: expected a rate in Hz (a number), got {rate_hz!r}")
-    r = float(rate_hz)
-    if not math.isfinite(r) or r <= 0.0 or r > CLOCK_HZ:
-        raise InputError(f"{name}: expected a rate in (0, {CLOCK_HZ}] Hz, got {rate_hz!r}")
-    n = CLOCK_HZ / r
-    k = round(n)
-    if abs(n - k) > 1e-9 * n:
-        lo, hi = math.floor(n), math.ceil(n)
-        raise InputError(
-            f"{name}: {rate_hz!r} Hz is {n:.4g} ticks of the {CLOCK_HZ} Hz clock, not a whole number; "
-            f"the nearest whole periods are {lo} ticks ({CLOCK_HZ / lo:.4g} Hz) and {hi} ticks ({CLOCK_HZ / hi:.4g} Hz)"
-        )
-    return int(k)
 
 
 def _number(name: str, value: object, lo: float, hi: float = math.inf) -> float:
@@ -117,7 +99,7 @@ class PerceptionConfig:
 
     def __post_init__(self) -> None:
         for name in ("vision_rate_hz", "estimator_rate_hz", "robot_rate_hz"):
-            rate_period_ticks(f"PerceptionConfig.{name}", getattr(self, name))
+            whole_ticks(f"PerceptionConfig.{name}", getattr(self, name), unit="Hz")
         object.__setattr__(self, "drop_probability",
                            _number("PerceptionConfig.drop_probability", self.drop_probability, 0.0, 1.0))
         if not isinstance(self.scales, ErrorScales):
@@ -137,14 +119,14 @@ class PerceptionConfig:
     @property
     def vision_period(self) -> int:
         """Ticks between camera frames."""
-        return rate_period_ticks("vision_rate_hz", self.vision_rate_hz)
+        return whole_ticks("vision_rate_hz", self.vision_rate_hz, unit="Hz")
 
     @property
     def estimator_period(self) -> int:
         """Ticks between estimator outputs."""
-        return rate_period_ticks("estimator_rate_hz", self.estimator_rate_hz)
+        return whole_ticks("estimator_rate_hz", self.estimator_rate_hz, unit="Hz")
 
     @property
     def robot_period(self) -> int:
         """Ticks between slave-arm feedback samples."""
-        return rate_period_ticks("robot_rate_hz", self.robot_rate_hz)
+        return whole_ticks("robot_rate_hz", self.robot_rate_hz, unit="Hz")
