@@ -38,13 +38,29 @@ name. Tables and what they become:
                  (relative to the scenario file); ``video_period_s``: the operator's video, one
                  frame per period (default 0.04 s, 25 fps), sent over the backward link.
 
-The teleoperation tables are validated by :func:`shared_control.teleop.config.parse_teleop_sections`
-(the same rules ``shared-control analyze`` applies); the analysis-only tables ``[hand]``,
-``[slave]`` and ``[environment]`` describe the linearised 1-DoF model and are refused here.
+The teleoperation tables are validated by :func:`parse_teleop_sections`, the same rules
+``shared-control analyze`` applies to a file of the teleoperation sections alone
+(:func:`load_teleop_scenario`, :class:`TeleopScenario`, the linearised 1-DoF loop)::
+
+    [master]       preset = "interact" | "sigma7" | "omega6" (optional: fills the keys below)
+                   mass_kg, damping_Ns_per_m, tick_s (default 0.001)
+    [hand]         stiffness_N_per_m, damping_Ns_per_m           (the operator's grip, default 0)
+    [coupling]     architecture = "position_position" | "position_force" | "wave" | "virtual_wall"
+                   kp_N_per_m, kd_Ns_per_m, force_gain, wave_impedance_Ns_per_m,
+                   passivity = "none" | "tdpa", position_scale, force_scale,
+                   computation_delay_ticks (virtual_wall only)
+    [channel]      delay_s, period_s, jitter_s, loss_good, loss_bad, p_good_to_bad, p_bad_to_good
+                   (both directions); [channel.forward] / [channel.backward] override per direction
+    [slave]        mass_kg, damping_Ns_per_m                    (the 1-DoF linearised slave)
+    [environment]  stiffness_N_per_m, damping_Ns_per_m
+
+For a 6-DoF preset the linearised loop uses the translational mass and damping. The
+analysis-only tables ``[hand]``, ``[slave]`` and ``[environment]`` describe that linearised model
+and are refused in a trial's scenario.
 
 Every error is a :class:`~shared_control.errors.ScenarioError` naming the file, the key, the value
 and what is allowed. :meth:`Scenario.to_dict` gives the resolved scenario (every default filled in)
-as JSON-ready data and :meth:`Scenario.digest` its SHA-256 (issue 7 stores it).
+as JSON-ready data and :meth:`Scenario.digest` its SHA-256.
 """
 
 from __future__ import annotations
@@ -54,7 +70,7 @@ import hashlib
 import json
 import math
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -66,9 +82,10 @@ from shared_control.paths import OPERATORS_DIR, SCENARIOS_DIR
 from shared_control.sim.controller import DEFAULT_STIFFNESS, DEFAULT_STIFFNESS_RATE
 from shared_control.sim.params import CameraIntrinsics, CameraPath, Scene, Taskboard
 from shared_control.teleop.channel import ChannelConfig
-from shared_control.teleop.config import parse_teleop_sections
 
 GAIN_MODES = ("none", "fixed", "precision", "thesis")
+ARCHITECTURES = ("position_position", "position_force", "wave", "virtual_wall")
+PASSIVITY = ("none", "tdpa")
 _TABLES = ("scenario", "world", "arm", "camera", "perception", "estimate_bias", "guidance", "master",
            "coupling", "channel", "operator")
 _ANALYSIS_ONLY = ("hand", "slave", "environment")
@@ -124,6 +141,70 @@ class CouplingConfig:
     force_scale: float = 1.0
     forward: ChannelConfig = field(default_factory=ChannelConfig)
     backward: ChannelConfig = field(default_factory=ChannelConfig)
+
+
+# ------------------------------------------------------------------ the linearised loop's sections
+@dataclass(frozen=True)
+class MasterSection:
+    """``[master]`` of the linearised loop: the device's mass [kg], damping [N s/m] and tick [s]."""
+
+    preset: str = ""
+    mass_kg: float = 0.2
+    damping_Ns_per_m: float = 2.0
+    tick_s: float = 1e-3
+
+
+@dataclass(frozen=True)
+class HandSection:
+    """``[hand]``: the operator's grip, stiffness [N/m] and damping [N s/m]."""
+
+    stiffness_N_per_m: float = 0.0
+    damping_Ns_per_m: float = 0.0
+
+
+@dataclass(frozen=True)
+class CouplingSection:
+    """``[coupling]``: architecture, its gains [N/m, N s/m, -], passivity control and scales."""
+
+    architecture: str = "position_position"
+    kp_N_per_m: float = 2000.0
+    kd_Ns_per_m: float = 5.0
+    force_gain: float = 1.0
+    wave_impedance_Ns_per_m: float = 20.0
+    passivity: str = "none"
+    position_scale: float = 1.0
+    force_scale: float = 1.0
+    computation_delay_ticks: int = 0
+
+
+@dataclass(frozen=True)
+class SlaveSection:
+    """``[slave]``: the 1-DoF linearised slave's mass [kg] and damping [N s/m]."""
+
+    mass_kg: float = 1.0
+    damping_Ns_per_m: float = 2.0
+
+
+@dataclass(frozen=True)
+class EnvironmentSection:
+    """``[environment]``: the contact's stiffness [N/m] and damping [N s/m]."""
+
+    stiffness_N_per_m: float = 1e4
+    damping_Ns_per_m: float = 0.0
+
+
+@dataclass(frozen=True)
+class TeleopScenario:
+    """The validated teleoperation sections of one scenario file (:func:`parse_teleop_sections`)."""
+
+    source: str
+    master: MasterSection = field(default_factory=MasterSection)
+    hand: HandSection = field(default_factory=HandSection)
+    coupling: CouplingSection = field(default_factory=CouplingSection)
+    forward: ChannelConfig = field(default_factory=ChannelConfig)
+    backward: ChannelConfig = field(default_factory=ChannelConfig)
+    slave: SlaveSection = field(default_factory=SlaveSection)
+    environment: EnvironmentSection = field(default_factory=EnvironmentSection)
 
 
 @dataclass(frozen=True)
@@ -284,8 +365,15 @@ def _like(src: str, key: str, value: Any, default: Any) -> Any:
     return value
 
 
-def _dataclass_from(src: str, where: str, cls: type, table: dict[str, Any], rename: dict[str, str] | None = None) -> Any:
-    """Build the frozen config ``cls`` from a TOML table: keys are its fields, types from its defaults."""
+def _dataclass_from(src: str, where: str, cls: type, table: Any, rename: dict[str, str] | None = None,
+                    value_of: Any = None) -> Any:
+    """Build the frozen config ``cls`` from a TOML table: keys are its fields, types from its defaults.
+
+    ``value_of(src, key, value, default)`` checks one value (default :func:`_like`).
+    """
+    if not isinstance(table, dict):
+        raise ScenarioError(f"{src}: [{where}] must be a table, got {table!r}")
+    value_of = _like if value_of is None else value_of
     rename = rename or {}
     inv = {v: k for k, v in rename.items()}
     names = [f.name for f in dataclasses.fields(cls)]
@@ -296,7 +384,7 @@ def _dataclass_from(src: str, where: str, cls: type, table: dict[str, Any], rena
         fname = rename.get(key, key)
         if fname not in names:
             raise ScenarioError(f"{src}: unknown key {where}.{key} = {value!r}; allowed: {', '.join(shown)}")
-        kwargs[fname] = _like(src, f"{where}.{key}", value, getattr(defaults, fname))
+        kwargs[fname] = value_of(src, f"{where}.{key}", value, getattr(defaults, fname))
     try:
         return cls(**kwargs)
     except SharedControlError as exc:
@@ -356,6 +444,94 @@ def _arm(src: str, data: dict[str, Any]) -> ArmConfig:
                         if "stiffness_rate" in t else d.stiffness_rate),
         alignment_floor=(_vector(src, "arm.alignment_floor", t["alignment_floor"], 6, lo=0.0)
                          if "alignment_floor" in t else d.alignment_floor),
+    )
+
+
+_TELEOP_SECTIONS = {"master": MasterSection, "hand": HandSection, "coupling": CouplingSection,
+                    "channel": ChannelConfig, "slave": SlaveSection, "environment": EnvironmentSection}
+_CHANNEL_KEYS = [f.name for f in fields(ChannelConfig)]
+#: Teleoperation keys that must be >= 0 (so must every ``loss*`` and ``p_*`` key), and > 0.
+_NONNEG = {"damping_Ns_per_m", "stiffness_N_per_m", "kd_Ns_per_m", "force_gain", "delay_s", "jitter_s"}
+_POSITIVE = {"mass_kg", "tick_s", "kp_N_per_m", "wave_impedance_Ns_per_m", "position_scale", "force_scale", "period_s"}
+
+
+def _teleop_value(src: str, key: str, value: Any, default: Any) -> Any:
+    """A teleoperation key's ``value``: the type of its ``default``, numbers signed as the key's name says."""
+    name = key.rsplit(".", 1)[-1]
+    if isinstance(default, str):
+        return _string(src, key, value)
+    if isinstance(default, int) and not isinstance(default, bool):
+        if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+            raise _fail(src, key, value, "expected a whole number >= 0")
+        return value
+    if name in _POSITIVE:
+        return _number(src, key, value, lo=0.0, lo_open=True)
+    if name in _NONNEG or name.startswith(("loss", "p_")):
+        return _number(src, key, value, lo=0.0)
+    return _number(src, key, value)
+
+
+def _teleop_section(src: str, where: str, cls: type, table: Any) -> Any:
+    return _dataclass_from(src, where, cls, table, value_of=_teleop_value)
+
+
+def parse_teleop_sections(data: dict[str, Any], source: str = "<scenario>") -> TeleopScenario:
+    """Validate the teleoperation sections of a parsed scenario (``data`` from ``tomllib``).
+
+    Tables and keys as in the module docstring; a ``preset`` fills the master's mass and damping
+    (keys given win). Delays, periods and jitters must be whole numbers of the master's tick
+    (:func:`shared_control.clock.whole_ticks`). Raises :class:`ScenarioError` naming the file, the
+    key, the value and what is allowed.
+    """
+    for key in data:
+        if key not in _TELEOP_SECTIONS:
+            raise ScenarioError(f"{source}: unknown section [{key}]; allowed: {', '.join(_TELEOP_SECTIONS)}")
+    master_t = data.get("master", {})
+    if not isinstance(master_t, dict):
+        raise ScenarioError(f"{source}: [master] must be a table, got {master_t!r}")
+    master_t = dict(master_t)
+    if "preset" in master_t:
+        from shared_control.teleop.masters import load_presets
+
+        presets = load_presets()
+        name = master_t["preset"]
+        if name not in presets:
+            raise _fail(source, "master.preset", name, f"unknown; allowed: {', '.join(sorted(presets))}")
+        p = presets[name]
+        master_t.setdefault("mass_kg", p.mass_kg)
+        master_t.setdefault("damping_Ns_per_m", p.damping_Ns_per_m)
+    master = _teleop_section(source, "master", MasterSection, master_t)
+    coupling = _teleop_section(source, "coupling", CouplingSection, data.get("coupling", {}))
+    _string(source, "coupling.architecture", coupling.architecture, ARCHITECTURES)
+    _string(source, "coupling.passivity", coupling.passivity, PASSIVITY)
+    ch = data.get("channel", {})
+    if not isinstance(ch, dict):
+        raise ScenarioError(f"{source}: [channel] must be a table, got {ch!r}")
+    both = {k: v for k, v in ch.items() if k not in ("forward", "backward")}
+    _teleop_section(source, "channel", ChannelConfig, both)  # validates keys of the shared part
+    dirs = {}
+    for d in ("forward", "backward"):
+        merged = dict(both)
+        sub = ch.get(d, {})
+        if not isinstance(sub, dict):
+            raise ScenarioError(f"{source}: [channel.{d}] must be a table, got {sub!r}")
+        for key, value in sub.items():
+            if key not in _CHANNEL_KEYS:
+                raise ScenarioError(f"{source}: unknown key channel.{d}.{key} = {value!r}; allowed: {', '.join(_CHANNEL_KEYS)}")
+            merged[key] = value
+        dirs[d] = _teleop_section(source, f"channel.{d}", ChannelConfig, merged)
+    for d, cfg in dirs.items():
+        for key in ("delay_s", "period_s", "jitter_s"):
+            try:
+                whole_ticks(f"channel.{d}.{key}", getattr(cfg, key), master.tick_s, allow_zero=key != "period_s")
+            except InputError as exc:
+                raise ScenarioError(f"{source}: {exc}") from None
+    return TeleopScenario(
+        source=source, master=master,
+        hand=_teleop_section(source, "hand", HandSection, data.get("hand", {})),
+        coupling=coupling, forward=dirs["forward"], backward=dirs["backward"],
+        slave=_teleop_section(source, "slave", SlaveSection, data.get("slave", {})),
+        environment=_teleop_section(source, "environment", EnvironmentSection, data.get("environment", {})),
     )
 
 
@@ -473,11 +649,8 @@ def parse_scenario(data: dict[str, Any], source: str = "<scenario>", base: Path 
     )
 
 
-def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario file; a bare name is looked up in the shipped ``scenarios/``."""
-    p = Path(path)
-    if not p.exists() and p.suffix == "" and (SCENARIOS_DIR / f"{p}.toml").is_file():
-        p = SCENARIOS_DIR / f"{p}.toml"
+def _read_toml(p: Path) -> dict[str, Any]:
+    """The parsed TOML of scenario file ``p``, or a ScenarioError naming the file and what is wrong."""
     try:
         text = p.read_text()
     except OSError as exc:
@@ -485,7 +658,20 @@ def load_scenario(path: str | Path) -> Scenario:
     except UnicodeDecodeError:
         raise ScenarioError(f"{p}: not a text file (not UTF-8)") from None
     try:
-        data = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{p}: not valid TOML ({exc})") from None
-    return parse_scenario(data, str(p), p.resolve().parent)
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario file; a bare name is looked up in the shipped ``scenarios/``."""
+    p = Path(path)
+    if not p.exists() and p.suffix == "" and (SCENARIOS_DIR / f"{p}.toml").is_file():
+        p = SCENARIOS_DIR / f"{p}.toml"
+    return parse_scenario(_read_toml(p), str(p), p.resolve().parent)
+
+
+def load_teleop_scenario(path: str | Path) -> TeleopScenario:
+    """Read and validate a file of the teleoperation sections (``shared-control analyze``)."""
+    p = Path(path)
+    return parse_teleop_sections(_read_toml(p), str(p))

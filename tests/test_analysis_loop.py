@@ -13,9 +13,9 @@ from shared_control.analysis.loop import LinearLoop
 from shared_control.analysis.report import analyze
 from shared_control.cli import main as cli_main
 from shared_control.errors import ScenarioError
+from shared_control.scenario import load_teleop_scenario, parse_teleop_sections
 from shared_control.teleop.bilateral1d import LoopConfig, Slave1Dof, Slave1DofParams, growth_ratio, simulate
 from shared_control.teleop.channel import ChannelConfig
-from shared_control.teleop.config import load_teleop_scenario, parse_teleop_sections
 from shared_control.teleop.masters import Joystick1Dof, JoystickParams, hold
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -98,6 +98,22 @@ def test_scenario_sections_are_validated(tmp_path):
         load_teleop_scenario(tmp_path / "missing.toml")
     sc = load_teleop_scenario(_write(tmp_path, "[channel]\ndelay_s = 0.004\n[channel.backward]\ndelay_s = 0.002\n"))
     assert (sc.forward.delay_s, sc.backward.delay_s) == (0.004, 0.002)
+
+
+@pytest.mark.parametrize("text, msg", [
+    ("[slave]\nmass_kg = 0\n", r"s.toml: slave.mass_kg = 0: expected a number > 0"),
+    ("[hand]\ndamping_Ns_per_m = -1\n", r"s.toml: hand.damping_Ns_per_m = -1: expected a number >= 0"),
+    ("[channel]\nloss_bad = -0.5\n", r"s.toml: channel.loss_bad = -0.5: expected a number >= 0"),
+    ("[coupling]\ncomputation_delay_ticks = 1.5\n", r"s.toml: coupling.computation_delay_ticks = 1.5: expected a whole "
+                                                    r"number >= 0"),
+    ("[coupling]\npassivity = 3\n", r"s.toml: coupling.passivity = 3: expected a string"),
+    ("master = 3\n", r"s.toml: \[master\] must be a table, got 3"),
+    ("[channel]\nloss_good = 2.0\n", r"s.toml: \[channel\]: loss_good: expected a probability in \[0, 1\], got 2.0"),
+    ("[channel]\nperiod_s = 0.0\n", r"s.toml: channel.period_s = 0.0: expected a number > 0"),
+])
+def test_teleop_values_are_refused_with_file_key_value_and_what_is_allowed(tmp_path, text, msg):
+    with pytest.raises(ScenarioError, match=msg):
+        load_teleop_scenario(_write(tmp_path, text))
 
 
 def test_analyze_command_prints_a_verdict_writes_a_plot_and_json(tmp_path, capsys):

@@ -16,8 +16,7 @@ import pytest
 
 from shared_control import cli
 from shared_control.errors import ScenarioError
-from shared_control.scenario import SCENARIOS_DIR, load_scenario, parse_scenario
-from shared_control.teleop.config import load_teleop_scenario
+from shared_control.scenario import SCENARIOS_DIR, load_scenario, load_teleop_scenario, parse_scenario
 
 DATA = Path(__file__).parent / "data"
 BAD = sorted((DATA / "bad_scenarios").glob("*.toml"))

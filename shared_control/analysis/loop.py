@@ -44,7 +44,7 @@ from numpy.typing import NDArray
 
 from shared_control.clock import whole_ticks
 from shared_control.errors import InputError
-from shared_control.teleop.config import TeleopScenario
+from shared_control.scenario import TeleopScenario
 
 #: Default frequency grid [rad/s] for the frequency-response model.
 W_GRID = np.logspace(-2, 4.5, 4000)

@@ -24,7 +24,7 @@ from shared_control.analysis.loop import (
     W_GRID, LinearLoop, colgate_bound, wall_closed_loop, wall_stiffness_limit,
 )
 from shared_control.clock import whole_ticks
-from shared_control.teleop.config import TeleopScenario
+from shared_control.scenario import TeleopScenario
 
 #: Relative distance to a limit below which the verdict is "marginal".
 MARGIN = 0.05

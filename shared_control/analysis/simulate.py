@@ -21,8 +21,8 @@ from typing import Any
 import numpy as np
 
 from shared_control.errors import SimulationError
+from shared_control.scenario import TeleopScenario
 from shared_control.teleop.bilateral1d import LoopConfig, Slave1Dof, Slave1DofParams, growth_ratio, simulate
-from shared_control.teleop.config import TeleopScenario
 from shared_control.teleop.masters import Joystick1Dof, JoystickParams, hold
 
 

@@ -1,7 +1,7 @@
 """Analyse a scenario's linearised teleoperation loop: stability, margins, passivity, transparency.
 
 Reads the scenario's [master], [hand], [coupling], [channel], [slave] and [environment] sections
-(see shared_control.teleop.config), builds the 1-DoF coupled loop with python-control and prints
+(see shared_control.scenario), builds the 1-DoF coupled loop with python-control and prints
 its poles, the stability margins with the exact delay, the critical delay (continuous and
 sampled), Colgate's passivity bound, Llewellyn's eta and Z_t against Z_e, and a verdict (stable,
 marginal, unstable) naming the limiting parameter. A Bode plot goes to --out. With --simulate the
@@ -38,7 +38,7 @@ def _fmt(v: object) -> str:
 
 def main(args: argparse.Namespace) -> int:
     from shared_control.analysis.report import analyze, plot
-    from shared_control.teleop.config import load_teleop_scenario
+    from shared_control.scenario import load_teleop_scenario
 
     sc = load_teleop_scenario(args.scenario)
     rep = analyze(sc)
