@@ -11,6 +11,7 @@ import scipy.linalg
 from hypothesis import given
 from hypothesis import strategies as st
 
+from shared_control.errors import InputError
 from shared_control.uncertainty import se3
 
 # Angles that exercise every branch: zero, tiny (series), around the 1e-2 / 1e-1 switch points,
@@ -119,6 +120,23 @@ def test_group_axioms(T1, T2, T3):
 def test_exp_of_negated_twist_is_the_inverse(xi):
     assert_close(se3.exp(-xi), se3.inv(se3.exp(xi)), atol=1e-12)
     assert_close(se3.inv(se3.exp(xi)), np.linalg.inv(se3.exp(xi)), atol=1e-10)
+
+
+def test_inverse_into_out_in_place_and_stacked():
+    rng = np.random.default_rng(5)
+    Ts = se3.exp(rng.normal(size=(7, 6)))
+    want = se3.inv(Ts)
+    assert np.array_equal(np.stack([se3.inv(T) for T in Ts]), want)  # one transform as in a stack
+    out = np.full((4, 4), np.nan)
+    assert se3.inv(Ts[0], out=out) is out and np.array_equal(out, want[0])
+    T = Ts[1].copy()
+    se3.inv(T, out=T)  # in place
+    assert np.array_equal(T, want[1])
+    outs = np.full((7, 4, 4), np.nan)
+    se3.inv(Ts, out=outs)
+    assert np.array_equal(outs, want)
+    with pytest.raises(InputError, match=r"out: expected shape \(4, 4\) to match T, got \(3, 4\)"):
+        se3.inv(Ts[0], out=np.empty((3, 4)))
 
 
 @given(twists(), st.floats(-2.0, 2.0), st.floats(-2.0, 2.0))

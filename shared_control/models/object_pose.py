@@ -203,8 +203,7 @@ class ObjectPoseModel:
         p = self.camera.params
         z = float(T_cam_obj[2, 3])
         q, nrm = self.shape.surface_grid(p.correlation_width * float(p.pixel_footprint(z)))
-        R, t = T_cam_obj[:3, :3], T_cam_obj[:3, 3]
-        cam_in_obj = -R.T @ t
+        cam_in_obj = se3.inv(T_cam_obj)[:3, 3]
         view = cam_in_obj - q
         view /= np.linalg.norm(view, axis=1, keepdims=True)
         return q[np.einsum("ij,ij->i", nrm, view) > math.sin(p.grazing_limit)]

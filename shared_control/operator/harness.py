@@ -25,6 +25,7 @@ from shared_control.operator.arm import loaded_master_params
 from shared_control.operator.protocol import OperatorContext, OperatorObservation, handle_peg_rotation
 from shared_control.teleop.mapping import Mapping6
 from shared_control.teleop.masters import Impedance6Dof, Joystick1Dof, preset
+from shared_control.uncertainty import se3
 
 Array = NDArray[np.float64]
 PHASES = ("wait", "reach", "settle", "align", "insert", "wiggle", "backoff", "done", "replay")
@@ -113,7 +114,7 @@ def run_6dof(operator, seconds: float, T_world_hole: Array, T_world_peg0: Array,
     rec = Record6(np.zeros((n, 3)), np.zeros((n, 4, 4)), np.zeros((n, 3)), np.zeros(n, np.int8))
     obs = OperatorObservation()
     obs.seen = True
-    T_hole_world = np.linalg.inv(T_world_hole)
+    T_hole_world = se3.inv(T_world_hole)
     T = np.eye(4)
     zero = np.zeros(3)
     for k in range(n):
@@ -124,7 +125,7 @@ def run_6dof(operator, seconds: float, T_world_hole: Array, T_world_peg0: Array,
         obs.tick = k
         obs.p_m[:], obs.R_master[:], obs.v_m_s3[:], obs.omega_rad_s[:] = m.position_m, m.R, m.velocity_m_s, m.omega_rad_s
         obs.force_felt3_N[:] = f
-        obs.T_peg_hole_seen[:] = np.linalg.inv(T_hp)
+        se3.inv(T_hp, out=obs.T_peg_hole_seen)
         obs.inserted_seen = T_hp[2, 3] >= goal_depth_m
         hand = operator.act(obs)
         m.step(f, zero, hand)

@@ -27,6 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shared_control.recording.uncertainty import precision_colors, project_ellipsoid
+from shared_control.uncertainty import se3
 
 Array = NDArray[np.float64]
 
@@ -132,7 +133,7 @@ class CameraView:
 
         color = precision_colors(precision_fraction(cov, tolerance))
         for i in range(n):
-            T_cw = _inv(T_world_camera[i])
+            T_cw = se3.inv(T_world_camera[i])
             rims.append(_project(self.K, T_cw, rim_w[:, :3]))
             He = T_world_hole_est[i]
             if np.isfinite(He).all() and np.isfinite(cov[i]).all():
@@ -153,13 +154,6 @@ class CameraView:
         rec.send_columns("world/camera/image/ellipses", indexes=[tcol], columns=rr.LineStrips2D.columns(
             strips=ell, colors=np.repeat(color, m, axis=0)).partition([m] * n))
         return len(blobs)
-
-
-def _inv(T: Array) -> Array:
-    out = np.eye(4)
-    out[:3, :3] = T[:3, :3].T
-    out[:3, 3] = -(T[:3, :3].T @ T[:3, 3])
-    return out
 
 
 def _project(K: Array, T_cw: Array, pts_w: Array) -> Array:

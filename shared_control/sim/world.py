@@ -86,6 +86,7 @@ from shared_control.sim.controller import CartesianImpedance
 from shared_control.sim.kinematics import inverse
 from shared_control.sim.mjcf import build_mjcf
 from shared_control.sim.params import GRAVITY, Scene
+from shared_control.uncertainty import se3
 
 Array = NDArray[np.float64]
 
@@ -96,14 +97,6 @@ FORCE_DIRECTION_MIN_N = 1e-6
 _RX180 = np.diag([1.0, -1.0, -1.0])
 _ZERO6 = np.zeros(6)
 _ZERO6.setflags(write=False)
-
-
-def _inv_pose(T: Array) -> Array:
-    out = np.eye(4)
-    R = T[:3, :3]
-    out[:3, :3] = R.T
-    out[:3, 3] = -(R.T @ T[:3, 3])
-    return out
 
 
 def _check_pose(name: str, value: ArrayLike) -> Array:
@@ -280,7 +273,7 @@ class World:
 
     def T_hole_peg_true(self) -> Array:
         """True pose of the peg tip in the hole frame (4, 4)."""
-        return _inv_pose(self.T_world_hole_true()) @ self.T_world_peg_true()
+        return se3.inv(self.T_world_hole_true()) @ self.T_world_peg_true()
 
     def T_world_flange_true(self) -> Array:
         """True pose of arm 2's flange (DH frame 7) in the world (4, 4)."""
@@ -293,7 +286,7 @@ class World:
 
     def T_camera_hole_true(self) -> Array:
         """True pose of the hole in the camera's optical frame (4, 4)."""
-        return _inv_pose(self.T_world_camera_true()) @ self.T_world_hole_true()
+        return se3.inv(self.T_world_camera_true()) @ self.T_world_hole_true()
 
     def twist_peg_true(self) -> Array:
         """True twist ``[v, w]`` (6,) of the peg tip, world frame [m/s, rad/s]."""

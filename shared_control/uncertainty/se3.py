@@ -23,6 +23,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from shared_control.errors import InputError
+
 Array = NDArray[np.float64]
 
 _SMALL = 1e-2  # below this angle [rad] the closed forms give way to Taylor series (error < 1e-15)
@@ -179,15 +181,28 @@ def log(T: Array) -> Array:
     return np.concatenate([rho, phi], axis=-1)
 
 
-def inv(T: Array) -> Array:
-    """Inverse of homogeneous transforms, exact: ``[[R^T, -R^T p], [0, 1]]``; (..., 4, 4)."""
+def inv(T: Array, out: Array | None = None) -> Array:
+    """Inverse of rigid transforms, exact: ``T_b_a = T_a_b^-1 = [[R^T, -R^T p], [0, 1]]``; (..., 4, 4).
+
+    ``T`` must be rigid (``R`` orthonormal; not checked here). ``out``, optional, a float array of
+    ``T``'s shape that receives the inverse (it may be ``T`` itself) and is returned; by default a
+    new array.
+    """
     T = np.asarray(T, dtype=float)
-    Ti = np.zeros_like(T)
     Rt = np.swapaxes(T[..., :3, :3], -1, -2)
-    Ti[..., :3, :3] = Rt
-    Ti[..., :3, 3] = -np.einsum("...ij,...j->...i", Rt, T[..., :3, 3])
-    Ti[..., 3, 3] = 1.0
-    return Ti
+    p = -np.einsum("...ij,...j->...i", Rt, T[..., :3, 3])
+    if out is None:
+        out = np.zeros_like(T)
+    else:
+        if out.shape != T.shape:
+            raise InputError(f"out: expected shape {T.shape} to match T, got {out.shape}")
+        if np.may_share_memory(out, T):
+            Rt = Rt.copy()
+        out[..., 3, :3] = 0.0
+    out[..., :3, :3] = Rt
+    out[..., :3, 3] = p
+    out[..., 3, 3] = 1.0
+    return out
 
 
 def adjoint(T: Array) -> Array:

@@ -165,13 +165,6 @@ def _body_pose(data: mujoco.MjData, body: int) -> Array:
     return T
 
 
-def _inv(T: Array) -> Array:
-    out = np.eye(4)
-    out[:3, :3] = T[:3, :3].T
-    out[:3, 3] = -(T[:3, :3].T @ T[:3, 3])
-    return out
-
-
 class Perception:
     """The perception block of a trial; see the module docstring.
 
@@ -212,11 +205,11 @@ class Perception:
         T_world_flange1 = self._site(self._f1)
         self._T_world_hole = world.T_world_hole_true()  # the taskboard is fixed
         true = {
-            "tool": _inv(world.T_world_peg_true()) @ T_world_flange2,
-            "base": _inv(T_world_base2) @ T_world_base1,
-            "hand_eye": _inv(T_world_flange1) @ world.T_world_camera_true(),
+            "tool": se3.inv(world.T_world_peg_true()) @ T_world_flange2,
+            "base": se3.inv(T_world_base2) @ T_world_base1,
+            "hand_eye": se3.inv(T_world_flange1) @ world.T_world_camera_true(),
         }
-        self._T_base2_world, self._T_base1_world = _inv(T_world_base2), _inv(T_world_base1)
+        self._T_base2_world, self._T_base1_world = se3.inv(T_world_base2), se3.inv(T_world_base1)
 
         # ---- the calibration errors, drawn once
         s = config.scales
@@ -359,7 +352,7 @@ class Perception:
         L = self._link_r2
         inverse_site_link(self._f2_pos, self._f2_mat, self._E2_inv, self._T_world_base2, L)
         if cov is None:  # a general covariance: Ad(T_rep) Sigma Ad(T_rep)^T, T_rep = L^-1
-            A = se3.adjoint(_inv(L))
+            A = se3.adjoint(se3.inv(L))
             cov = A @ self._cov_r2 @ A.T
         self._deliver("robot2", L, cov, tick, seq)
 
