@@ -314,3 +314,24 @@ def test_compiled_tick_matches_pairwise_first_order(seed, n_links, scale):
     np.testing.assert_allclose(out.T, T, atol=1e-12)
     np.testing.assert_allclose(out.cov, C, rtol=1e-9, atol=1e-15 * np.abs(C).max())
     assert not np.any(np.isnan(out.precision))
+
+
+@given(seed=st.integers(0, 2**31), n_links=st.integers(1, 8), scale=st.sampled_from([0.0, 1e-9, 1e-3, 1.0, 3.0]),
+       first=st.integers(0, 7))
+def test_compiled_and_numpy_backends_agree_to_round_off(seed, n_links, scale, first):
+    """The compiled tick (the uncertainty layer's compiled compound) and the numpy reference agree to
+    relative 1e-12 of the largest entry, mean and covariance, from any output frame; not bit for bit."""
+    Ts, Cs = _random_chain(seed, n_links, scale)
+    links = [LinkSpec(f"l{k}", f"f{k}", f"f{k + 1}", None, Cs[k] * 0.1) for k in range(n_links)]
+    frame = f"f{min(first, n_links - 1)}"
+    outs = []
+    for backend in ("numba", "numpy"):
+        est = ChainEstimator(links, output_frame=frame, backend=backend)
+        for k in range(n_links):
+            est.publish(f"l{k}", Sample(UncertainPose(Ts[k], Cs[k], f"f{k}", f"f{k + 1}"), 0, 0), 0)
+        outs.append(est.tick(30))  # grown by 30 ticks' growth
+    a, b = outs
+    assert a.flags == b.flags == Flag.OK
+    assert np.all(np.abs(a.T - b.T) <= 1e-12 * np.abs(b.T).max())
+    assert np.all(np.abs(a.cov - b.cov) <= 1e-12 * np.abs(b.cov).max())
+    assert np.array_equal(a.cov, a.cov.T) and np.array_equal(b.cov, b.cov.T)

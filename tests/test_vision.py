@@ -17,8 +17,8 @@ from shared_control.models.object_pose import ObjectPoseModel
 from shared_control.models.vision import VisionModel
 from shared_control.sim.params import Taskboard
 from shared_control.uncertainty import se3
-from shared_control.estimation._kernels import mat_mul, mat_t_vec
-from shared_control.vision._kernels import camera_poses, hole_fit_covariance, perturb, stereo_position_covariance
+from shared_control.vision._kernels import (camera_poses, hole_fit_covariance, mat_mul, mat_t_vec, perturb,
+                                            stereo_position_covariance)
 from shared_control.vision.calibration import COMPONENTS, CalibrationErrors, draw_local_error
 from shared_control.vision.config import ErrorScales, PerceptionConfig
 from shared_control.vision.hole_model import HoleSurface

@@ -1,10 +1,13 @@
 """Compiled tick of the estimator: the sources' ages and flags, covariance growth, first-order chain
 compound, safeguarded precision.
 
-The same maths as :func:`shared_control.estimation.estimator._compound_first_order` and
-:meth:`ChainEstimator.precision`, and the bookkeeping of :meth:`ChainEstimator.tick` over the
-sources' state rows (:mod:`.sources`), in one numba call so a tick costs a few microseconds and the
-same number of operations whatever the inputs. Compiled with ``cache=True`` on first use.
+The bookkeeping of :meth:`ChainEstimator.tick` over the sources' state rows (:mod:`.sources`), the
+first-order compound of :func:`shared_control.uncertainty._kernels.first_order_into` (the one
+compiled first-order compound; thesis eq. 3.20-3.22) and the precision of
+:meth:`ChainEstimator.precision`, in one numba call so a tick costs a few microseconds and the same
+number of operations whatever the inputs. The result equals the numpy path's to round-off (relative
+1e-12 of the covariance's largest entry; tests/test_estimator.py). Compiled with ``cache=True`` on
+first use.
 """
 
 from __future__ import annotations
@@ -13,33 +16,7 @@ import numba as nb
 import numpy as np
 
 from shared_control.estimation.sources import EVENTS, NONE, NOT_FOUND, STAMP
-from shared_control.uncertainty._kernels import fma
-
-
-# The small products below replace numba's ``@`` (a BLAS call and a fresh array, ~0.3 us each warm and
-# several times that in a trial, where the BLAS code and buffers are out of cache). They round as the
-# BLAS kernels ``@`` reaches on this machine (scipy's OpenBLAS dgemm: an FMA chain over k from the
-# first product; for ``R^T p``, dgemv transposed: the same chain), so the results are the same bit
-# for bit (tests/test_estimator.py and tests/test_vision_kernels.py check it against ``@``).
-@nb.njit(cache=True, nogil=True)
-def mat_mul(A, B, out):  # pragma: no cover - compiled
-    """``out = A @ B`` (n, m) @ (m, p), m >= 1; ``out`` must not alias ``A`` or ``B``."""
-    for i in range(A.shape[0]):
-        for j in range(B.shape[1]):
-            s = A[i, 0] * B[0, j]
-            for k in range(1, A.shape[1]):
-                s = fma(A[i, k], B[k, j], s)
-            out[i, j] = s
-
-
-@nb.njit(cache=True, nogil=True)
-def mat_t_vec(A, x, out):  # pragma: no cover - compiled
-    """``out = A^T @ x`` for A (m, n), x (m,); ``out`` must not alias ``x``."""
-    for i in range(A.shape[1]):
-        s = A[0, i] * x[0]
-        for k in range(1, A.shape[0]):
-            s = fma(A[k, i], x[k], s)
-        out[i] = s
+from shared_control.uncertainty._kernels import first_order_into
 
 # Flag bits (sources.Flag), as plain ints for the compiled code
 _MISSING, _STALE, _NOT_FOUND = 1, 2, 4
@@ -89,59 +66,15 @@ def tick_chain(Ts, covs, state, max_age, ages, ages_out, growth, floor, first, n
 def tick_first_order(Ts, covs, ages, growth, floor, first, T_out, S_out, P_out):  # pragma: no cover - compiled
     """Links ``first..L-1`` of Ts (L, 4, 4), covs (L, 6, 6) grown by ``ages[k] * growth[k]``.
 
-    Writes the chain's mean to T_out (4, 4), its covariance (object frame) to S_out (6, 6) and
-    ``(S + floor)^-1`` to P_out (6, 6).
+    Writes the chain's mean to T_out (4, 4), its first-order covariance (object frame) to S_out
+    (6, 6) and ``(S + floor)^-1`` (symmetrised) to P_out (6, 6).
     """
-    L = Ts.shape[0]
-    M = np.eye(4)  # suffix product T_{k+1} ... T_{L-1}
-    Mn = np.empty((4, 4))
-    A = np.zeros((6, 6))
-    G = np.empty((6, 6))
-    AG = np.empty((6, 6))
-    for i in range(6):
-        for j in range(6):
-            S_out[i, j] = 0.0
-    for k in range(L - 1, first - 1, -1):
+    G = np.empty(covs.shape)
+    for k in range(first, Ts.shape[0]):
         for i in range(6):
             for j in range(6):
-                G[i, j] = covs[k, i, j] + ages[k] * growth[k, i, j]
-        # A = Ad(M^-1) = [[R^T, -R^T skew(p)], [0, R^T]]
-        for i in range(3):
-            for j in range(3):
-                r = M[j, i]
-                A[i, j] = r
-                A[i + 3, j + 3] = r
-                A[i + 3, j] = 0.0
-        p0, p1, p2 = M[0, 3], M[1, 3], M[2, 3]
-        for i in range(3):
-            a0, a1, a2 = M[0, i], M[1, i], M[2, i]  # row i of R^T
-            # row i of -R^T skew(p): -(a^T skew(p)) = -(p x a)^T ... (a^T skew(p))_j = (a x p)_j
-            A[i, 3] = -(a1 * p2 - a2 * p1)
-            A[i, 4] = -(a2 * p0 - a0 * p2)
-            A[i, 5] = -(a0 * p1 - a1 * p0)
-        for i in range(6):
-            for j in range(6):
-                s = 0.0
-                for m in range(6):
-                    s += A[i, m] * G[m, j]
-                AG[i, j] = s
-        for i in range(6):
-            for j in range(6):
-                s = 0.0
-                for m in range(6):
-                    s += AG[i, m] * A[j, m]
-                S_out[i, j] += s
-        # M <- T_k M
-        mat_mul(Ts[k], M, Mn)
-        M[:, :] = Mn
-    for i in range(4):
-        for j in range(4):
-            T_out[i, j] = M[i, j]
-    for i in range(6):
-        for j in range(i + 1, 6):
-            s = 0.5 * (S_out[i, j] + S_out[j, i])
-            S_out[i, j] = s
-            S_out[j, i] = s
+                G[k, i, j] = covs[k, i, j] + ages[k] * growth[k, i, j]
+    first_order_into(Ts, G, first, T_out, S_out)
     P = np.linalg.inv(S_out + floor)
     for i in range(6):
         for j in range(6):

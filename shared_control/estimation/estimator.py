@@ -6,8 +6,9 @@ Chain (thesis eq. 1.1 / 3.36), written from the output frame to the object:
 
 Every link has a :class:`~shared_control.estimation.sources.Source`. On each of its ticks (every
 ``period`` ticks of the 1 kHz clock, 10 at the default 100 Hz) the estimator reads each source's latest
-valid sample and does the same fixed work whatever arrived: L covariance growths, L - 1 products and
-one batched first-order compound (or the fourth-order one), one regularised inverse.
+valid sample and does the same fixed work whatever arrived: L covariance growths, one compound of
+the chain (:mod:`shared_control.uncertainty.compound`'s first order, thesis eq. 3.20-3.22, or its
+fourth order), one regularised inverse.
 
 Staleness and growth (documented rule). A sample measured at tick ``s`` describes the link then;
 read at tick ``n`` it is ``age = n - s`` ticks old. Its covariance is grown as a random walk,
@@ -51,7 +52,7 @@ from shared_control import checks
 from shared_control.errors import InputError
 from shared_control.clock import CLOCK_HZ, whole_ticks
 from shared_control.estimation.sources import STATE_WIDTH, Flag, Sample, Source
-from shared_control.uncertainty.compound import compound_chain_fourth_order
+from shared_control.uncertainty.compound import compound_chain_first_order, compound_chain_fourth_order
 from shared_control.uncertainty.pose import UncertainPose
 
 Array = NDArray[np.float64]
@@ -137,31 +138,6 @@ class EstimatorOutput:
         return UncertainPose(self.T, self.cov, self.frame, self.object_frame)
 
 
-def _compound_first_order(Ts: Array, covs: Array) -> tuple[Array, Array]:
-    """Fixed-work first-order compound of L links (L, 4, 4), (L, 6, 6): ``sum_k A_k S_k A_k^T``.
-
-    ``A_k = Ad((T_{k+1} ... T_L)^-1)`` moves link k's local error to the chain's end (thesis
-    eq. 3.20-3.22 unrolled); identical to compounding pairwise left to right.
-    """
-    L = Ts.shape[0]
-    suffix = np.empty_like(Ts)
-    suffix[L - 1] = np.eye(4)
-    for k in range(L - 2, -1, -1):
-        suffix[k] = Ts[k + 1] @ suffix[k + 1]
-    T = Ts[0] @ suffix[0]
-    Rt = np.swapaxes(suffix[:, :3, :3], 1, 2)
-    p = suffix[:, :3, 3]
-    S = np.zeros((L, 3, 3))
-    S[:, 0, 1], S[:, 0, 2], S[:, 1, 2] = -p[:, 2], p[:, 1], -p[:, 0]
-    S[:, 1, 0], S[:, 2, 0], S[:, 2, 1] = p[:, 2], -p[:, 1], p[:, 0]
-    A = np.zeros((L, 6, 6))
-    A[:, :3, :3] = Rt
-    A[:, 3:, 3:] = Rt
-    A[:, :3, 3:] = -Rt @ S
-    cov = np.einsum("kij,kjl,kml->im", A, covs, A)
-    return T, 0.5 * (cov + cov.T)
-
-
 class ChainEstimator:
     """Fixed-rate compounding of a chain of sources.
 
@@ -175,8 +151,10 @@ class ChainEstimator:
         A parent frame of the chain: the output is ``T_output_object`` (default: the first frame).
     method : {"first_order", "fourth_order"}
     backend : {"numba", "numpy"}
-        First order: the compiled tick (:mod:`._kernels`) or the numpy reference (same result).
-        Fourth order uses :func:`shared_control.uncertainty.compound.compound_chain` kernels.
+        The compiled tick (:mod:`._kernels`, first order: the uncertainty layer's compiled compound)
+        or the numpy reference (:mod:`shared_control.uncertainty.compound`); the two agree to
+        round-off (relative 1e-12 of the covariance's largest entry), not bit for bit. Fourth order
+        uses the uncertainty layer's compiled or numpy compound likewise.
     floor_translation, floor_rotation : float
         The precision safeguard's ``s_t`` [m] and ``s_r`` [rad].
     """
@@ -270,7 +248,8 @@ class ChainEstimator:
                 f = self.first
                 grown = self._covs[f:] + self._ages[f:, None, None] * self._growth[f:]
                 if self.method == "first_order":
-                    T, cov = _compound_first_order(self._Ts[f:], grown)
+                    T, cov = compound_chain_first_order(self._Ts[f:], grown)
+                    cov = 0.5 * (cov + cov.T)
                 elif self.backend == "numba":
                     T, cov = self._chain4(self._Ts[f:], grown, "fourth_order")
                 else:

@@ -54,8 +54,8 @@ import numpy as np
 from numba import njit
 
 from shared_control.operator import motion as _motion
+from shared_control.sim._kernels import fma
 from shared_control.teleop._kernels import mat3_mul, rotvec_exp_into
-from shared_control.uncertainty._kernels import fma
 
 # ---- phases of the per-tick motion
 HOLD, SEGMENT, INSERT, WIGGLE = 0, 1, 2, 3

@@ -16,8 +16,8 @@ import numpy as np
 from numba import njit
 
 from shared_control.sim import _kernels as SK
+from shared_control.sim._kernels import fma
 from shared_control.teleop._axis import axis_step
-from shared_control.uncertainty._kernels import fma
 
 # ---- 6-DoF master: state and parameter vector layout
 M_P, M_V, M_R, M_W = 0, 3, 6, 15          # position (3), velocity (3), rotation (9, row-major), angular velocity (3)

@@ -18,24 +18,9 @@ from __future__ import annotations
 
 import numba as nb
 import numpy as np
-from numba import types
-from numba.core.extending import intrinsic
 from numpy.typing import NDArray
 
 Array = NDArray[np.float64]
-
-#: The one fused multiply-add of the compiled code: the packages' kernels that reproduce BLAS's FMA
-#: chains bit for bit (teleop, estimation, vision, operator) import it from here.
-@intrinsic
-def fma(typingctx, a, b, c):
-    """``a * b + c`` rounded once (LLVM's ``llvm.fma.f64``; a libm call where the CPU has no FMA)."""
-    sig = types.float64(types.float64, types.float64, types.float64)
-
-    def codegen(context, builder, signature, args):
-        return builder.fma(*args)
-
-    return sig, codegen
-
 
 _jit = nb.njit(cache=True, nogil=True, fastmath=False)
 _jit_inline = nb.njit(cache=True, nogil=True, fastmath=False, inline="always")
@@ -259,26 +244,99 @@ def _chains_fourth_order(Ts, covs, T_out, S_out):
 
 
 @nb.njit(cache=True, nogil=True, fastmath=True, inline="always")
-def _rotate_block_flat(S, Ts, n, k, bi, bj, t, Y, upper_only):
-    """``Y_ij = R^T S_ij R`` for the 3x3 block at (bi, bj), R = Ts[n, k, :3, :3]; upper triangle only if asked."""
+def _rotate_block_flat(S, Ts, k, bi, bj, t, Y, upper_only):
+    """``Y_ij = R^T S_ij R`` for the 3x3 block at (bi, bj), R = Ts[k, :3, :3]; upper triangle only if asked."""
     for i in range(3):
         for j in range(3):
-            t[i, j] = S[bi + i, bj] * Ts[n, k, 0, j] + S[bi + i, bj + 1] * Ts[n, k, 1, j] + S[bi + i, bj + 2] * Ts[n, k, 2, j]
+            t[i, j] = S[bi + i, bj] * Ts[k, 0, j] + S[bi + i, bj + 1] * Ts[k, 1, j] + S[bi + i, bj + 2] * Ts[k, 2, j]
     for i in range(3):
         for j in range(i if upper_only else 0, 3):
-            Y[bi + i, bj + j] = Ts[n, k, 0, i] * t[0, j] + Ts[n, k, 1, i] * t[1, j] + Ts[n, k, 2, i] * t[2, j]
+            Y[bi + i, bj + j] = Ts[k, 0, i] * t[0, j] + Ts[k, 1, i] * t[1, j] + Ts[k, 2, i] * t[2, j]
+
+
+@nb.njit(cache=True, nogil=True, fastmath=True, inline="always")
+def _first_order_chain(Ts, covs, first, T_out, S_out, S, Y, t, R, p, Rn, pn):
+    """First-order compound of links ``first .. L-1`` of one chain Ts (L, 4, 4), covs (L, 6, 6)
+    into T_out (4, 4), S_out (6, 6) (the last link's child frame); S, Y (6, 6), t, R, Rn (3, 3),
+    p, pn (3,) are scratch.
+
+    The hot loop of the batched benchmark, written out on flat indices (no array views) so that
+    the 6x6 working matrix stays in L1 and LLVM unrolls the fixed 3- and 6-trip loops; only the
+    upper triangle of the symmetric result is rotated, so the result is exactly symmetric.
+    ``fastmath`` lets it contract multiply-adds (round-off differs from numpy at the 1e-16 level;
+    inputs are validated finite before they get here).
+    """
+    for i in range(3):
+        p[i] = Ts[first, i, 3]
+        for j in range(3):
+            R[i, j] = Ts[first, i, j]
+    for i in range(6):
+        for j in range(6):
+            S[i, j] = covs[first, i, j]
+    for k in range(first + 1, Ts.shape[0]):
+        q0 = Ts[k, 0, 3]
+        q1 = Ts[k, 1, 3]
+        q2 = Ts[k, 2, 3]
+        # shear K S K^T, K = [[I, -skew(q)], [0, I]]: -skew(q) a = a x q
+        for c in range(6):
+            a0, a1, a2 = S[3, c], S[4, c], S[5, c]
+            S[0, c] += a1 * q2 - a2 * q1
+            S[1, c] += a2 * q0 - a0 * q2
+            S[2, c] += a0 * q1 - a1 * q0
+        for r in range(3):  # rows 3-5 would be the pr block, never read
+            a0, a1, a2 = S[r, 3], S[r, 4], S[r, 5]
+            S[r, 0] += a1 * q2 - a2 * q1
+            S[r, 1] += a2 * q0 - a0 * q2
+            S[r, 2] += a0 * q1 - a1 * q0
+        # rotate the three distinct blocks (rr, rp, pp): Y_ij = R^T S_ij R
+        _rotate_block_flat(S, Ts, k, 0, 0, t, Y, True)
+        _rotate_block_flat(S, Ts, k, 0, 3, t, Y, False)
+        _rotate_block_flat(S, Ts, k, 3, 3, t, Y, True)
+        # S = Y + C_k from Y's upper triangle, mirrored
+        for i in range(6):
+            for j in range(i, 6):
+                v = Y[i, j] + covs[k, i, j]
+                S[i, j] = v
+                S[j, i] = v
+        # pose: R <- R R2, p <- R q + p
+        for i in range(3):
+            for j in range(3):
+                Rn[i, j] = R[i, 0] * Ts[k, 0, j] + R[i, 1] * Ts[k, 1, j] + R[i, 2] * Ts[k, 2, j]
+            pn[i] = R[i, 0] * q0 + R[i, 1] * q1 + R[i, 2] * q2 + p[i]
+        for i in range(3):
+            p[i] = pn[i]
+            for j in range(3):
+                R[i, j] = Rn[i, j]
+    for i in range(3):
+        for j in range(3):
+            T_out[i, j] = R[i, j]
+        T_out[i, 3] = p[i]
+        T_out[3, i] = 0.0
+    T_out[3, 3] = 1.0
+    for i in range(6):
+        for j in range(6):
+            S_out[i, j] = S[i, j]
+
+
+@nb.njit(cache=True, nogil=True, fastmath=True)
+def first_order_into(Ts, covs, first, T_out, S_out):
+    """First-order compound ``T = Ts[first] ... Ts[L-1]``, ``S <- Ad(T_k^-1) S Ad(T_k^-1)^T + C_k``
+    (thesis eq. 3.20-3.22), of one chain Ts (L, 4, 4), covs (L, 6, 6), into T_out (4, 4) and S_out
+    (6, 6), the covariance in the last link's child frame. For compiled callers (the estimator's
+    tick); not validated here (:func:`.compound.compound_chain` validates)."""
+    S = np.empty((6, 6))
+    Y = np.empty((6, 6))
+    t = np.empty((3, 3))
+    R = np.empty((3, 3))
+    p = np.empty(3)
+    Rn = np.empty((3, 3))
+    pn = np.empty(3)
+    _first_order_chain(Ts, covs, first, T_out, S_out, S, Y, t, R, p, Rn, pn)
 
 
 @nb.njit(cache=True, nogil=True, fastmath=True)
 def _chains_first_order(Ts, covs, T_out, S_out):
-    """First-order compound of N chains (N, L, 4, 4)/(N, L, 6, 6) into (N, 4, 4), (N, 6, 6).
-
-    The hot loop of the batched benchmark, written out on flat indices (no array views) so that
-    the 6x6 working matrix stays in L1 and LLVM unrolls the fixed 3- and 6-trip loops; only the
-    upper triangle of the symmetric result is rotated. ``fastmath`` lets it contract multiply-adds
-    (round-off differs from numpy at the 1e-16 level; inputs are validated finite before they get
-    here).
-    """
+    """First-order compound of N chains (N, L, 4, 4)/(N, L, 6, 6) into (N, 4, 4), (N, 6, 6)."""
     S = np.empty((6, 6))
     Y = np.empty((6, 6))
     t = np.empty((3, 3))
@@ -287,56 +345,7 @@ def _chains_first_order(Ts, covs, T_out, S_out):
     Rn = np.empty((3, 3))
     pn = np.empty(3)
     for n in range(Ts.shape[0]):
-        for i in range(3):
-            p[i] = Ts[n, 0, i, 3]
-            for j in range(3):
-                R[i, j] = Ts[n, 0, i, j]
-        for i in range(6):
-            for j in range(6):
-                S[i, j] = covs[n, 0, i, j]
-        for k in range(1, Ts.shape[1]):
-            q0 = Ts[n, k, 0, 3]
-            q1 = Ts[n, k, 1, 3]
-            q2 = Ts[n, k, 2, 3]
-            # shear K S K^T, K = [[I, -skew(q)], [0, I]]: -skew(q) a = a x q
-            for c in range(6):
-                a0, a1, a2 = S[3, c], S[4, c], S[5, c]
-                S[0, c] += a1 * q2 - a2 * q1
-                S[1, c] += a2 * q0 - a0 * q2
-                S[2, c] += a0 * q1 - a1 * q0
-            for r in range(3):  # rows 3-5 would be the pr block, never read
-                a0, a1, a2 = S[r, 3], S[r, 4], S[r, 5]
-                S[r, 0] += a1 * q2 - a2 * q1
-                S[r, 1] += a2 * q0 - a0 * q2
-                S[r, 2] += a0 * q1 - a1 * q0
-            # rotate the three distinct blocks (rr, rp, pp): Y_ij = R^T S_ij R
-            _rotate_block_flat(S, Ts, n, k, 0, 0, t, Y, True)
-            _rotate_block_flat(S, Ts, n, k, 0, 3, t, Y, False)
-            _rotate_block_flat(S, Ts, n, k, 3, 3, t, Y, True)
-            # S = Y + C_k from Y's upper triangle, mirrored
-            for i in range(6):
-                for j in range(i, 6):
-                    v = Y[i, j] + covs[n, k, i, j]
-                    S[i, j] = v
-                    S[j, i] = v
-            # pose: R <- R R2, p <- R q + p
-            for i in range(3):
-                for j in range(3):
-                    Rn[i, j] = R[i, 0] * Ts[n, k, 0, j] + R[i, 1] * Ts[n, k, 1, j] + R[i, 2] * Ts[n, k, 2, j]
-                pn[i] = R[i, 0] * q0 + R[i, 1] * q1 + R[i, 2] * q2 + p[i]
-            for i in range(3):
-                p[i] = pn[i]
-                for j in range(3):
-                    R[i, j] = Rn[i, j]
-        for i in range(3):
-            for j in range(3):
-                T_out[n, i, j] = R[i, j]
-            T_out[n, i, 3] = p[i]
-            T_out[n, 3, i] = 0.0
-        T_out[n, 3, 3] = 1.0
-        for i in range(6):
-            for j in range(6):
-                S_out[n, i, j] = S[i, j]
+        _first_order_chain(Ts[n], covs[n], 0, T_out[n], S_out[n], S, Y, t, R, p, Rn, pn)
 
 
 def _run(Ts: Array, covs: Array, method: str, T_out: Array, S_out: Array) -> None:
