@@ -250,9 +250,14 @@ def test_bad_covariance_is_rejected():
         gain_matrix(cfg(), np.eye(3))
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=200, deadline=None)
 @given(covariances(), st.floats(-0.1, 0.05))
-def test_compiled_target_scale_matches_the_reference(C, depth):
+def test_compiled_scale_equals_the_closed_forms(C, depth):
+    """The one implementation of the ``precision`` scale (compiled, what :func:`scale_matrix` and the
+    fixture both run) over random PSD covariances (rank 1 to 6, 1e-3 to 1e3 tolerances, anisotropic)
+    equals the eigen form ``V diag(1 / (1 + lambda)) V^T`` of numpy's eigh and the plain inverse
+    ``(I + Z_g)^-1`` to ``1e-12 + 1e-14 cond(I + Z_g)`` absolute: S moves by at most as much as Z
+    (Lipschitz 1), so any stable method is off by eps |Z| (measured: within 5 % of the bound)."""
     from shared_control.checks import PSD_RTOL, SYMMETRY_RTOL
     from shared_control.guidance import _kernels
 
@@ -261,9 +266,15 @@ def test_compiled_target_scale_matches_the_reference(C, depth):
     idx = np.flatnonzero(c.guided).astype(np.int64)
     w = 1 / c.tolerance
     assert _kernels.precision_scale(C, depth, w, idx, PSD_RTOL, SYMMETRY_RTOL, S) == 0
+    np.testing.assert_array_equal(scale_matrix(c, C, depth), S)  # the Python API runs the same code
     Z = (fixture_covariance(C, depth) * np.outer(w, w))[np.ix_(idx, idx)]
-    cond = 1.0 + np.linalg.eigvalsh(Z).max()  # of I + Z_g: both inverses lose eps * cond
-    np.testing.assert_allclose(S, scale_matrix(c, C, depth), atol=1e-12 + 1e-14 * cond)
+    lam, V = np.linalg.eigh(Z)
+    eigen, inverse = np.zeros((6, 6)), np.zeros((6, 6))
+    eigen[np.ix_(idx, idx)] = (V / (1.0 + np.maximum(lam, 0.0))) @ V.T
+    inverse[np.ix_(idx, idx)] = np.linalg.inv(np.eye(idx.size) + Z)
+    tol = 1e-12 + 1e-14 * (1.0 + lam.max())
+    np.testing.assert_allclose(S, eigen, atol=tol)
+    np.testing.assert_allclose(S, inverse, atol=tol)
 
 
 def test_compiled_target_scale_flags_bad_covariances():

@@ -2,7 +2,10 @@
 
 Kernels in plain loops (no temporaries, no LAPACK): the rate-limited blend of the scale matrix, the
 fixture wrench, both as one tick on the field's state vector (``G_*`` layout, for compiled loops),
-and the ``precision`` target scale. Each is a few hundred nanoseconds plus the call.
+and the covariance check of the ``precision`` target scale. Each is a few hundred nanoseconds plus
+the call. The target scale itself (:func:`precision_scale_unchecked`, the one implementation of
+:func:`shared_control.guidance.gains.scale_matrix`'s ``precision`` mode) takes one eigen-decomposition
+(LAPACK) of at most 6x6.
 """
 
 from __future__ import annotations
@@ -126,11 +129,22 @@ def precision_scale(C, depth, w, idx, psd_rtol, sym_rtol, S):  # pragma: no cove
     """The ``precision`` mode's target scale, validated, in one call (the fixture's 100 Hz path).
 
     ``C`` (6, 6) the hole covariance, ``depth`` [m], ``w`` (6,) = 1 / tolerance, ``idx`` the guided
-    directions. Writes ``S`` (6, 6) = ``(I + Z_g)^-1`` on the guided block (zeros elsewhere), with
-    ``Z = W A_s C A_s^T W`` (:func:`shared_control.guidance.gains.scale_matrix`, same result). Returns
-    0, or 1 non-finite, 2 asymmetric, 3 not positive semi-definite (the caller raises with the message
-    of :func:`shared_control.checks.as_covariance`).
+    directions. Checks ``C`` (:func:`covariance_status`), then writes ``S`` (6, 6) by
+    :func:`precision_scale_unchecked`. Returns 0, or 1 non-finite, 2 asymmetric, 3 not positive
+    semi-definite, ``S`` then unwritten (the caller raises with the message of
+    :func:`shared_control.checks.as_covariance`).
     """
+    status = covariance_status(C, psd_rtol, sym_rtol)
+    if status == 0:
+        precision_scale_unchecked(C, depth, w, idx, S)
+    return status
+
+
+@njit(cache=True)
+def covariance_status(C, psd_rtol, sym_rtol):  # pragma: no cover - compiled
+    """0 if ``C`` (6, 6) is a covariance as :func:`shared_control.checks.as_covariance` accepts it,
+    else 1 non-finite, 2 asymmetric beyond ``sym_rtol`` of the largest entry, 3 an eigenvalue below
+    ``-psd_rtol`` times it (no Cholesky factor of ``C + psd_rtol max|C| I``)."""
     scale = 0.0
     for i in range(6):
         for j in range(6):
@@ -160,6 +174,21 @@ def precision_scale(C, depth, w, idx, psd_rtol, sym_rtol, S):  # pragma: no cove
             for k in range(j):
                 a -= L[i, k] * L[j, k]
             L[i, j] = a / L[j, j]
+    return 0
+
+
+@njit(cache=True)
+def precision_scale_unchecked(C, depth, w, idx, S):  # pragma: no cover - compiled
+    """The ``precision`` mode's scale ``S`` (6, 6) of a covariance ``C`` (6, 6) not checked here:
+    the one implementation of :func:`shared_control.guidance.gains.scale_matrix`'s ``precision`` mode.
+
+    ``S = (I + Z_g)^-1`` on the guided block ``idx`` (zeros elsewhere), ``Z = W A_s C A_s^T W``,
+    ``W = diag(w)``, ``w = 1 / tolerance`` (6,), ``A_s = [[I, -skew([0, 0, s])], [0, I]]`` at
+    ``depth`` s [m] (:func:`shared_control.guidance.gains.fixture_covariance`), evaluated in the
+    eigenbasis ``Z_g = V diag(lambda) V^T`` as ``S = V diag(1 / (1 + max(lambda, 0))) V^T`` and
+    written symmetric, so ``0 <= S <= I`` holds to round-off whatever the conditioning of ``Z_g``.
+    Returns 0.
+    """
     # Z = W A C A^T W, A = I + s (e0 e4^T - e1 e3^T)
     M = np.empty((6, 6))
     for i in range(6):
@@ -172,41 +201,25 @@ def precision_scale(C, depth, w, idx, psd_rtol, sym_rtol, S):  # pragma: no cove
         M[i, 0] += depth * M[i, 4]
         M[i, 1] -= depth * M[i, 3]
     n = idx.shape[0]
-    B = np.empty((n, n))
+    Z = np.empty((n, n))
     for a in range(n):
         for b in range(n):
             i, j = idx[a], idx[b]
-            B[a, b] = w[i] * w[j] * M[i, j] + (1.0 if a == b else 0.0)
-    # (I + Z_g)^-1 by Cholesky: B = G G^T, B^-1 = G^-T G^-1
-    G = np.zeros((n, n))
-    for j in range(n):
-        d = B[j, j]
-        for k in range(j):
-            d -= G[j, k] * G[j, k]
-        if d <= 0.0:  # cannot happen for Z_g >= 0 beyond round-off
-            d = 1e-300
-        G[j, j] = np.sqrt(d)
-        for i in range(j + 1, n):
-            a = B[i, j]
-            for k in range(j):
-                a -= G[i, k] * G[j, k]
-            G[i, j] = a / G[j, j]
-    Gi = np.zeros((n, n))
-    for i in range(n):
-        Gi[i, i] = 1.0 / G[i, i]
-        for j in range(i):
-            a = 0.0
-            for k in range(j, i):
-                a -= G[i, k] * Gi[k, j]
-            Gi[i, j] = a / G[i, i]
+            Z[a, b] = w[i] * w[j] * M[i, j]
     for i in range(6):
         for j in range(6):
             S[i, j] = 0.0
+    if n == 0:
+        return 0
+    lam, V = np.linalg.eigh(Z)
+    f = np.empty(n)
+    for k in range(n):
+        f[k] = 1.0 / (1.0 + max(lam[k], 0.0))
     for a in range(n):
         for b in range(a, n):
             acc = 0.0
-            for k in range(b, n):
-                acc += Gi[k, a] * Gi[k, b]
+            for k in range(n):
+                acc += V[a, k] * f[k] * V[b, k]
             S[idx[a], idx[b]] = acc
             S[idx[b], idx[a]] = acc
     return 0

@@ -39,7 +39,7 @@ A valid but stale estimate is the estimator's business: it grows the covariance 
 Cost (measured by ``shared-control bench guidance`` on the shared, loaded 2-core machine):
 ``update`` + ``wrench`` about 3-5 us of CPU per 1 kHz tick (two compiled calls: the rate-limited
 blend and the wrench with its pose check); a tick that takes a new estimate about 20 us (anchoring,
-checks, the compiled target scale ``(I + Z_g)^-1`` by Cholesky; numpy eigh for ``thesis``).
+checks, the compiled target scale ``(I + Z_g)^-1`` in its eigenbasis; numpy eigh for ``thesis``).
 
 1-DoF master. The master renders only the axial part, :meth:`GuidanceField.axial_force`; the
 other five DoF are the slave's, held by its impedance controller around :meth:`alignment`'s
@@ -196,7 +196,7 @@ class GuidanceField:
             status = K.precision_scale(C, depth, self._w, self._idx, checks.PSD_RTOL, checks.SYMMETRY_RTOL, self._S_new)
             if status:
                 checks.as_covariance("estimate.cov_hole", C)  # raises with the reason
-                self._S_new[:] = scale_matrix(self.config, C, depth, check=False)  # pragma: no cover - borderline round-off
+                K.precision_scale_unchecked(C, depth, self._w, self._idx, self._S_new)  # pragma: no cover - borderline round-off
             self._S_tgt[:] = self._S_new
         else:
             self._S_tgt[:] = scale_matrix(self.config, checks.as_covariance("estimate.cov_hole", C), depth, check=False)

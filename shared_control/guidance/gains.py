@@ -33,11 +33,12 @@ The mapping (mode ``precision``). With the tolerance ``t`` (6,) [m, rad] and ``W
 ``(Sigma_tol + Sigma_e)^-1`` is the precision of "estimate error plus tolerance": the precision the
 thesis asks for, regularised by the tolerance, so it is finite when ``Sigma -> 0`` and normalised so
 that it equals ``I`` there. In the eigenbasis ``Z = V diag(lambda) V^T`` it is
-``S = V diag(1 / (1 + lambda)) V^T``: each principal direction of the tolerance-normalised
-covariance, correlated ones included, is scaled on its own, by 1 where its standard deviation is
-far below the tolerance (``lambda = sigma^2 / t^2``), by 1/2 at the tolerance, and by ``t^2 / sigma^2``
-past it. So a standard deviation of 0.1 t keeps 99 % of the gain (within 1 % of fixed guidance)
-and one of 10 t leaves 1/101 < 1 %. Properties (all tested):
+``S = V diag(1 / (1 + lambda)) V^T`` (so computed, compiled, for this module and the fixture
+alike: :func:`~shared_control.guidance._kernels.precision_scale_unchecked`): each principal
+direction of the tolerance-normalised covariance, correlated ones included, is scaled on its own,
+by 1 where its standard deviation is far below the tolerance (``lambda = sigma^2 / t^2``), by 1/2
+at the tolerance, and by ``t^2 / sigma^2`` past it. So a standard deviation of 0.1 t keeps 99 % of
+the gain (within 1 % of fixed guidance) and one of 10 t leaves 1/101 < 1 %. Properties (all tested):
 
 - dimensionless and unit-consistent: ``S`` does not change when lengths or angles are rescaled, and
   ``K_ij = sqrt(k_i k_j) S_ij`` keeps each wrench component in N or N m;
@@ -78,6 +79,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from shared_control import checks
+from shared_control.guidance import _kernels as K
 from shared_control.guidance.config import GuidanceConfig
 
 Array = NDArray[np.float64]
@@ -132,16 +134,14 @@ def scale_matrix(config: GuidanceConfig, cov_hole: ArrayLike, depth_m: float = 0
         return S
     C = checks.as_covariance("cov_hole", cov_hole) if check else np.asarray(cov_hole, dtype=np.float64)
     w = 1.0 / config.tolerance
-    Z = fixture_covariance(C, depth_m) * np.outer(w, w)
     if config.mode == "thesis":
+        Z = fixture_covariance(C, depth_m) * np.outer(w, w)
         lam, V = np.linalg.eigh(Z)
         f = 1.0 / np.maximum(lam, 1.0)  # min(1, 1/lambda), exact 1 for lambda <= 1 (and for round-off < 0)
         return (V * f) @ V.T
-    idx = np.flatnonzero(g)
-    lam, V = np.linalg.eigh(Z[np.ix_(idx, idx)])
-    f = 1.0 / (1.0 + np.maximum(lam, 0.0))
-    S[np.ix_(idx, idx)] = (V * f) @ V.T
-    return 0.5 * (S + S.T)
+    K.precision_scale_unchecked(np.ascontiguousarray(C), float(depth_m), np.ascontiguousarray(w),
+                                np.flatnonzero(g).astype(np.int64), S)
+    return S
 
 
 def gain_matrix(config: GuidanceConfig, cov_hole: ArrayLike, depth_m: float = 0.0) -> Array:
