@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -11,7 +12,7 @@ from hypothesis import strategies as st
 
 from shared_control.errors import InputError
 from shared_control.clock import whole_ticks
-from shared_control.estimation import ChainEstimator, Flag, LinkSpec, Sample
+from shared_control.estimation import ChainEstimator, Estimate, Flag, LinkSpec, Sample
 from shared_control.models.thesis_setup import LINKS, sensitivity_covariances, sensitivity_transforms
 from shared_control.models.vision import VisionModel
 from shared_control.uncertainty import se3
@@ -64,8 +65,8 @@ def test_tick_equals_compound_chain(method, backend):
     Cs = np.stack([poses[k].cov for k in ORDER])
     ref = compound_chain_first_order if method == "first_order" else compound_chain_fourth_order
     T, C = ref(Ts, Cs)
-    np.testing.assert_allclose(out.T, T, atol=1e-14)
-    np.testing.assert_allclose(out.cov, C, rtol=1e-10, atol=1e-22)
+    np.testing.assert_allclose(out.T_peg_hole_est, T, atol=1e-14)
+    np.testing.assert_allclose(out.cov_hole, C, rtol=1e-10, atol=1e-22)
     assert out.pose.parent == "grip" and out.pose.child == "knob"
 
 
@@ -77,8 +78,8 @@ def test_output_frames(frame, skip):
     out = est.tick(0)
     T, C = compound_chain_first_order(np.stack([poses[k].T for k in ORDER[skip:]]),
                                       np.stack([poses[k].cov for k in ORDER[skip:]]))
-    np.testing.assert_allclose(out.T, T, atol=1e-14)
-    np.testing.assert_allclose(out.cov, C, rtol=1e-10, atol=1e-22)
+    np.testing.assert_allclose(out.T_peg_hole_est, T, atol=1e-14)
+    np.testing.assert_allclose(out.cov_hole, C, rtol=1e-10, atol=1e-22)
     assert out.pose.parent == frame
 
 
@@ -106,7 +107,7 @@ def test_missing_input_gives_no_estimate_and_zero_precision():
         est.publish(k, Sample(poses[k], 0, 0), 0)
     out = est.tick(10)
     assert out.flags & Flag.MISSING and not out.valid
-    assert out.T is None and out.pose is None and np.all(out.precision == 0.0)
+    assert out.T_peg_hole_est is None and out.pose is None and np.all(out.precision == 0.0)
     assert out.ages[-1] == -1
 
 
@@ -125,8 +126,8 @@ def test_stale_input_grows_covariance_and_is_flagged():
         grown = dict(poses)
         grown["camera"] = UncertainPose(poses["camera"].T, poses["camera"].cov + age / 1000 * Q_CAMERA, "cam1", "knob")
         _, C = compound_chain_first_order(np.stack([grown[k].T for k in ORDER]), np.stack([grown[k].cov for k in ORDER]))
-        np.testing.assert_allclose(out.cov, C, rtol=1e-10, atol=1e-22)
-    assert np.trace(out.cov) > np.trace(fresh.cov)
+        np.testing.assert_allclose(out.cov_hole, C, rtol=1e-10, atol=1e-22)
+    assert np.trace(out.cov_hole) > np.trace(fresh.cov_hole)
 
 
 def test_out_of_order_duplicate_future_and_late_deliveries():
@@ -148,7 +149,7 @@ def test_out_of_order_duplicate_future_and_late_deliveries():
     assert out.ages[-1] == 10
     ref = ChainEstimator(_links())
     _full(ref, {**poses, "camera": newer}, 0)
-    np.testing.assert_allclose(out.T, ref.tick(0).T, atol=1e-15)
+    np.testing.assert_allclose(out.T_peg_hole_est, ref.tick(0).T_peg_hole_est, atol=1e-15)
     # the flags are reported once: the next tick is clean
     _robots(est, poses, 120)
     assert est.tick(120).flags == Flag.OK
@@ -178,8 +179,9 @@ def test_score_zero_is_not_found_and_keeps_ageing():
     out = est.tick(100)
     assert out.flags & Flag.NOT_FOUND and out.valid
     assert out.ages[-1] == 100  # measured from the last valid pose
-    np.testing.assert_allclose(out.T, ok.T)
-    assert np.all(np.linalg.eigvalsh(out.cov - ok.cov) > -1e-20) and np.trace(out.cov) > np.trace(ok.cov)
+    np.testing.assert_allclose(out.T_peg_hole_est, ok.T_peg_hole_est)
+    assert np.all(np.linalg.eigvalsh(out.cov_hole - ok.cov_hole) > -1e-20)
+    assert np.trace(out.cov_hole) > np.trace(ok.cov_hole)
     _robots(est, poses, 300)
     out = est.tick(300)
     assert out.flags == Flag.NOT_FOUND | Flag.STALE
@@ -208,7 +210,7 @@ def test_precision_safeguard():
     est2 = ChainEstimator(_links())
     _full(est2, poses2)
     o2 = est2.tick(0)
-    P = np.linalg.inv(o2.cov)
+    P = np.linalg.inv(o2.cov_hole)
     np.testing.assert_allclose(o2.precision, P, rtol=2e-3, atol=1e-6 * np.abs(P).max())
     with pytest.raises(ValueError):
         o2.precision[0, 0] = 1.0  # read-only
@@ -250,8 +252,9 @@ def test_deterministic():
     assert len(a) == len(b) == 60
     for x, y in zip(a, b):
         assert x.flags == y.flags and x.ages == y.ages
-        if x.valid:
-            assert np.array_equal(x.T, y.T) and np.array_equal(x.cov, y.cov) and np.array_equal(x.precision, y.precision)
+        if x.T_peg_hole_est is not None:
+            assert np.array_equal(x.T_peg_hole_est, y.T_peg_hole_est) and np.array_equal(x.cov_hole, y.cov_hole)
+            assert np.array_equal(x.precision, y.precision)
     flags = Flag(0)
     for x in a:
         flags |= x.flags
@@ -311,8 +314,8 @@ def test_compiled_tick_matches_pairwise_first_order(seed, n_links, scale):
         est.publish(f"l{k}", Sample(UncertainPose(Ts[k], Cs[k], f"f{k}", f"f{k + 1}"), 0, 0), 0)
     out = est.tick(0)
     T, C = compound_chain_first_order(Ts, Cs)
-    np.testing.assert_allclose(out.T, T, atol=1e-12)
-    np.testing.assert_allclose(out.cov, C, rtol=1e-9, atol=1e-15 * np.abs(C).max())
+    np.testing.assert_allclose(out.T_peg_hole_est, T, atol=1e-12)
+    np.testing.assert_allclose(out.cov_hole, C, rtol=1e-9, atol=1e-15 * np.abs(C).max())
     assert not np.any(np.isnan(out.precision))
 
 
@@ -332,6 +335,56 @@ def test_compiled_and_numpy_backends_agree_to_round_off(seed, n_links, scale, fi
         outs.append(est.tick(30))  # grown by 30 ticks' growth
     a, b = outs
     assert a.flags == b.flags == Flag.OK
-    assert np.all(np.abs(a.T - b.T) <= 1e-12 * np.abs(b.T).max())
-    assert np.all(np.abs(a.cov - b.cov) <= 1e-12 * np.abs(b.cov).max())
-    assert np.array_equal(a.cov, a.cov.T) and np.array_equal(b.cov, b.cov.T)
+    assert np.all(np.abs(a.T_peg_hole_est - b.T_peg_hole_est) <= 1e-12 * np.abs(b.T_peg_hole_est).max())
+    assert np.all(np.abs(a.cov_hole - b.cov_hole) <= 1e-12 * np.abs(b.cov_hole).max())
+    assert np.array_equal(a.cov_hole, a.cov_hole.T) and np.array_equal(b.cov_hole, b.cov_hole.T)
+
+
+def test_estimate_is_a_validated_value_with_one_validity_rule():
+    T = se3.exp(np.array([0.01, -0.02, 0.3, 0.1, -0.2, 0.05]))
+    C = np.diag([1e-8] * 3 + [1e-6] * 3)
+    P = np.linalg.inv(C)
+    e = Estimate(T, C, P, Flag.NOT_FOUND | Flag.DUPLICATE, 10, (0, 3))
+    assert e.valid and not e.stale and (e.frame, e.object_frame) == ("peg", "hole") and e.ages == (0, 3)
+    assert e.pose.parent == "peg" and e.pose.child == "hole"
+    stale = Estimate(T, C, P, Flag.STALE | Flag.NOT_FOUND, 20)
+    assert not stale.valid and stale.stale
+    missing = Estimate(None, None, np.zeros((6, 6)), Flag.MISSING, 0)
+    assert not missing.valid and missing.pose is None
+    assert isinstance(Estimate(T, C, P, 0, 0).flags, Flag)
+    for a in (e.T_peg_hole_est, e.cov_hole, e.precision):
+        with pytest.raises(ValueError):
+            a[0, 0] = 1.0  # read-only copies
+    T2 = dataclasses.replace(e, T_peg_hole_est=T @ se3.exp(np.full(6, 1e-3))).T_peg_hole_est  # checked again
+    assert not np.array_equal(T2, T)
+    with pytest.raises(InputError, match=r"T_peg_hole_est: expected shape \(4, 4\), got \(3, 3\)"):
+        Estimate(np.eye(3), C, P, Flag.OK, 0)
+    with pytest.raises(InputError, match=r"T_peg_hole_est: rotation part is not orthonormal"):
+        Estimate(2.0 * T, C, P, Flag.OK, 0)
+    with pytest.raises(InputError, match=r"cov_hole: covariance is not positive semi-definite"):
+        Estimate(T, -C, P, Flag.OK, 0)
+    with pytest.raises(InputError, match=r"expected both None exactly when MISSING is flagged"):
+        Estimate(None, None, P, Flag.OK, 0)
+    with pytest.raises(InputError, match=r"expected both None exactly when MISSING is flagged"):
+        Estimate(T, C, P, Flag.MISSING, 0)
+    with pytest.raises(InputError, match=r"tick: expected an integer tick count, got 0.5"):
+        Estimate(T, C, P, Flag.OK, 0.5)
+    with pytest.raises(InputError, match=r"precision: contains a non-finite value"):
+        Estimate(T, C, np.full((6, 6), np.nan), Flag.OK, 0)
+
+
+def test_estimator_outputs_follow_the_rule_valid_unless_missing_or_stale():
+    poses = _poses()
+    est = ChainEstimator(_links(max_age_camera=250))
+    seen = set()
+    for k in ORDER[:-1]:
+        est.publish(k, Sample(poses[k], 0, 0), 0)
+    out = est.tick(0)
+    assert out.flags & Flag.MISSING and not out.valid and not out.stale
+    est.publish("camera", Sample(poses["camera"], 0, 0), 0)
+    for now in range(10, 401, 10):  # the robots keep publishing, the camera stops
+        _robots(est, poses, now)
+        out = est.tick(now)
+        assert out.valid == (not out.flags & (Flag.MISSING | Flag.STALE)) and out.stale == bool(out.flags & Flag.STALE)
+        seen.add(out.valid)
+    assert seen == {True, False}

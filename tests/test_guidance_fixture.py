@@ -343,17 +343,21 @@ def test_gain_follows_a_shrinking_online_covariance():
     assert scales[-1] == pytest.approx(1 / 1.01, rel=1e-9) and scales[700] < 0.2
 
 
-def test_the_estimators_own_output_type_is_accepted():
-    from shared_control.estimation.estimator import EstimatorOutput
-    from shared_control.estimation.sources import Flag
+def test_the_estimators_estimate_is_taken_when_valid():
+    from shared_control.estimation import Estimate, Flag
 
     T_ph = se3.inv(T_WORLD_PEG0) @ T_WORLD_HOLE
-    out = EstimatorOutput(5, T_ph, diag_cov([0.01] * 6), np.eye(6), Flag.OK, (0,), "peg", "hole")
+    out = Estimate(T_ph, diag_cov([0.01] * 6), np.eye(6), Flag.OK, 5, (0,))
     f = GuidanceField(GuidanceConfig(mode="fixed"))
     f.update(out, T_WORLD_PEG0)
     np.testing.assert_allclose(f.T_world_hole_est, T_WORLD_HOLE, atol=1e-12)
-    missing = EstimatorOutput(15, None, None, np.zeros((6, 6)), Flag.MISSING, (-1,), "peg", "hole")
+    assert np.any(f.target_scale_matrix != 0.0)
+    missing = Estimate(None, None, np.zeros((6, 6)), Flag.MISSING, 15, (-1,))
     f.update(missing, T_WORLD_PEG0)
+    assert np.all(f.target_scale_matrix == 0.0)
+    f.update(out, T_WORLD_PEG0)
+    stale = Estimate(T_ph, diag_cov([0.01] * 6), np.eye(6), Flag.STALE, 25, (300,))
+    f.update(stale, T_WORLD_PEG0)
     assert np.all(f.target_scale_matrix == 0.0)
 
 

@@ -25,19 +25,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(ticks: int, mode: str, seed: int) -> dict:
     import time
-    from dataclasses import dataclass
 
     import numpy as np
 
+    from shared_control.estimation import Estimate, Flag
     from shared_control.guidance import GuidanceConfig, GuidanceField
     from shared_control.uncertainty import se3
-
-    @dataclass
-    class Est:
-        T_peg_hole_est: np.ndarray
-        cov_hole: np.ndarray
-        valid: bool
-        tick: int
 
     rng = np.random.default_rng(seed)
     cfg = GuidanceConfig(mode=mode)
@@ -58,7 +51,7 @@ def run(ticks: int, mode: str, seed: int) -> dict:
         pc, tc = time.perf_counter_ns, time.thread_time_ns
         for k in range(n):
             if k % 10 == 0:
-                est = Est(se3.inv(T_peg[k]) @ T_wh, covs[k // 10], True, k)
+                est = Estimate(se3.inv(T_peg[k]) @ T_wh, covs[k // 10], np.linalg.inv(covs[k // 10]), Flag.OK, k)
                 new[k] = True
             Tp, tw = T_peg[k], twist[k]
             w0, c0 = pc(), tc()

@@ -19,7 +19,8 @@ read at tick ``n`` it is ``age = n - s`` ticks old. Its covariance is grown as a
 that never had a valid sample makes the output ``MISSING``: no pose, zero precision. A vision
 "not found" keeps the last valid pose, ageing as above, and flags ``NOT_FOUND``. Rejected
 deliveries (out of order, duplicated, from the future) are flagged on the next output. Nothing is
-reused without its age counted.
+reused without its age counted. Each output is an :class:`Estimate`; :attr:`Estimate.valid` states
+which outputs count as valid (a pose, no link stale).
 
 Precision with a safeguard. The guidance gain is the precision ``Sigma^-1``; a covariance with a
 (near-)zero direction (a link with no rotational variance, say) would give an unbounded gain. The
@@ -57,6 +58,8 @@ from shared_control.uncertainty.pose import UncertainPose
 
 Array = NDArray[np.float64]
 _MISSING, _STALE, _NOT_FOUND = int(Flag.MISSING), int(Flag.STALE), int(Flag.NOT_FOUND)
+#: The flags that make an estimate invalid (:attr:`Estimate.valid`).
+_INVALID = Flag.MISSING | Flag.STALE
 #: Outputs whose arrays are made at once (:meth:`ChainEstimator._new_block`).
 OUTPUT_BLOCK = 128
 #: Every combination of the flag bits as a Flag (``Flag(bits)`` costs a microsecond a call).
@@ -94,48 +97,106 @@ class LinkSpec:
 
 
 @dataclass(frozen=True, eq=False)
-class EstimatorOutput:
-    """One output of the estimator.
+class Estimate:
+    """One output of the estimator: the hole in the peg frame, its uncertainty and how it stands.
 
-    ``T``, ``cov``: ``T_frame_object`` [m] and its covariance (object frame, SI), None when
-    ``MISSING``; ``precision`` the safeguarded inverse (zeros when missing); ``ages`` the age of
-    each link in ticks (-1: never received); ``flags`` the union of the links' conditions.
+    The chain's object frame (``object_frame``, the hole in a trial) in its output frame
+    (``frame``, the peg), as the estimator compounded it at ``tick``.
+
+    Attributes
+    ----------
+    T_peg_hole_est : array (4, 4) or None
+        ``T_frame_object``, the estimated pose [m]; None when ``MISSING``.
+    cov_hole : array (6, 6) or None
+        Covariance of its right error in the object (hole) frame,
+        ``T_peg_hole_true = T_peg_hole_est exp(hat(xi))``, ``xi = [rho, phi]`` [m^2, m rad, rad^2];
+        None when ``MISSING``.
+    precision : array (6, 6)
+        The safeguarded inverse ``(cov_hole + Sigma_floor)^-1`` (module docstring); zeros when
+        ``MISSING``.
+    flags : Flag
+        The union of the links' conditions at ``tick``.
+    tick : int
+        The clock tick of the output.
+    ages : tuple of int
+        Each link's age in ticks (-1: never received).
+    frame, object_frame : str
+        The output and object frames (default ``"peg"`` and ``"hole"``).
+
+    Arrays are validated (shape, finite; the pose rigid, the covariance symmetric PSD) and read-only;
+    the pose and covariance are present exactly when ``MISSING`` is not set.
     """
 
-    tick: int
-    T: Array | None
-    cov: Array | None
+    T_peg_hole_est: Array | None
+    cov_hole: Array | None
     precision: Array
     flags: Flag
-    ages: tuple[int, ...]
-    frame: str
-    object_frame: str
+    tick: int
+    ages: tuple[int, ...] = ()
+    frame: str = "peg"
+    object_frame: str = "hole"
 
     def __post_init__(self) -> None:
-        for a in (self.T, self.cov, self.precision):
+        if isinstance(self.tick, bool) or not isinstance(self.tick, (int, np.integer)):
+            raise InputError(f"tick: expected an integer tick count, got {self.tick!r}")
+        try:
+            flags = Flag(self.flags)
+        except (TypeError, ValueError):
+            raise InputError(f"flags: expected estimator Flag bits, got {self.flags!r}") from None
+        missing = bool(flags & Flag.MISSING)
+        T, C = self.T_peg_hole_est, self.cov_hole
+        if missing != (T is None) or missing != (C is None):
+            raise InputError(f"T_peg_hole_est, cov_hole: expected both None exactly when MISSING is flagged, got "
+                             f"flags {flags!r}, T_peg_hole_est {'None' if T is None else 'given'}, "
+                             f"cov_hole {'None' if C is None else 'given'}")
+        if T is not None:
+            T = checks.as_transform("T_peg_hole_est", T)
+            C = checks.as_covariance("cov_hole", C)
+        P = checks.as_float_array("precision", self.precision, (6, 6))
+        for a in (T, C, P):
             if a is not None:
                 a.setflags(write=False)
+        ages = tuple(self.ages)
+        if not all(isinstance(a, (int, np.integer)) and not isinstance(a, bool) and a >= -1 for a in ages):
+            raise InputError(f"ages: expected whole numbers of ticks >= -1, got {self.ages!r}")
+        for name in ("frame", "object_frame"):
+            if not isinstance(getattr(self, name), str) or not getattr(self, name):
+                raise InputError(f"{name}: expected a frame name, got {getattr(self, name)!r}")
+        for name, value in (("T_peg_hole_est", T), ("cov_hole", C), ("precision", P), ("flags", flags),
+                            ("tick", int(self.tick)), ("ages", tuple(int(a) for a in ages))):
+            object.__setattr__(self, name, value)
 
     @classmethod
-    def _trusted(cls, tick: int, T: Array | None, cov: Array | None, precision: Array, flags: Flag,
-                 ages: tuple[int, ...], frame: str, object_frame: str) -> EstimatorOutput:
-        """The same output without the dataclass machinery (a few us a call on the 100 Hz path), for
-        read-only arrays the estimator has just made and shares with nobody."""
+    def _trusted(cls, T_peg_hole_est: Array | None, cov_hole: Array | None, precision: Array, flags: Flag,
+                 tick: int, ages: tuple[int, ...], frame: str, object_frame: str) -> Estimate:
+        """The same value without the checks (a few us a call on the 100 Hz path), for read-only arrays
+        the estimator has just made and shares with nobody."""
         out = object.__new__(cls)
-        out.__dict__.update(tick=tick, T=T, cov=cov, precision=precision, flags=flags, ages=ages, frame=frame,
-                            object_frame=object_frame)
+        out.__dict__.update(T_peg_hole_est=T_peg_hole_est, cov_hole=cov_hole, precision=precision, flags=flags,
+                            tick=tick, ages=ages, frame=frame, object_frame=object_frame)
         return out
 
     @property
     def valid(self) -> bool:
-        return not (self.flags & Flag.MISSING)
+        """The one validity rule: there is a pose (no link ``MISSING``) and no link is ``STALE``.
+
+        A camera reporting ``NOT_FOUND`` (its last pose kept, ageing) or a rejected delivery does not
+        make an estimate invalid; a stale link does, until it is fresh again. The guidance takes only
+        valid estimates (it fades otherwise) and a trial's ``est_valid`` signal is this property.
+        """
+        return not (self.flags & _INVALID)
+
+    @property
+    def stale(self) -> bool:
+        """True when some link is older than its limit (``STALE``)."""
+        return bool(self.flags & Flag.STALE)
 
     @property
     def pose(self) -> UncertainPose | None:
-        """The estimate as a validated :class:`UncertainPose` (built on demand), or None."""
-        if self.T is None or self.cov is None:
+        """The estimate as a validated :class:`UncertainPose` ``frame -> object_frame``, or None."""
+        if self.T_peg_hole_est is None or self.cov_hole is None:
             return None
-        return UncertainPose(self.T, self.cov, self.frame, self.object_frame)
+        return UncertainPose(self.T_peg_hole_est, self.cov_hole, self.frame, self.object_frame)
 
 
 class ChainEstimator:
@@ -233,7 +294,7 @@ class ChainEstimator:
         """True on the estimator's ticks (multiples of its period)."""
         return now % self.period == 0
 
-    def tick(self, now: int) -> EstimatorOutput:
+    def tick(self, now: int) -> Estimate:
         """Compound the latest samples as of tick ``now`` (call on :meth:`due` ticks)."""
         i = self._slot
         if i == OUTPUT_BLOCK:
@@ -260,9 +321,9 @@ class ChainEstimator:
         if bits & _MISSING:
             P = np.zeros((6, 6))
             P.setflags(write=False)
-            return EstimatorOutput._trusted(now, None, None, P, _FLAGS[bits], ages, self.output_frame, self.object_frame)
-        return EstimatorOutput._trusted(now, self._views_T[i], self._views_cov[i], self._views_P[i], _FLAGS[bits], ages,
-                                        self.output_frame, self.object_frame)
+            return Estimate._trusted(None, None, P, _FLAGS[bits], now, ages, self.output_frame, self.object_frame)
+        return Estimate._trusted(self._views_T[i], self._views_cov[i], self._views_P[i], _FLAGS[bits], now, ages,
+                                 self.output_frame, self.object_frame)
 
     def _new_block(self) -> None:
         """Room for the next OUTPUT_BLOCK outputs: one (OUTPUT_BLOCK, 88) array written only by

@@ -33,8 +33,9 @@ False sets the target to 0; the gains fade to zero at the bounded rate (within
 ``1 / max_gain_rate`` s, times at most ``sqrt(6)`` for a full 6x6 scale), still pulling toward the
 last valid reference while they fade, so the wrench never jumps. A later valid estimate raises
 them again at the same rate. Before the first valid estimate there is no reference and no wrench.
-A valid but stale estimate is the estimator's business: it grows the covariance with the age, so
-``precision`` guidance fades by itself.
+Which estimates are valid is :attr:`shared_control.estimation.Estimate.valid`'s rule (a stale link
+makes an estimate invalid); before a link goes stale the estimator grows its covariance with the
+age, so ``precision`` guidance weakens by itself.
 
 Cost (measured by ``shared-control bench guidance`` on the shared, loaded 2-core machine):
 ``update`` + ``wrench`` about 3-5 us of CPU per 1 kHz tick (two compiled calls: the rate-limited
@@ -64,12 +65,11 @@ _F64 = np.dtype(np.float64)
 
 
 def _fields(estimate: object) -> tuple[object, object, bool, object]:
-    """``(T_peg_hole, cov_hole, valid, tick)`` of a perception ``Estimate`` or an ``EstimatorOutput``."""
+    """``(T_peg_hole_est, cov_hole, valid, tick)`` of an :class:`~shared_control.estimation.Estimate`
+    (or any object with those attributes)."""
     T = getattr(estimate, "T_peg_hole_est", None)
     C = getattr(estimate, "cov_hole", None)
-    if T is None and C is None:  # the estimator's own output type
-        T, C = getattr(estimate, "T", None), getattr(estimate, "cov", None)
-    valid = bool(getattr(estimate, "valid", T is not None)) and T is not None and C is not None
+    valid = bool(getattr(estimate, "valid", False)) and T is not None and C is not None
     return T, C, valid, getattr(estimate, "tick", None)
 
 
@@ -158,8 +158,9 @@ class GuidanceField:
 
         Parameters
         ----------
-        estimate : Estimate, EstimatorOutput or None
-            ``T_peg_hole_est`` (4, 4), ``cov_hole`` (6, 6) [SI, hole frame], ``valid``, ``tick``.
+        estimate : Estimate or None
+            :class:`~shared_control.estimation.Estimate`: ``T_peg_hole_est`` (4, 4), ``cov_hole``
+            (6, 6) [SI, hole frame], ``valid``, ``tick``.
             A new one (another object or another tick than the last) is anchored and its target
             gains computed; the same one again costs nothing. None or invalid: fade (module doc).
         T_world_peg : array (4, 4)

@@ -147,7 +147,7 @@ def run_thesis_way(seed: int, n_frames: int = 1000, distances=DISTANCES, method:
         T_est = T_base_tool_meas[None] @ he_est.T[None] @ T_cam_obj_meas
         xi = se3.log(se3.inv(T_est) @ T_true[None])
         e, _ = _base_axes(T_est, xi, np.broadcast_to(np.eye(6), (n_frames, 6, 6)))
-        _, cov_b = _base_axes(out.T[None], np.zeros((1, 6)), out.cov[None])
+        _, cov_b = _base_axes(out.T_peg_hole_est[None], np.zeros((1, 6)), out.cov_hole[None])
         spread = e - e.mean(axis=0)
         pred = np.sqrt(np.diag(cov_b[0]))
         obs = spread.std(axis=0, ddof=1)
@@ -193,8 +193,8 @@ def run_trials(seed: int, n_trials: int = 1000, distances=DISTANCES, hand_eye_er
             dets = {True: vision.observe(T_cam_obj_meas, SCORE), False: vision_thesis.observe(T_cam_obj_meas, SCORE)}
             for k, (full, est) in variants.items():
                 out = _estimate(est, i * n_trials + t, robot_pose, he_est, dets[full].pose)
-                covs[k][t] = out.cov
-            T_est[t] = out.T
+                covs[k][t] = out.cov_hole
+            T_est[t] = out.T_peg_hole_est
             T_true[t] = T_base_tool_true @ T_tool_cam_true @ T_cam_obj_true
         xi = se3.log(se3.inv(T_est) @ T_true)
         lo, hi = nees_bounds(6, n_trials)

@@ -5,8 +5,9 @@
 - :mod:`.hole_model`: the hole's rim and walls as model points with normals.
 - :mod:`.visibility`: the matching score, the fraction of model points the camera sees (ray cast).
 - :mod:`.calibration`: the trial's true calibration errors, drawn once, and which side they sit on.
-- :mod:`.perception`: :class:`Perception`, the block the trial ticks; :class:`Estimate`,
-  :class:`VisionFrame`, :func:`estimate_error` (error and NEES of an estimate).
+- :mod:`.perception`: :class:`Perception`, the block the trial ticks; :class:`VisionFrame`,
+  :func:`estimate_error` (error and NEES of an estimate). :class:`Estimate` is the estimator's
+  (:mod:`shared_control.estimation`), re-exported here.
 - :mod:`._kernels`: compiled per-frame maths, each checked against the model it reimplements.
 """
 

@@ -29,7 +29,9 @@ Link limits and growth: the camera and its paired arm-1 pose are ``STALE`` when 
 a half frame periods (one missed frame) and do not grow with age (the hole is fixed and the pair is
 consistent, so age adds no error); arm 2's feedback is stale after two of its periods and grows at
 :data:`~shared_control.estimation.chain.ROBOT_GROWTH` (an arm moving at ~cm/s); the calibrations
-are static. :attr:`Estimate.valid` is false while any link is stale.
+are static. :attr:`Perception.estimate` is the estimator's latest
+:class:`~shared_control.estimation.estimator.Estimate` with a pose; its
+:attr:`~shared_control.estimation.estimator.Estimate.valid` is false while any link is stale.
 
 Cost (``shared-control bench perception --cpu-time``, a shared and loaded 2-core machine, so
 indicative): a camera frame ~100 us (the ray-cast score ~65 us, the rest one compiled call: the
@@ -60,7 +62,7 @@ from numpy.typing import NDArray
 
 from shared_control.errors import InputTypeError
 from shared_control.estimation.chain import ROBOT_GROWTH
-from shared_control.estimation.estimator import ChainEstimator, EstimatorOutput, LinkSpec
+from shared_control.estimation.estimator import ChainEstimator, Estimate, LinkSpec
 from shared_control.estimation.sources import Flag, Sample
 from shared_control.models.camera import CameraModel, StereoParameters
 from shared_control.models.matching import InverseScoreGain, MatchingModel, ScoreGain, ThesisGain
@@ -76,39 +78,12 @@ from shared_control.vision.hole_model import HoleSurface
 from shared_control.vision.visibility import RayVisibility
 
 Array = NDArray[np.float64]
-_MISSING, _STALE = int(Flag.MISSING), int(Flag.STALE)
+_MISSING = int(Flag.MISSING)
 #: MuJoCo's camera frame (x right, y up, looking along -z) to the optical frame (x right, y down,
 #: looking along +z): as :meth:`shared_control.sim.world.World.T_world_camera_true`.
 _RX180 = np.diag([1.0, -1.0, -1.0])
 #: Frames whose random draws are made together (:meth:`Perception._next_draws`).
 FRAME_BLOCK = 32
-
-
-@dataclass(frozen=True, eq=False)
-class Estimate:
-    """The estimator's hole in the peg frame.
-
-    ``T_peg_hole_est`` (4, 4) [m]; ``cov_hole`` (6, 6) the covariance of its right error in the hole
-    frame (``T_peg_hole_true = T_peg_hole_est exp(hat(e))``, SI); ``precision`` (6, 6) the
-    estimator's safeguarded inverse; ``valid`` false while a link is stale; ``flags`` the
-    :class:`~shared_control.estimation.sources.Flag` bits; ``tick`` of the output.
-    """
-
-    T_peg_hole_est: Array
-    cov_hole: Array
-    precision: Array
-    valid: bool
-    flags: int
-    tick: int
-
-    @classmethod
-    def _trusted(cls, T_peg_hole_est: Array, cov_hole: Array, precision: Array, valid: bool, flags: int,
-                 tick: int) -> Estimate:
-        """The same value without the dataclass machinery (the 100 Hz path), from an estimator output."""
-        out = object.__new__(cls)
-        out.__dict__.update(T_peg_hole_est=T_peg_hole_est, cov_hole=cov_hole, precision=precision, valid=valid,
-                            flags=flags, tick=tick)
-        return out
 
 
 @dataclass(frozen=True)
@@ -290,8 +265,9 @@ class Perception:
         self._last = 0  # the last tick that did anything: ticks strictly between it and next_due have nothing due
         periods = (self._robot_period, self._vision_period, self._est_period)
         self._every = min(periods) if all(p % min(periods) == 0 for p in periods) else 0
+        #: The estimator's latest output with a pose (None before the first), and its latest output.
         self.estimate: Estimate | None = None
-        self.last_output: EstimatorOutput | None = None
+        self.last_output: Estimate | None = None
         self.last_vision: VisionFrame | None = None
         self.frames = {"total": 0, "dropped": 0, "not_found": 0, "found": 0}
 
@@ -460,4 +436,4 @@ class Perception:
         bits = out.flags._value_  # a plain int (int() of a Flag costs ~1 us in a trial)
         if bits & _MISSING:
             return  # no estimate until every link has had a valid sample (the first found frame)
-        self.estimate = Estimate._trusted(out.T, out.cov, out.precision, not bits & _STALE, bits, tick)
+        self.estimate = out
