@@ -388,3 +388,34 @@ def test_estimator_outputs_follow_the_rule_valid_unless_missing_or_stale():
         assert out.valid == (not out.flags & (Flag.MISSING | Flag.STALE)) and out.stale == bool(out.flags & Flag.STALE)
         seen.add(out.valid)
     assert seen == {True, False}
+
+
+def test_compiled_tick_is_the_same_compiled_in_process_and_loaded_from_the_cache(tmp_path):
+    """The tick calls the uncertainty layer's compiled compound (another module): the numbers must not
+    depend on whether numba compiled the kernels in this process or loaded them from its cache."""
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "import numpy as np, sys\n"
+        "sys.path.insert(0, 'tests')\n"
+        "from test_estimator import _random_chain\n"
+        "from shared_control.estimation import ChainEstimator, LinkSpec, Sample\n"
+        "from shared_control.uncertainty.pose import UncertainPose\n"
+        "out = []\n"
+        "for seed in range(20):\n"
+        "    Ts, Cs = _random_chain(seed, 6, 1.0)\n"
+        "    e = ChainEstimator([LinkSpec(f'l{k}', f'f{k}', f'f{k + 1}', None, 0.1 * Cs[k]) for k in range(6)])\n"
+        "    for k in range(6):\n"
+        "        e.publish(f'l{k}', Sample(UncertainPose(Ts[k], Cs[k], f'f{k}', f'f{k + 1}'), 0, 0), 0)\n"
+        "    o = e.tick(30)\n"
+        "    out += [o.T_peg_hole_est.tobytes().hex(), o.cov_hole.tobytes().hex(), o.precision.tobytes().hex()]\n"
+        "print(' '.join(out))\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CACHE_DIR", "SHARED_CONTROL_NUMBA_DIGEST")}
+    env["NUMBA_CACHE_DIR"] = str(tmp_path / "numba")
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    runs = [subprocess.run([sys.executable, "-c", code], env=env, cwd=root, capture_output=True, text=True,
+                           check=True).stdout for _ in range(2)]  # compiles and caches, then loads
+    assert runs[0] and runs[0] == runs[1]

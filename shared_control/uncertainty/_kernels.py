@@ -254,7 +254,7 @@ def _rotate_block_flat(S, Ts, k, bi, bj, t, Y, upper_only):
             Y[bi + i, bj + j] = Ts[k, 0, i] * t[0, j] + Ts[k, 1, i] * t[1, j] + Ts[k, 2, i] * t[2, j]
 
 
-@nb.njit(cache=True, nogil=True, fastmath=True, inline="always")
+@nb.njit(cache=True, nogil=True, inline="always")
 def _first_order_chain(Ts, covs, first, T_out, S_out, S, Y, t, R, p, Rn, pn):
     """First-order compound of links ``first .. L-1`` of one chain Ts (L, 4, 4), covs (L, 6, 6)
     into T_out (4, 4), S_out (6, 6) (the last link's child frame); S, Y (6, 6), t, R, Rn (3, 3),
@@ -263,8 +263,9 @@ def _first_order_chain(Ts, covs, first, T_out, S_out, S, Y, t, R, p, Rn, pn):
     The hot loop of the batched benchmark, written out on flat indices (no array views) so that
     the 6x6 working matrix stays in L1 and LLVM unrolls the fixed 3- and 6-trip loops; only the
     upper triangle of the symmetric result is rotated, so the result is exactly symmetric.
-    ``fastmath`` lets it contract multiply-adds (round-off differs from numpy at the 1e-16 level;
-    inputs are validated finite before they get here).
+    Inlined into its callers, it compiles with their flags: the batched kernel's ``fastmath`` lets
+    it contract multiply-adds (round-off differs from numpy at the 1e-16 level; inputs are validated
+    finite before they get here); :func:`first_order_into` keeps IEEE arithmetic.
     """
     for i in range(3):
         p[i] = Ts[first, i, 3]
@@ -318,12 +319,14 @@ def _first_order_chain(Ts, covs, first, T_out, S_out, S, Y, t, R, p, Rn, pn):
             S_out[i, j] = S[i, j]
 
 
-@nb.njit(cache=True, nogil=True, fastmath=True)
+@nb.njit(cache=True, nogil=True)
 def first_order_into(Ts, covs, first, T_out, S_out):
     """First-order compound ``T = Ts[first] ... Ts[L-1]``, ``S <- Ad(T_k^-1) S Ad(T_k^-1)^T + C_k``
     (thesis eq. 3.20-3.22), of one chain Ts (L, 4, 4), covs (L, 6, 6), into T_out (4, 4) and S_out
     (6, 6), the covariance in the last link's child frame. For compiled callers (the estimator's
-    tick); not validated here (:func:`.compound.compound_chain` validates)."""
+    tick); not validated here (:func:`.compound.compound_chain` validates). Without ``fastmath``, so
+    that a caller in another module gets the same result whether it was compiled in the process or
+    loaded from numba's cache."""
     S = np.empty((6, 6))
     Y = np.empty((6, 6))
     t = np.empty((3, 3))
