@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -9,8 +10,9 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from shared_control.clock import whole_ticks
 from shared_control.errors import InputError
-from shared_control.estimation import ChainEstimator, Flag, LinkSpec, Sample, period_ticks
+from shared_control.estimation import ChainEstimator, Estimate, Flag, LinkSpec, Sample
 from shared_control.models.thesis_setup import LINKS, sensitivity_covariances, sensitivity_transforms
 from shared_control.models.vision import VisionModel
 from shared_control.uncertainty import se3
@@ -63,8 +65,8 @@ def test_tick_equals_compound_chain(method, backend):
     Cs = np.stack([poses[k].cov for k in ORDER])
     ref = compound_chain_first_order if method == "first_order" else compound_chain_fourth_order
     T, C = ref(Ts, Cs)
-    np.testing.assert_allclose(out.T, T, atol=1e-14)
-    np.testing.assert_allclose(out.cov, C, rtol=1e-10, atol=1e-22)
+    np.testing.assert_allclose(out.T_peg_hole_est, T, atol=1e-14)
+    np.testing.assert_allclose(out.cov_hole, C, rtol=1e-10, atol=1e-22)
     assert out.pose.parent == "grip" and out.pose.child == "knob"
 
 
@@ -76,17 +78,17 @@ def test_output_frames(frame, skip):
     out = est.tick(0)
     T, C = compound_chain_first_order(np.stack([poses[k].T for k in ORDER[skip:]]),
                                       np.stack([poses[k].cov for k in ORDER[skip:]]))
-    np.testing.assert_allclose(out.T, T, atol=1e-14)
-    np.testing.assert_allclose(out.cov, C, rtol=1e-10, atol=1e-22)
+    np.testing.assert_allclose(out.T_peg_hole_est, T, atol=1e-14)
+    np.testing.assert_allclose(out.cov_hole, C, rtol=1e-10, atol=1e-22)
     assert out.pose.parent == frame
 
 
 def test_construction_errors():
     with pytest.raises(InputError, match="output_frame: 'world' is not a frame of the chain; allowed: grip, tool2"):
         ChainEstimator(_links(), output_frame="world")
-    with pytest.raises(InputError, match="rate_hz: 300 Hz is not a whole divisor of the 1000 Hz clock"):
+    with pytest.raises(InputError, match="rate_hz: 300 Hz is 3.333 ticks of the 1000 Hz clock, not a whole number"):
         ChainEstimator(_links(), rate_hz=300)
-    assert period_ticks(100) == 10 and period_ticks(1000) == 1
+    assert whole_ticks("rate_hz", 100, unit="Hz") == 10 and whole_ticks("rate_hz", 1000, unit="Hz") == 1
     bad = _links()
     bad[2], bad[3] = bad[3], bad[2]
     with pytest.raises(InputError, match="links: robot2 ends in frame 'base2' but robot1 starts in 'base1'"):
@@ -105,7 +107,7 @@ def test_missing_input_gives_no_estimate_and_zero_precision():
         est.publish(k, Sample(poses[k], 0, 0), 0)
     out = est.tick(10)
     assert out.flags & Flag.MISSING and not out.valid
-    assert out.T is None and out.pose is None and np.all(out.precision == 0.0)
+    assert out.T_peg_hole_est is None and out.pose is None and np.all(out.precision == 0.0)
     assert out.ages[-1] == -1
 
 
@@ -124,8 +126,8 @@ def test_stale_input_grows_covariance_and_is_flagged():
         grown = dict(poses)
         grown["camera"] = UncertainPose(poses["camera"].T, poses["camera"].cov + age / 1000 * Q_CAMERA, "cam1", "knob")
         _, C = compound_chain_first_order(np.stack([grown[k].T for k in ORDER]), np.stack([grown[k].cov for k in ORDER]))
-        np.testing.assert_allclose(out.cov, C, rtol=1e-10, atol=1e-22)
-    assert np.trace(out.cov) > np.trace(fresh.cov)
+        np.testing.assert_allclose(out.cov_hole, C, rtol=1e-10, atol=1e-22)
+    assert np.trace(out.cov_hole) > np.trace(fresh.cov_hole)
 
 
 def test_out_of_order_duplicate_future_and_late_deliveries():
@@ -147,7 +149,7 @@ def test_out_of_order_duplicate_future_and_late_deliveries():
     assert out.ages[-1] == 10
     ref = ChainEstimator(_links())
     _full(ref, {**poses, "camera": newer}, 0)
-    np.testing.assert_allclose(out.T, ref.tick(0).T, atol=1e-15)
+    np.testing.assert_allclose(out.T_peg_hole_est, ref.tick(0).T_peg_hole_est, atol=1e-15)
     # the flags are reported once: the next tick is clean
     _robots(est, poses, 120)
     assert est.tick(120).flags == Flag.OK
@@ -177,8 +179,9 @@ def test_score_zero_is_not_found_and_keeps_ageing():
     out = est.tick(100)
     assert out.flags & Flag.NOT_FOUND and out.valid
     assert out.ages[-1] == 100  # measured from the last valid pose
-    np.testing.assert_allclose(out.T, ok.T)
-    assert np.all(np.linalg.eigvalsh(out.cov - ok.cov) > -1e-20) and np.trace(out.cov) > np.trace(ok.cov)
+    np.testing.assert_allclose(out.T_peg_hole_est, ok.T_peg_hole_est)
+    assert np.all(np.linalg.eigvalsh(out.cov_hole - ok.cov_hole) > -1e-20)
+    assert np.trace(out.cov_hole) > np.trace(ok.cov_hole)
     _robots(est, poses, 300)
     out = est.tick(300)
     assert out.flags == Flag.NOT_FOUND | Flag.STALE
@@ -207,7 +210,7 @@ def test_precision_safeguard():
     est2 = ChainEstimator(_links())
     _full(est2, poses2)
     o2 = est2.tick(0)
-    P = np.linalg.inv(o2.cov)
+    P = np.linalg.inv(o2.cov_hole)
     np.testing.assert_allclose(o2.precision, P, rtol=2e-3, atol=1e-6 * np.abs(P).max())
     with pytest.raises(ValueError):
         o2.precision[0, 0] = 1.0  # read-only
@@ -249,8 +252,9 @@ def test_deterministic():
     assert len(a) == len(b) == 60
     for x, y in zip(a, b):
         assert x.flags == y.flags and x.ages == y.ages
-        if x.valid:
-            assert np.array_equal(x.T, y.T) and np.array_equal(x.cov, y.cov) and np.array_equal(x.precision, y.precision)
+        if x.T_peg_hole_est is not None:
+            assert np.array_equal(x.T_peg_hole_est, y.T_peg_hole_est) and np.array_equal(x.cov_hole, y.cov_hole)
+            assert np.array_equal(x.precision, y.precision)
     flags = Flag(0)
     for x in a:
         flags |= x.flags
@@ -310,6 +314,108 @@ def test_compiled_tick_matches_pairwise_first_order(seed, n_links, scale):
         est.publish(f"l{k}", Sample(UncertainPose(Ts[k], Cs[k], f"f{k}", f"f{k + 1}"), 0, 0), 0)
     out = est.tick(0)
     T, C = compound_chain_first_order(Ts, Cs)
-    np.testing.assert_allclose(out.T, T, atol=1e-12)
-    np.testing.assert_allclose(out.cov, C, rtol=1e-9, atol=1e-15 * np.abs(C).max())
+    np.testing.assert_allclose(out.T_peg_hole_est, T, atol=1e-12)
+    np.testing.assert_allclose(out.cov_hole, C, rtol=1e-9, atol=1e-15 * np.abs(C).max())
     assert not np.any(np.isnan(out.precision))
+
+
+@given(seed=st.integers(0, 2**31), n_links=st.integers(1, 8), scale=st.sampled_from([0.0, 1e-9, 1e-3, 1.0, 3.0]),
+       first=st.integers(0, 7))
+def test_compiled_and_numpy_backends_agree_to_round_off(seed, n_links, scale, first):
+    """The compiled tick (the uncertainty layer's compiled compound) and the numpy reference agree to
+    relative 1e-12 of the largest entry, mean and covariance, from any output frame; not bit for bit."""
+    Ts, Cs = _random_chain(seed, n_links, scale)
+    links = [LinkSpec(f"l{k}", f"f{k}", f"f{k + 1}", None, Cs[k] * 0.1) for k in range(n_links)]
+    frame = f"f{min(first, n_links - 1)}"
+    outs = []
+    for backend in ("numba", "numpy"):
+        est = ChainEstimator(links, output_frame=frame, backend=backend)
+        for k in range(n_links):
+            est.publish(f"l{k}", Sample(UncertainPose(Ts[k], Cs[k], f"f{k}", f"f{k + 1}"), 0, 0), 0)
+        outs.append(est.tick(30))  # grown by 30 ticks' growth
+    a, b = outs
+    assert a.flags == b.flags == Flag.OK
+    assert np.all(np.abs(a.T_peg_hole_est - b.T_peg_hole_est) <= 1e-12 * np.abs(b.T_peg_hole_est).max())
+    assert np.all(np.abs(a.cov_hole - b.cov_hole) <= 1e-12 * np.abs(b.cov_hole).max())
+    assert np.array_equal(a.cov_hole, a.cov_hole.T) and np.array_equal(b.cov_hole, b.cov_hole.T)
+
+
+def test_estimate_is_a_validated_value_with_one_validity_rule():
+    T = se3.exp(np.array([0.01, -0.02, 0.3, 0.1, -0.2, 0.05]))
+    C = np.diag([1e-8] * 3 + [1e-6] * 3)
+    P = np.linalg.inv(C)
+    e = Estimate(T, C, P, Flag.NOT_FOUND | Flag.DUPLICATE, 10, (0, 3))
+    assert e.valid and not e.stale and (e.frame, e.object_frame) == ("peg", "hole") and e.ages == (0, 3)
+    assert e.pose.parent == "peg" and e.pose.child == "hole"
+    stale = Estimate(T, C, P, Flag.STALE | Flag.NOT_FOUND, 20)
+    assert not stale.valid and stale.stale
+    missing = Estimate(None, None, np.zeros((6, 6)), Flag.MISSING, 0)
+    assert not missing.valid and missing.pose is None
+    assert isinstance(Estimate(T, C, P, 0, 0).flags, Flag)
+    for a in (e.T_peg_hole_est, e.cov_hole, e.precision):
+        with pytest.raises(ValueError):
+            a[0, 0] = 1.0  # read-only copies
+    T2 = dataclasses.replace(e, T_peg_hole_est=T @ se3.exp(np.full(6, 1e-3))).T_peg_hole_est  # checked again
+    assert not np.array_equal(T2, T)
+    with pytest.raises(InputError, match=r"T_peg_hole_est: expected shape \(4, 4\), got \(3, 3\)"):
+        Estimate(np.eye(3), C, P, Flag.OK, 0)
+    with pytest.raises(InputError, match=r"T_peg_hole_est: rotation part is not orthonormal"):
+        Estimate(2.0 * T, C, P, Flag.OK, 0)
+    with pytest.raises(InputError, match=r"cov_hole: covariance is not positive semi-definite"):
+        Estimate(T, -C, P, Flag.OK, 0)
+    with pytest.raises(InputError, match=r"expected both None exactly when MISSING is flagged"):
+        Estimate(None, None, P, Flag.OK, 0)
+    with pytest.raises(InputError, match=r"expected both None exactly when MISSING is flagged"):
+        Estimate(T, C, P, Flag.MISSING, 0)
+    with pytest.raises(InputError, match=r"tick: expected an integer tick count, got 0.5"):
+        Estimate(T, C, P, Flag.OK, 0.5)
+    with pytest.raises(InputError, match=r"precision: contains a non-finite value"):
+        Estimate(T, C, np.full((6, 6), np.nan), Flag.OK, 0)
+
+
+def test_estimator_outputs_follow_the_rule_valid_unless_missing_or_stale():
+    poses = _poses()
+    est = ChainEstimator(_links(max_age_camera=250))
+    seen = set()
+    for k in ORDER[:-1]:
+        est.publish(k, Sample(poses[k], 0, 0), 0)
+    out = est.tick(0)
+    assert out.flags & Flag.MISSING and not out.valid and not out.stale
+    est.publish("camera", Sample(poses["camera"], 0, 0), 0)
+    for now in range(10, 401, 10):  # the robots keep publishing, the camera stops
+        _robots(est, poses, now)
+        out = est.tick(now)
+        assert out.valid == (not out.flags & (Flag.MISSING | Flag.STALE)) and out.stale == bool(out.flags & Flag.STALE)
+        seen.add(out.valid)
+    assert seen == {True, False}
+
+
+def test_compiled_tick_is_the_same_compiled_in_process_and_loaded_from_the_cache(tmp_path):
+    """The tick calls the uncertainty layer's compiled compound (another module): the numbers must not
+    depend on whether numba compiled the kernels in this process or loaded them from its cache."""
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "import numpy as np, sys\n"
+        "sys.path.insert(0, 'tests')\n"
+        "from test_estimator import _random_chain\n"
+        "from shared_control.estimation import ChainEstimator, LinkSpec, Sample\n"
+        "from shared_control.uncertainty.pose import UncertainPose\n"
+        "out = []\n"
+        "for seed in range(20):\n"
+        "    Ts, Cs = _random_chain(seed, 6, 1.0)\n"
+        "    e = ChainEstimator([LinkSpec(f'l{k}', f'f{k}', f'f{k + 1}', None, 0.1 * Cs[k]) for k in range(6)])\n"
+        "    for k in range(6):\n"
+        "        e.publish(f'l{k}', Sample(UncertainPose(Ts[k], Cs[k], f'f{k}', f'f{k + 1}'), 0, 0), 0)\n"
+        "    o = e.tick(30)\n"
+        "    out += [o.T_peg_hole_est.tobytes().hex(), o.cov_hole.tobytes().hex(), o.precision.tobytes().hex()]\n"
+        "print(' '.join(out))\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CACHE_DIR", "SHARED_CONTROL_NUMBA_DIGEST")}
+    env["NUMBA_CACHE_DIR"] = str(tmp_path / "numba")
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    runs = [subprocess.run([sys.executable, "-c", code], env=env, cwd=root, capture_output=True, text=True,
+                           check=True).stdout for _ in range(2)]  # compiles and caches, then loads
+    assert runs[0] and runs[0] == runs[1]

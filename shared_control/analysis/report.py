@@ -27,8 +27,8 @@ from shared_control.analysis.loop import (
     wall_closed_loop,
     wall_stiffness_limit,
 )
-from shared_control.teleop.channel import whole_ticks
-from shared_control.teleop.config import TeleopScenario
+from shared_control.clock import whole_ticks
+from shared_control.scenario import TeleopScenario
 
 #: Relative distance to a limit below which the verdict is "marginal".
 MARGIN = 0.05

@@ -6,8 +6,9 @@ Chain (thesis eq. 1.1 / 3.36), written from the output frame to the object:
 
 Every link has a :class:`~shared_control.estimation.sources.Source`. On each of its ticks (every
 ``period`` ticks of the 1 kHz clock, 10 at the default 100 Hz) the estimator reads each source's latest
-valid sample and does the same fixed work whatever arrived: L covariance growths, L - 1 products and
-one batched first-order compound (or the fourth-order one), one regularised inverse.
+valid sample and does the same fixed work whatever arrived: L covariance growths, one compound of
+the chain (:mod:`shared_control.uncertainty.compound`'s first order, thesis eq. 3.20-3.22, or its
+fourth order), one regularised inverse.
 
 Staleness and growth (documented rule). A sample measured at tick ``s`` describes the link then;
 read at tick ``n`` it is ``age = n - s`` ticks old. Its covariance is grown as a random walk,
@@ -18,7 +19,8 @@ read at tick ``n`` it is ``age = n - s`` ticks old. Its covariance is grown as a
 that never had a valid sample makes the output ``MISSING``: no pose, zero precision. A vision
 "not found" keeps the last valid pose, ageing as above, and flags ``NOT_FOUND``. Rejected
 deliveries (out of order, duplicated, from the future) are flagged on the next output. Nothing is
-reused without its age counted.
+reused without its age counted. Each output is an :class:`Estimate`; :attr:`Estimate.valid` states
+which outputs count as valid (a pose, no link stale).
 
 Precision with a safeguard. The guidance gain is the precision ``Sigma^-1``; a covariance with a
 (near-)zero direction (a link with no rotational variance, say) would give an unbounded gain. The
@@ -46,14 +48,16 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from shared_control import checks
+from shared_control.clock import CLOCK_HZ, whole_ticks
 from shared_control.errors import InputError
-from shared_control.estimation.clock import CLOCK_HZ, period_ticks
 from shared_control.estimation.sources import STATE_WIDTH, Flag, Sample, Source
-from shared_control.uncertainty.compound import compound_chain_fourth_order
+from shared_control.uncertainty.compound import compound_chain_first_order, compound_chain_fourth_order
 from shared_control.uncertainty.pose import UncertainPose
 
 Array = NDArray[np.float64]
 _MISSING, _STALE, _NOT_FOUND = int(Flag.MISSING), int(Flag.STALE), int(Flag.NOT_FOUND)
+#: The flags that make an estimate invalid (:attr:`Estimate.valid`).
+_INVALID = Flag.MISSING | Flag.STALE
 #: Outputs whose arrays are made at once (:meth:`ChainEstimator._new_block`).
 OUTPUT_BLOCK = 128
 #: Every combination of the flag bits as a Flag (``Flag(bits)`` costs a microsecond a call).
@@ -91,73 +95,106 @@ class LinkSpec:
 
 
 @dataclass(frozen=True, eq=False)
-class EstimatorOutput:
-    """One output of the estimator.
+class Estimate:
+    """One output of the estimator: the hole in the peg frame, its uncertainty and how it stands.
 
-    ``T``, ``cov``: ``T_frame_object`` [m] and its covariance (object frame, SI), None when
-    ``MISSING``; ``precision`` the safeguarded inverse (zeros when missing); ``ages`` the age of
-    each link in ticks (-1: never received); ``flags`` the union of the links' conditions.
+    The chain's object frame (``object_frame``, the hole in a trial) in its output frame
+    (``frame``, the peg), as the estimator compounded it at ``tick``.
+
+    Attributes
+    ----------
+    T_peg_hole_est : array (4, 4) or None
+        ``T_frame_object``, the estimated pose [m]; None when ``MISSING``.
+    cov_hole : array (6, 6) or None
+        Covariance of its right error in the object (hole) frame,
+        ``T_peg_hole_true = T_peg_hole_est exp(hat(xi))``, ``xi = [rho, phi]`` [m^2, m rad, rad^2];
+        None when ``MISSING``.
+    precision : array (6, 6)
+        The safeguarded inverse ``(cov_hole + Sigma_floor)^-1`` (module docstring); zeros when
+        ``MISSING``.
+    flags : Flag
+        The union of the links' conditions at ``tick``.
+    tick : int
+        The clock tick of the output.
+    ages : tuple of int
+        Each link's age in ticks (-1: never received).
+    frame, object_frame : str
+        The output and object frames (default ``"peg"`` and ``"hole"``).
+
+    Arrays are validated (shape, finite; the pose rigid, the covariance symmetric PSD) and read-only;
+    the pose and covariance are present exactly when ``MISSING`` is not set.
     """
 
-    tick: int
-    T: Array | None
-    cov: Array | None
+    T_peg_hole_est: Array | None
+    cov_hole: Array | None
     precision: Array
     flags: Flag
-    ages: tuple[int, ...]
-    frame: str
-    object_frame: str
+    tick: int
+    ages: tuple[int, ...] = ()
+    frame: str = "peg"
+    object_frame: str = "hole"
 
     def __post_init__(self) -> None:
-        for a in (self.T, self.cov, self.precision):
+        if isinstance(self.tick, bool) or not isinstance(self.tick, (int, np.integer)):
+            raise InputError(f"tick: expected an integer tick count, got {self.tick!r}")
+        try:
+            flags = Flag(self.flags)
+        except (TypeError, ValueError):
+            raise InputError(f"flags: expected estimator Flag bits, got {self.flags!r}") from None
+        missing = bool(flags & Flag.MISSING)
+        T, C = self.T_peg_hole_est, self.cov_hole
+        if missing != (T is None) or missing != (C is None):
+            raise InputError(f"T_peg_hole_est, cov_hole: expected both None exactly when MISSING is flagged, got "
+                             f"flags {flags!r}, T_peg_hole_est {'None' if T is None else 'given'}, "
+                             f"cov_hole {'None' if C is None else 'given'}")
+        if T is not None:
+            T = checks.as_transform("T_peg_hole_est", T)
+            C = checks.as_covariance("cov_hole", C)
+        P = checks.as_float_array("precision", self.precision, (6, 6))
+        for a in (T, C, P):
             if a is not None:
                 a.setflags(write=False)
+        ages = tuple(self.ages)
+        if not all(isinstance(a, (int, np.integer)) and not isinstance(a, bool) and a >= -1 for a in ages):
+            raise InputError(f"ages: expected whole numbers of ticks >= -1, got {self.ages!r}")
+        for name in ("frame", "object_frame"):
+            if not isinstance(getattr(self, name), str) or not getattr(self, name):
+                raise InputError(f"{name}: expected a frame name, got {getattr(self, name)!r}")
+        for name, value in (("T_peg_hole_est", T), ("cov_hole", C), ("precision", P), ("flags", flags),
+                            ("tick", int(self.tick)), ("ages", tuple(int(a) for a in ages))):
+            object.__setattr__(self, name, value)
 
     @classmethod
-    def _trusted(cls, tick: int, T: Array | None, cov: Array | None, precision: Array, flags: Flag,
-                 ages: tuple[int, ...], frame: str, object_frame: str) -> EstimatorOutput:
-        """The same output without the dataclass machinery (a few us a call on the 100 Hz path), for
-        read-only arrays the estimator has just made and shares with nobody."""
+    def _trusted(cls, T_peg_hole_est: Array | None, cov_hole: Array | None, precision: Array, flags: Flag,
+                 tick: int, ages: tuple[int, ...], frame: str, object_frame: str) -> Estimate:
+        """The same value without the checks (a few us a call on the 100 Hz path), for read-only arrays
+        the estimator has just made and shares with nobody."""
         out = object.__new__(cls)
-        out.__dict__.update(tick=tick, T=T, cov=cov, precision=precision, flags=flags, ages=ages, frame=frame,
-                            object_frame=object_frame)
+        out.__dict__.update(T_peg_hole_est=T_peg_hole_est, cov_hole=cov_hole, precision=precision, flags=flags,
+                            tick=tick, ages=ages, frame=frame, object_frame=object_frame)
         return out
 
     @property
     def valid(self) -> bool:
-        return not (self.flags & Flag.MISSING)
+        """The one validity rule: there is a pose (no link ``MISSING``) and no link is ``STALE``.
+
+        A camera reporting ``NOT_FOUND`` (its last pose kept, ageing) or a rejected delivery does not
+        make an estimate invalid; a stale link does, until it is fresh again. The guidance takes only
+        valid estimates (it fades otherwise) and a trial's ``est_valid`` signal is this property.
+        """
+        return not (self.flags & _INVALID)
+
+    @property
+    def stale(self) -> bool:
+        """True when some link is older than its limit (``STALE``)."""
+        return bool(self.flags & Flag.STALE)
 
     @property
     def pose(self) -> UncertainPose | None:
-        """The estimate as a validated :class:`UncertainPose` (built on demand), or None."""
-        if self.T is None or self.cov is None:
+        """The estimate as a validated :class:`UncertainPose` ``frame -> object_frame``, or None."""
+        if self.T_peg_hole_est is None or self.cov_hole is None:
             return None
-        return UncertainPose(self.T, self.cov, self.frame, self.object_frame)
-
-
-def _compound_first_order(Ts: Array, covs: Array) -> tuple[Array, Array]:
-    """Fixed-work first-order compound of L links (L, 4, 4), (L, 6, 6): ``sum_k A_k S_k A_k^T``.
-
-    ``A_k = Ad((T_{k+1} ... T_L)^-1)`` moves link k's local error to the chain's end (thesis
-    eq. 3.20-3.22 unrolled); identical to compounding pairwise left to right.
-    """
-    L = Ts.shape[0]
-    suffix = np.empty_like(Ts)
-    suffix[L - 1] = np.eye(4)
-    for k in range(L - 2, -1, -1):
-        suffix[k] = Ts[k + 1] @ suffix[k + 1]
-    T = Ts[0] @ suffix[0]
-    Rt = np.swapaxes(suffix[:, :3, :3], 1, 2)
-    p = suffix[:, :3, 3]
-    S = np.zeros((L, 3, 3))
-    S[:, 0, 1], S[:, 0, 2], S[:, 1, 2] = -p[:, 2], p[:, 1], -p[:, 0]
-    S[:, 1, 0], S[:, 2, 0], S[:, 2, 1] = p[:, 2], -p[:, 1], p[:, 0]
-    A = np.zeros((L, 6, 6))
-    A[:, :3, :3] = Rt
-    A[:, 3:, 3:] = Rt
-    A[:, :3, 3:] = -Rt @ S
-    cov = np.einsum("kij,kjl,kml->im", A, covs, A)
-    return T, 0.5 * (cov + cov.T)
+        return UncertainPose(self.T_peg_hole_est, self.cov_hole, self.frame, self.object_frame)
 
 
 class ChainEstimator:
@@ -173,8 +210,10 @@ class ChainEstimator:
         A parent frame of the chain: the output is ``T_output_object`` (default: the first frame).
     method : {"first_order", "fourth_order"}
     backend : {"numba", "numpy"}
-        First order: the compiled tick (:mod:`._kernels`) or the numpy reference (same result).
-        Fourth order uses :func:`shared_control.uncertainty.compound.compound_chain` kernels.
+        The compiled tick (:mod:`._kernels`, first order: the uncertainty layer's compiled compound)
+        or the numpy reference (:mod:`shared_control.uncertainty.compound`); the two agree to
+        round-off (relative 1e-12 of the covariance's largest entry), not bit for bit. Fourth order
+        uses the uncertainty layer's compiled or numpy compound likewise.
     floor_translation, floor_rotation : float
         The precision safeguard's ``s_t`` [m] and ``s_r`` [rad].
     """
@@ -207,7 +246,7 @@ class ChainEstimator:
             raise InputError(f"backend: unknown backend {backend!r}; allowed: 'numba', 'numpy'")
         checks.as_positive("floor_translation", floor_translation)
         checks.as_positive("floor_rotation", floor_rotation)
-        self.period = period_ticks(rate_hz)
+        self.period = whole_ticks("rate_hz", rate_hz, unit="Hz")
         self.method = method
         self.backend = backend
         self.links = tuple(links)
@@ -253,7 +292,7 @@ class ChainEstimator:
         """True on the estimator's ticks (multiples of its period)."""
         return now % self.period == 0
 
-    def tick(self, now: int) -> EstimatorOutput:
+    def tick(self, now: int) -> Estimate:
         """Compound the latest samples as of tick ``now`` (call on :meth:`due` ticks)."""
         i = self._slot
         if i == OUTPUT_BLOCK:
@@ -268,7 +307,8 @@ class ChainEstimator:
                 f = self.first
                 grown = self._covs[f:] + self._ages[f:, None, None] * self._growth[f:]
                 if self.method == "first_order":
-                    T, cov = _compound_first_order(self._Ts[f:], grown)
+                    T, cov = compound_chain_first_order(self._Ts[f:], grown)
+                    cov = 0.5 * (cov + cov.T)
                 elif self.backend == "numba":
                     T, cov = self._chain4(self._Ts[f:], grown, "fourth_order")
                 else:
@@ -279,9 +319,9 @@ class ChainEstimator:
         if bits & _MISSING:
             P = np.zeros((6, 6))
             P.setflags(write=False)
-            return EstimatorOutput._trusted(now, None, None, P, _FLAGS[bits], ages, self.output_frame, self.object_frame)
-        return EstimatorOutput._trusted(now, self._views_T[i], self._views_cov[i], self._views_P[i], _FLAGS[bits], ages,
-                                        self.output_frame, self.object_frame)
+            return Estimate._trusted(None, None, P, _FLAGS[bits], now, ages, self.output_frame, self.object_frame)
+        return Estimate._trusted(self._views_T[i], self._views_cov[i], self._views_P[i], _FLAGS[bits], now, ages,
+                                 self.output_frame, self.object_frame)
 
     def _new_block(self) -> None:
         """Room for the next OUTPUT_BLOCK outputs: one (OUTPUT_BLOCK, 88) array written only by

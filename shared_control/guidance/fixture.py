@@ -38,16 +38,15 @@ Lost vision. In a trial the estimate is :class:`~shared_control.vision.perceptio
 its camera link (and the arm-1 pose paired with each frame) has no growth rate, so the covariance
 does *not* grow while frames are dropped or the hole is not found; the last pose is kept as it was
 and the estimate stays valid. Once the camera link is older than one and a half frame periods it
-is ``STALE`` and the estimate's ``valid`` is False, so the rule above applies: the target drops to
-0 and the gains fade at the bounded rate. The only link whose covariance grows with age there is
-arm 2's feedback (:data:`~shared_control.estimation.chain.ROBOT_GROWTH`), refreshed every robot
-period. An :class:`~shared_control.estimation.estimator.EstimatorOutput` passed directly is valid
-unless a link is ``MISSING``; its covariance is grown by its links' own rates, whatever they are.
+is ``STALE`` and the estimate is invalid (:attr:`shared_control.estimation.Estimate.valid`'s rule),
+so the rule above applies: the target drops to 0 and the gains fade at the bounded rate. The only
+link whose covariance grows with age there is arm 2's feedback
+(:data:`~shared_control.estimation.chain.ROBOT_GROWTH`), refreshed every robot period.
 
 Cost: ``update`` + ``wrench`` are two compiled calls per tick (the rate-limited blend and the
 wrench with its pose check); a tick that takes a new estimate also anchors and checks it and
-computes the target scale ``(I + Z_g)^-1`` (compiled, by Cholesky; numpy ``eigh`` for ``thesis``).
-``shared-control bench guidance`` measures both.
+computes the target scale ``(I + Z_g)^-1`` (compiled, in its eigenbasis; numpy ``eigh`` for
+``thesis``). ``shared-control bench guidance`` measures both.
 
 1-DoF master. The master renders only the axial part, :meth:`GuidanceField.axial_force`; the
 other five DoF are the slave's, held by its impedance controller around :meth:`alignment`'s
@@ -73,12 +72,11 @@ _F64 = np.dtype(np.float64)
 
 
 def _fields(estimate: object) -> tuple[object, object, bool, object]:
-    """``(T_peg_hole, cov_hole, valid, tick)`` of a perception ``Estimate`` or an ``EstimatorOutput``."""
+    """``(T_peg_hole_est, cov_hole, valid, tick)`` of an :class:`~shared_control.estimation.Estimate`
+    (or any object with those attributes)."""
     T = getattr(estimate, "T_peg_hole_est", None)
     C = getattr(estimate, "cov_hole", None)
-    if T is None and C is None:  # the estimator's own output type
-        T, C = getattr(estimate, "T", None), getattr(estimate, "cov", None)
-    valid = bool(getattr(estimate, "valid", T is not None)) and T is not None and C is not None
+    valid = bool(getattr(estimate, "valid", False)) and T is not None and C is not None
     return T, C, valid, getattr(estimate, "tick", None)
 
 
@@ -149,8 +147,9 @@ class GuidanceField(RecordBlock):
 
         Parameters
         ----------
-        estimate : Estimate, EstimatorOutput or None
-            ``T_peg_hole_est`` (4, 4), ``cov_hole`` (6, 6) [SI, hole frame], ``valid``, ``tick``.
+        estimate : Estimate or None
+            :class:`~shared_control.estimation.Estimate`: ``T_peg_hole_est`` (4, 4), ``cov_hole``
+            (6, 6) [SI, hole frame], ``valid``, ``tick``.
             A new one (another object or another tick than the last) is anchored and its target
             gains computed; the same one again costs nothing. None or invalid: fade (module doc).
         T_world_peg : array (4, 4)
@@ -188,7 +187,7 @@ class GuidanceField(RecordBlock):
             status = K.precision_scale(C, depth, self._w, self._idx, checks.PSD_RTOL, checks.SYMMETRY_RTOL, self._S_new)
             if status:
                 checks.as_covariance("estimate.cov_hole", C)  # raises with the reason
-                self._S_new[:] = scale_matrix(self.config, C, depth, check=False)  # pragma: no cover - borderline round-off
+                K.precision_scale_unchecked(C, depth, self._w, self._idx, self._S_new)  # pragma: no cover - borderline round-off
             g["S_tgt"] = self._S_new
         else:
             g["S_tgt"] = scale_matrix(self.config, checks.as_covariance("estimate.cov_hole", C), depth, check=False)

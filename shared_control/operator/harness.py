@@ -20,11 +20,13 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from shared_control.clock import whole_ticks
 from shared_control.errors import InputError
 from shared_control.operator.arm import loaded_master_params
 from shared_control.operator.protocol import OperatorContext, OperatorObservation, handle_peg_rotation
 from shared_control.teleop.mapping import Mapping6
 from shared_control.teleop.masters import Impedance6Dof, Impedance6Params, Joystick1Dof, JoystickParams, preset
+from shared_control.uncertainty import se3
 
 Array = NDArray[np.float64]
 PHASES = ("wait", "reach", "settle", "align", "insert", "wiggle", "backoff", "done", "replay")
@@ -57,7 +59,7 @@ def run_1dof(operator, seconds: float, start_height_m: float = 0.02, goal_depth_
     ctx = OperatorContext("1dof", tick_s=m.tick_s, time_limit_s=limit, position_scale=position_scale,
                           force_scale=force_scale, workspace_shape="range", workspace_m=params.range_m)
     operator.reset(ctx)
-    n = int(round(seconds / m.tick_s))
+    n = whole_ticks("seconds", seconds, m.tick_s, exact=False)
     rec = Record(np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n, np.int8), np.zeros(n))
     obs = OperatorObservation()
     obs.seen = True
@@ -114,11 +116,11 @@ def run_6dof(operator, seconds: float, T_world_hole: Array, T_world_peg0: Array,
                           workspace_shape=params.workspace, workspace_m=params.workspace_m,
                           R_handle_peg=handle_peg_rotation(m.R, np.eye(3), T_world_peg0[:3, :3]))
     operator.reset(ctx)
-    n = int(round(seconds / m.tick_s))
+    n = whole_ticks("seconds", seconds, m.tick_s, exact=False)
     rec = Record6(np.zeros((n, 3)), np.zeros((n, 4, 4)), np.zeros((n, 3)), np.zeros(n, np.int8))
     obs = OperatorObservation()
     obs.seen = True
-    T_hole_world = np.linalg.inv(T_world_hole)
+    T_hole_world = se3.inv(T_world_hole)
     T = np.eye(4)
     zero = np.zeros(3)
     for k in range(n):
@@ -129,7 +131,7 @@ def run_6dof(operator, seconds: float, T_world_hole: Array, T_world_peg0: Array,
         obs.tick = k
         obs.p_m[:], obs.R_master[:], obs.v_m_s3[:], obs.omega_rad_s[:] = m.position_m, m.R, m.velocity_m_s, m.omega_rad_s
         obs.force_felt3_N[:] = f
-        obs.T_peg_hole_seen[:] = np.linalg.inv(T_hp)
+        se3.inv(T_hp, out=obs.T_peg_hole_seen)
         obs.inserted_seen = T_hp[2, 3] >= goal_depth_m
         hand = operator.act(obs)
         m.step(f, zero, hand)
