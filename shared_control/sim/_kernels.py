@@ -10,8 +10,7 @@ exposes named views into it.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, types
-from numba.core.extending import intrinsic
+from numba import njit
 
 # layout of the parameter/state vector
 P_XD, P_RD, P_VD = 0, 3, 12            # setpoint position (3), rotation (9, row-major), twist (6)
@@ -28,19 +27,6 @@ P_SIZE = 119
 #: the inertia along the lost direction is capped at 1e6 kg instead of growing without bound).
 EIG_MIN = 1e-6
 _JACOBI_SWEEPS = 12
-
-
-#: The one fused multiply-add of the compiled code: the kernels that reproduce BLAS's FMA chains bit
-#: for bit (teleop, vision, operator) import it from here.
-@intrinsic
-def fma(typingctx, a, b, c):
-    """``a * b + c`` rounded once (LLVM's ``llvm.fma.f64``; a libm call where the CPU has no FMA)."""
-    sig = types.float64(types.float64, types.float64, types.float64)
-
-    def codegen(context, builder, signature, args):
-        return builder.fma(*args)
-
-    return sig, codegen
 
 
 @njit(cache=True)

@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shared_control import checks
+from shared_control.clock import whole_ticks
 from shared_control.errors import SharedControlError
 from shared_control.operator.motion import min_jerk
 from shared_control.scenario import Scenario
@@ -120,7 +121,7 @@ class TrialLoop:
         T = w.T_world_peg_true()
         p0, R0 = T[:3, 3].copy(), T[:3, :3].copy()
         d = np.asarray(s.start_offset_m, dtype=float)
-        n = int(round(s.preposition_s / self.tick_s))
+        n = whole_ticks("world.preposition_s", s.preposition_s, self.tick_s, exact=False)
         n_move = int(0.8 * n)
         tw = np.zeros(6)
         for k in range(n):
@@ -230,7 +231,7 @@ class TrialLoop:
         fwd, bwd = self.channel_args(self.fwd), self.channel_args(self.bwd)
         tick, outgoing, observe, hand_args = side.tick, side.outgoing, side.observe, side.hand_args
         F_SUCCESS, F_NONFINITE, F_REFUSED = TT.F_SUCCESS, TT.F_NONFINITE, TT.F_REFUSED
-        second = int(round(1.0 / self.tick_s))
+        second = whole_ticks("the progress period", 1.0, self.tick_s, exact=False)
         last_vision = perc.last_vision
         last_hand: object = _NO_HAND  # never an operator's answer: the first hand is always read
         h: tuple = ()
@@ -327,7 +328,7 @@ class TrialLoop:
         if est.valid:
             A["est_valid"][k] = 1.0
             self._T_est_rows[k] = est.T_peg_hole_est
-            self._T_true_rows[k] = se3.inv(T_peg)
+            se3.inv(T_peg, out=self._T_true_rows[k])
 
     def take_estimate(self, k: int, est: Any) -> None:
         """An estimator output (100 Hz) at tick ``k``: the scenario's bias applied, taken by the guidance

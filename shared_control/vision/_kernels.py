@@ -22,15 +22,11 @@ import numba as nb
 import numpy as np
 
 from shared_control.estimation.sources import COUNT0, LAST_STAMP, NOT_FOUND, SEQ, STAMP
-from shared_control.sim._kernels import fma
 from shared_control.uncertainty.se3 import _SMALL as SMALL_ANGLE
 
 
-# The small products below replace numba's ``@`` (a BLAS call and a fresh array, ~0.3 us each warm and
-# several times that in a trial, where the BLAS code and buffers are out of cache). They round as the
-# BLAS kernels ``@`` reaches on this machine (scipy's OpenBLAS dgemm: an FMA chain over k from the
-# first product; for ``R^T p``, dgemv transposed: the same chain), so the results are the same bit
-# for bit (tests/test_vision.py checks it against ``@``).
+# The small products below stand in for numba's ``@`` (a BLAS call and a fresh array per product);
+# they agree with numpy's ``@`` to round-off (tests/test_vision.py), not to its BLAS's last bit.
 @nb.njit(cache=True, nogil=True)
 def mat_mul(A, B, out):  # pragma: no cover - compiled
     """``out = A @ B`` (n, m) @ (m, p), m >= 1; ``out`` must not alias ``A`` or ``B``."""
@@ -38,7 +34,7 @@ def mat_mul(A, B, out):  # pragma: no cover - compiled
         for j in range(B.shape[1]):
             s = A[i, 0] * B[0, j]
             for k in range(1, A.shape[1]):
-                s = fma(A[i, k], B[k, j], s)
+                s += A[i, k] * B[k, j]
             out[i, j] = s
 
 
@@ -48,7 +44,7 @@ def mat_t_vec(A, x, out):  # pragma: no cover - compiled
     for i in range(A.shape[1]):
         s = A[0, i] * x[0]
         for k in range(1, A.shape[0]):
-            s = fma(A[k, i], x[k], s)
+            s += A[k, i] * x[k]
         out[i] = s
 
 
