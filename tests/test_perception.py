@@ -96,7 +96,8 @@ def test_checked_delivery_gives_the_same_estimates(world):
 
 
 def test_checked_delivery_same_estimates_while_the_camera_moves():
-    """The compiled frame and feedback paths equal the public, validated one bit for bit on a moving world."""
+    """The compiled frame and feedback paths agree with the public, validated one on a moving world (to
+    round-off: the compiled products need not round as numpy's BLAS)."""
     wf, ws = World(Scene(camera_path=APPROACH)), World(Scene(camera_path=APPROACH))
     cfg = PerceptionConfig(drop_probability=0.2)
     fast = Perception(wf, cfg, np.random.default_rng(3))
@@ -112,12 +113,15 @@ def test_checked_delivery_same_estimates_while_the_camera_moves():
         if wf.tick % 10 == 0:
             for k in ("robot1", "robot2", "camera"):
                 a, b = fast.estimator.sources[k], slow.estimator.sources[k]
-                assert np.array_equal(a.T, b.T) and np.array_equal(a.cov, b.cov) and np.array_equal(a.state, b.state)
+                np.testing.assert_allclose(a.T, b.T, rtol=0.0, atol=1e-13)
+                np.testing.assert_allclose(a.cov, b.cov, rtol=1e-10, atol=1e-24)
+                assert np.array_equal(a.state, b.state)
             assert (fast.estimate is None) == (slow.estimate is None)
             if fast.estimate is not None:
                 estimates += 1
-                assert np.array_equal(fast.estimate.T_peg_hole_est, slow.estimate.T_peg_hole_est)
-                assert np.array_equal(fast.estimate.precision, slow.estimate.precision)
+                np.testing.assert_allclose(fast.estimate.T_peg_hole_est, slow.estimate.T_peg_hole_est, rtol=0.0,
+                                           atol=1e-13)
+                np.testing.assert_allclose(fast.estimate.precision, slow.estimate.precision, rtol=1e-9)
     assert fast.frames == slow.frames and fast.frames["found"] > 5 and estimates > 50
 
 
