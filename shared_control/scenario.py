@@ -415,7 +415,9 @@ def _world(src: str, data: dict[str, Any]) -> tuple[Taskboard, dict[str, Any]]:
         "start_offset_m": _vector(src, "world.start_offset_m", t.get("start_offset_m", [0.0, 0.0, 0.0]), 3),
         "preposition_s": _number(src, "world.preposition_s", t.get("preposition_s", 0.5), lo=0.0, hi=10.0),
     }
-    if max(abs(v) for v in extra["start_offset_m"]) > 0.05:
+    offset = extra["start_offset_m"]
+    assert isinstance(offset, tuple)  # _vector's value
+    if max(abs(v) for v in offset) > 0.05:
         raise _fail(src, "world.start_offset_m", t["start_offset_m"], "expected each component within +-0.05 m")
     return tb, extra
 

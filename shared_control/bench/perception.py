@@ -115,7 +115,9 @@ def _approach() -> list[dict[str, Any]]:
         if (w.tick % (5 * period) == 0 and p.last_vision is not None and p.last_vision.found
                 and p.estimate is not None):
             cam = np.sqrt(np.diag(p.estimator.sources["camera"].cov)) * 1e3
-            est = np.sqrt(np.diag(p.estimate.cov_hole)) * 1e3
+            cov_hole = p.estimate.cov_hole
+            assert cov_hole is not None  # an estimate with a pose
+            est = np.sqrt(np.diag(cov_hole)) * 1e3
             rows.append({"t_s": w.tick / 1000.0, "distance_m": p.last_vision.distance_m, "score": p.last_vision.score,
                          "camera_sd_mm": cam[:3].round(4).tolist(), "estimate_sd_mm": est[:3].round(3).tolist(),
                          "estimate_sd_mrad": est[3:].round(3).tolist()})

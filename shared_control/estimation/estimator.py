@@ -147,7 +147,7 @@ class Estimate:
             raise InputError(f"T_peg_hole_est, cov_hole: expected both None exactly when MISSING is flagged, got "
                              f"flags {flags!r}, T_peg_hole_est {'None' if T is None else 'given'}, "
                              f"cov_hole {'None' if C is None else 'given'}")
-        if T is not None:
+        if T is not None and C is not None:
             T = checks.as_transform("T_peg_hole_est", T)
             C = checks.as_covariance("cov_hole", C)
         P = checks.as_float_array("precision", self.precision, (6, 6))
@@ -266,6 +266,8 @@ class ChainEstimator:
         self._max_age = np.array([-1 if lk.max_age_ticks is None else int(lk.max_age_ticks) for lk in links],
                                  dtype=np.int64)
         self._floor = np.diag([floor_translation**2] * 3 + [floor_rotation**2] * 3)
+        self._block: Array
+        self._slot: int
         self._new_block()
         from shared_control.estimation import _kernels as EK
 
@@ -331,10 +333,11 @@ class ChainEstimator:
         W = np.empty((OUTPUT_BLOCK, 88))
         R = W.view()
         R.setflags(write=False)
-        self._block, self._slot = W, 0
-        self._views_T = [R[k, :16].reshape(4, 4) for k in range(OUTPUT_BLOCK)]
-        self._views_cov = [R[k, 16:52].reshape(6, 6) for k in range(OUTPUT_BLOCK)]
-        self._views_P = [R[k, 52:].reshape(6, 6) for k in range(OUTPUT_BLOCK)]
+        self._block = W
+        self._slot = 0
+        self._views_T: list[Array] = [R[k, :16].reshape(4, 4) for k in range(OUTPUT_BLOCK)]
+        self._views_cov: list[Array] = [R[k, 16:52].reshape(6, 6) for k in range(OUTPUT_BLOCK)]
+        self._views_P: list[Array] = [R[k, 52:].reshape(6, 6) for k in range(OUTPUT_BLOCK)]
 
     def precision(self, cov: ArrayLike) -> Array:
         """``(Sigma + Sigma_floor)^-1`` via Cholesky (see the module docstring)."""

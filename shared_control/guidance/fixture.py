@@ -57,6 +57,8 @@ dropped, the diagonal still obeys ``diag K <= diag K_nom``).
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -71,7 +73,7 @@ Array = NDArray[np.float64]
 _F64 = np.dtype(np.float64)
 
 
-def _fields(estimate: object) -> tuple[object, object, bool, object]:
+def _fields(estimate: object) -> tuple[Any, Any, bool, object]:
     """``(T_peg_hole_est, cov_hole, valid, tick)`` of an :class:`~shared_control.estimation.Estimate`
     (or any object with those attributes)."""
     T = getattr(estimate, "T_peg_hole_est", None)

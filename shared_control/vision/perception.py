@@ -55,7 +55,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from shared_control.errors import InputTypeError
+from shared_control.errors import InputError, InputTypeError
 from shared_control.estimation.chain import ROBOT_GROWTH
 from shared_control.estimation.estimator import ChainEstimator, Estimate, LinkSpec
 from shared_control.estimation.sources import Flag, Sample
@@ -132,8 +132,11 @@ def estimate_error(estimate: Estimate, T_peg_hole_true: Array) -> tuple[Array, f
     ``NEES = e^T cov_hole^-1 e`` (Bar-Shalom 2001, 5.4.2); chi-square with 6 degrees of freedom
     when the estimate is consistent.
     """
-    e = se3.log(se3.inv(estimate.T_peg_hole_est) @ np.asarray(T_peg_hole_true, dtype=float))
-    return e, float(e @ np.linalg.solve(estimate.cov_hole, e))
+    T_est, cov = estimate.T_peg_hole_est, estimate.cov_hole
+    if T_est is None or cov is None:
+        raise InputError("estimate: a MISSING estimate has no pose, so no error")
+    e = se3.log(se3.inv(T_est) @ np.asarray(T_peg_hole_true, dtype=np.float64))
+    return e, float(e @ np.linalg.solve(cov, e))
 
 
 def _body_pose(data: mujoco.MjData, body: int) -> Array:
