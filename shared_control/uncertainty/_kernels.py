@@ -77,6 +77,17 @@ def _transport(S, R2, p2, out, tmp):
 
 
 @_jit
+def _write_pose(R, p, T_out):
+    """``T_out`` (4, 4) = ``[[R, p], [0, 1]]``."""
+    for i in range(3):
+        for j in range(3):
+            T_out[i, j] = R[i, j]
+        T_out[i, 3] = p[i]
+        T_out[3, i] = 0.0
+    T_out[3, 3] = 1.0
+
+
+@_jit
 def _pose_step(R, p, R2, p2, Rn, pn):
     """``(Rn, pn) = (R R2, R p2 + p)``."""
     for i in range(3):
@@ -215,12 +226,7 @@ def _chain_into(Ts, covs, T_out, S_out, S, Y, tmp, w, R, p, Rn, pn, R2, p2):
             p[i] = pn[i]
             for j in range(3):
                 R[i, j] = Rn[i, j]
-    for i in range(3):
-        for j in range(3):
-            T_out[i, j] = R[i, j]
-        T_out[i, 3] = p[i]
-        T_out[3, i] = 0.0
-    T_out[3, 3] = 1.0
+    _write_pose(R, p, T_out)
     for i in range(6):
         for j in range(6):
             S_out[i, j] = 0.5 * (S[i, j] + S[j, i])
@@ -308,12 +314,7 @@ def _first_order_chain(Ts, covs, first, T_out, S_out, S, Y, t, R, p, Rn, pn):
             p[i] = pn[i]
             for j in range(3):
                 R[i, j] = Rn[i, j]
-    for i in range(3):
-        for j in range(3):
-            T_out[i, j] = R[i, j]
-        T_out[i, 3] = p[i]
-        T_out[3, i] = 0.0
-    T_out[3, 3] = 1.0
+    _write_pose(R, p, T_out)
     for i in range(6):
         for j in range(6):
             S_out[i, j] = S[i, j]
