@@ -97,6 +97,9 @@ class Channel(RecordBlock):
     DTYPE = K.CHANNEL
     #: Uniforms drawn at a time; a compiled loop asks for :meth:`refill` when fewer than 4 are left.
     BLOCK = 4096
+    #: Past this index of the uniforms the channel must be refilled before its next packet (a
+    #: packet draws at most 3: the loss chain, the loss, the jitter).
+    REFILL_AT = BLOCK - 4
 
     def __init__(self, config: ChannelConfig, tick_s: float, dim: int, rng: np.random.Generator,
                  initial: NDArray[np.float64] | None = None) -> None:
@@ -124,7 +127,7 @@ class Channel(RecordBlock):
     @property
     def needs_refill(self) -> bool:
         """Fewer than 4 uniforms are left (a packet draws at most 3)."""
-        return bool(self.rec["ui"] > self.BLOCK - 4)
+        return bool(self.rec["ui"] > self.REFILL_AT)
 
     def refill(self) -> None:
         """Draw a new block of uniforms when they run short (in place: the same draws as ``random(BLOCK)``)."""

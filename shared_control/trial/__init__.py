@@ -9,7 +9,8 @@ the trial's clock starts. The loop runs in integer ticks of the physics step (1 
         1-DoF: the joystick coordinate crosses the channel and the remote side builds the setpoint
         p = p_ref + (z_ref . (p_start - p_ref) + s_p (x - x0)) z_ref, R = R_ref about the guidance's
         alignment reference (the joystick's start x0 stays at the start's depth along the axis)
-    World.step ; perception.tick(world tick) ; guidance.update(estimate (+ the scenario's bias), peg)
+    World.step ; perception.tick(world tick) ; guidance.take(a new estimate (+ the scenario's bias), peg) ;
+    the guidance's gains step (rate-limited) and its wrench at the peg
     wrist F/T (weight removed) and the guidance wrench at the slave's peg pose -> channel s->m
     F_motor = s_f (feedback + guidance) in the master frame (TDPA if configured) -> master.step(F_motor, hand)
     video: the true T_peg_hole through its own copy of the backward link (one frame per video period)

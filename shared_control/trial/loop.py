@@ -1,14 +1,19 @@
-"""The 1 kHz loop of one trial (see :mod:`shared_control.trial` for the data flow).
+"""The 1 kHz loop of one trial around its compiled tick (see :mod:`shared_control.trial` for the data flow).
 
-:class:`TrialLoop` builds the trial's state (pre-positioning, mapping, channels, passivity ports)
-and runs one of two loops, ``_run6`` (6-DoF master, :mod:`.six`) or ``_run1`` (1-DoF joystick,
-:mod:`.one`), which it inherits from their modules. Each packs the components' per-tick vectors
-into two arenas (``_pack6``, ``_pack1``; layouts and kernels in :mod:`shared_control.trial._kernels`,
-checked before the first tick) and does per tick, in Python, only the operator's ``act``, ``World.step``, ``Perception.tick``
-on the ticks it has something to do, and what is rare (video frames, estimator outputs, camera
-records, a changed alignment stiffness); everything else is one compiled call. The compiled ticks
-write a row table that :meth:`TrialLoop._derived_signals` scatters into :class:`Signals` after the
-loop (or, while a recording streams, for the rows it asks for with :meth:`TrialLoop.fill_rows`).
+:class:`TrialLoop` builds the trial's state (pre-positioning, mapping, channels, passivity ports) and
+runs :meth:`TrialLoop._ticks`, one loop for both masters. Each master's side (:class:`.six.Side6`,
+:class:`.one.Side1`) fills its part of the loop record :attr:`TrialLoop.state`
+(:mod:`shared_control.trial.tick`: ``LOOP6``, ``LOOP1``), to which every block binds its own
+record. Per tick, Python does: the operator's observation (1-DoF) and the video channel
+(:meth:`TrialLoop.video_tick`), the operator's ``act`` and the hand's arguments, ``World.step``,
+``Perception.tick`` on the ticks it has something to do, an estimator output taken by the guidance
+(:meth:`TrialLoop.take_estimate`); then one compiled call (:func:`.tick.tick6` or :func:`.tick.tick1`)
+does the rest of the tick and the next tick's outgoing half, writing the tick's row of
+:class:`Signals` by name; then a camera frame's record and what the tick's flags ask for
+(:meth:`TrialLoop.handle_flags`: refills, a refused pose, the alignment's stiffness). The few
+signals derived from others (contact, the gain diagonal, the held estimate's error) are filled after
+the loop by :meth:`TrialLoop._derived_signals` (or, while a recording streams, for the rows it asks
+for with :meth:`TrialLoop.fill_rows`).
 """
 
 from __future__ import annotations
@@ -285,7 +290,7 @@ class TrialLoop:
         c["board_force"], c["board_torque"], c["board_site"] = board["force_adr"], board["torque_adr"], board["site"]
         c["board_weight"], c["board_com"] = board["weight"], board["com"]
         c["sp"], c["sf"], c["tdpa"] = self.sp, self.sf, self.tdpa
-        c["block"], c["check_every"] = Channel.BLOCK, FINITE_CHECK_TICKS
+        c["refill_at"], c["check_every"] = Channel.REFILL_AT, FINITE_CHECK_TICKS
 
     @staticmethod
     def channel_args(ch: Channel) -> tuple:

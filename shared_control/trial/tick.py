@@ -1,7 +1,8 @@
 """One tick of the trial's 1 kHz loop, compiled: the 6-DoF master's (:func:`tick6`) and the joystick's (:func:`tick1`).
 
-Python runs the operator's ``act``, ``World.step`` and ``Perception.tick`` (when something is due);
-then one call of :func:`tick6` does the rest of the tick, in the order of the data flow::
+Python (:meth:`shared_control.trial.loop.TrialLoop._ticks`) runs the video channel, the operator's
+``act``, ``World.step``, ``Perception.tick`` (when something is due) and hands a new estimate to the
+guidance; then one call of :func:`tick6` does the rest of the tick, in the order of the data flow::
 
     world reads -> guidance -> slave port's books -> packet back over channel s->m -> master side
     (feedback + guidance, TDPA, master step) -> signal row -> observation -> next tick's outgoing half
@@ -39,7 +40,12 @@ from shared_control.trial.signals import ROW  # noqa: F401 (the rows' dtype)
 
 f8, i8 = np.float64, np.int64
 
-FWD6, FWD1, BACK = 19, 3, 13  # packet lengths (module docstring)
+# ---- the packets' fields (module docstring): offsets and lengths
+FWD6_P, FWD6_R, FWD6_V, FWD6_W, FWD6_E, FWD6 = 0, 3, 12, 15, 18, 19  # p (3), R (9), v (3), w (3), E_in
+FWD1_X, FWD1_V, FWD1_E, FWD1 = 0, 1, 2, 3                           # x, v, E_in
+BACK_F, BACK_G, BACK_E, BACK_AXIS, BACK = 0, 3, 9, 10, 13           # f (3), guidance (6), E_in, axis (3)
+#: The 1-DoF alignment's stiffness is handed to the world every this many ticks (10 ms).
+ALIGN_EVERY = 10
 
 #: The world's reads after a step: the peg tip's pose, the wrist F/T wrench (weight removed, world,
 #: about the tip), the commanded wrench, the tip's twist, the environment wrench (taskboard sensor),
@@ -49,12 +55,13 @@ READS = np.dtype([("T_peg", f8, (4, 4)), ("ft", f8, 6), ("cmd", f8, 6), ("twist"
 
 #: What the tick needs of the world and the scenario, constant over the trial: the hole's axis and
 #: offset (depth = z . p_tip - d), the depth goal, the rotation tolerance of pose checks, the taskboard
-#: sensor (force and torque addresses, site, weight, centre of mass), the scales, TDPA on, the
-#: channel's uniform block, the finite-state check's period in ticks.
+#: sensor (force and torque addresses, site, weight, centre of mass), the scales, TDPA on, the index
+#: of a channel's uniforms past which it must be refilled (its block less the 3 a packet may draw,
+#: and one to spare), the finite-state check's period in ticks.
 CONSTS = np.dtype([
     ("z_hole", f8, 3), ("d_hole", f8), ("goal", f8), ("tol", f8), ("board_force", i8), ("board_torque", i8),
     ("board_site", i8), ("board_weight", f8, 3), ("board_com", f8, 3), ("sp", f8), ("sf", f8), ("tdpa", i8),
-    ("block", i8), ("check_every", i8),
+    ("refill_at", i8), ("check_every", i8),
 ])
 
 #: The slave's setpoint as the world loads it: pose (4, 4) and twist (6,), world frame.
@@ -126,14 +133,14 @@ def send_back(k, st, bwd, axial, axis):  # pragma: no cover - compiled
     channel s->m; ``axial`` replaces ``f_x`` of the guidance wrench when ``axis`` (1-DoF) is given."""
     b, r, g = st.back, st.reads, st.guidance
     for i in range(3):
-        b[i] = r.ft[i]
+        b[BACK_F + i] = r.ft[i]
     for i in range(6):
-        b[3 + i] = g.w_world[i]
-    b[9] = st.port_s.E_in
+        b[BACK_G + i] = g.w_world[i]
+    b[BACK_E] = st.port_s.E_in
     if axis is not None:
-        b[3] = axial
+        b[BACK_G] = axial
         for i in range(3):
-            b[10 + i] = axis[i]
+            b[BACK_AXIS + i] = axis[i]
     ring, send_ticks, u, held = bwd
     TK.channel_transfer(st.bwd, ring, send_ticks, u, k, b, held)
     return held
@@ -144,11 +151,11 @@ def setpoint_from(sp, held, tol, P):  # pragma: no cover - compiled
     """The 6-DoF setpoint from packet ``held`` (:data:`FWD6`) into ``sp``, checked and loaded as
     ``World.set_setpoint`` does; False if refused (nothing loaded)."""
     for i in range(3):
-        sp.T[i, 3] = held[i]
+        sp.T[i, 3] = held[FWD6_P + i]
         for j in range(3):
-            sp.T[i, j] = held[3 + 3 * i + j]
+            sp.T[i, j] = held[FWD6_R + 3 * i + j]
     for i in range(6):
-        sp.twist[i] = held[12 + i]
+        sp.twist[i] = held[FWD6_V + i]  # v then w
     return SK.load_setpoint(sp.T, sp.twist, tol, P)
 
 
@@ -178,7 +185,7 @@ def record_common(row, st, qpos):  # pragma: no cover - compiled
 @njit(cache=True)
 def uniforms_flags(st):  # pragma: no cover - compiled
     """``F_REFILL_B`` when channel s->m has fewer than 4 uniforms left."""
-    return F_REFILL_B if st.bwd.ui > st.c.block - 4 else 0
+    return F_REFILL_B if st.bwd.ui > st.c.refill_at else 0
 
 
 # ------------------------------------------------------------------------------------------ 6-DoF
@@ -189,12 +196,12 @@ def outgoing6(k, st, fwd, P):  # pragma: no cover - compiled
     m, o = st.master, st.out
     TK.map6_setpoint(st.mapping, m.p_meas, m.R_meas)
     for i in range(3):
-        o[i] = st.mapping.p_t[i]
+        o[FWD6_P + i] = st.mapping.p_t[i]
         for j in range(3):
-            o[3 + 3 * i + j] = st.mapping.R_t[i, j]
-        o[12 + i] = st.c.sp * m.v[i]
-        o[15 + i] = m.w[i]
-    o[18] = st.port_m.E_in
+            o[FWD6_R + 3 * i + j] = st.mapping.R_t[i, j]
+        o[FWD6_V + i] = st.c.sp * m.v[i]
+        o[FWD6_W + i] = m.w[i]
+    o[FWD6_E] = st.port_m.E_in
     ring, send_ticks, u, held = fwd
     TK.channel_transfer(st.fwd, ring, send_ticks, u, k, o, held)
     return setpoint_from(st.setpoint, held, st.c.tol, P)
@@ -211,18 +218,18 @@ def master_side6(k, st, held):  # pragma: no cover - compiled
     t_g = np.empty(3)
     f = np.empty(3)
     for i in range(3):
-        f_fb[i] = sf * held[i]
-        f_g[i] = sf * held[3 + i]
-        t_g[i] = sf * held[6 + i]
+        f_fb[i] = sf * held[BACK_F + i]
+        f_g[i] = sf * held[BACK_G + i]
+        t_g[i] = sf * held[BACK_G + 3 + i]
         f[i] = f_fb[i] + f_g[i]
     if st.c.tdpa:
-        if k:
+        if k:  # the last tick's force over the displacement it made (none before tick 0)
             w = 0.0
             for i in range(3):
                 w += st.f_last[i] * (m.p[i] - st.x_last[i])
             TK.port_correct_work(st.port_m, w)
         st.x_last[:] = m.p
-        s = TK.port_scale(st.port_m, f[0] * m.v[0] + f[1] * m.v[1] + f[2] * m.v[2], held[9])
+        s = TK.port_scale(st.port_m, f[0] * m.v[0] + f[1] * m.v[1] + f[2] * m.v[2], held[BACK_E])
         for i in range(3):
             f[i] *= s
     TK.master6_step(m, f, t_g)
@@ -247,13 +254,15 @@ def tick6(k, st6, fwd, bwd, world, rows, hand_f, hand_t, hand_p, hand_R, hand_k_
     """Tick ``k`` of the 6-DoF loop after ``World.step`` (and the estimate taken by the guidance), then
     the outgoing half of tick ``k + 1``. Returns the ``F_*`` flags (0: go on).
 
-    ``st6`` (1,) :data:`LOOP6`; ``fwd``, ``bwd`` the channels' ``(ring, send_ticks, uniforms, held)``;
+    ``st6`` (1,) :data:`LOOP6`; ``fwd``, ``bwd`` the channels' ``(ring, send_ticks, uniforms, held)``
+    (the arrays of :class:`~shared_control.teleop.channel.Channel` whose lengths depend on its delay);
     ``world`` the world's ``(sensordata, site_xpos, site_xmat, xipos, cvel, subtree_com, P, Q, qpos)``
     (``World.loop_kernel_args`` and ``qpos``); ``rows`` the signals (:data:`ROW`); the operator's hand
     this tick (its gains and their step coefficients are in the master's record).
     """
     st = st6[0]
     c = st.c
+    P, qpos = world[6], world[8]  # the controller's vector, the joint positions
     read_world(st.reads, c, world)                                            # the world's reads
     if not GK.tick(st.guidance, st.reads.T_peg, st.reads.twist, c.tol):       # guidance
         return F_WRENCH
@@ -277,7 +286,7 @@ def tick6(k, st6, fwd, bwd, world, rows, hand_f, hand_t, hand_p, hand_R, hand_k_
         row.t_guid[i] = m.t[i]
         row.f_hand[i] = m.f_hand[i]
     SK.rotation_log(m.R, row.r_master)
-    record_common(row, st, world[8])
+    record_common(row, st, qpos)
     flags = uniforms_flags(st)
     if k % c.check_every == 0 and not (math.isfinite(st.reads.depth) and math.isfinite(m.p[0])
                                        and math.isfinite(m.p[1]) and math.isfinite(m.p[2])):
@@ -285,9 +294,9 @@ def tick6(k, st6, fwd, bwd, world, rows, hand_f, hand_t, hand_p, hand_R, hand_k_
     if st.reads.depth >= c.goal:
         flags |= F_SUCCESS
     observe6(st)                                                              # the operator's next view
-    if st.fwd.ui > c.block - 4:
+    if st.fwd.ui > c.refill_at:
         return flags | F_OUT
-    if not outgoing6(k + 1, st, fwd, world[6]):                               # next tick's setpoint out
+    if not outgoing6(k + 1, st, fwd, P):                               # next tick's setpoint out
         flags |= F_REFUSED
     return flags
 
@@ -303,15 +312,15 @@ def outgoing1(k, st, fwd, P):  # pragma: no cover - compiled
     twist ``[(s_p v_held) z, 0]``.
     """
     o = st.out
-    o[0], o[1], o[2] = st.obs_x, st.obs_v, st.port_m.E_in
+    o[FWD1_X], o[FWD1_V], o[FWD1_E] = st.obs_x, st.obs_v, st.port_m.E_in
     ring, send_ticks, u, held = fwd
     TK.channel_transfer(st.fwd, ring, send_ticks, u, k, o, held)
     T_ref, T, tw, sp = st.T_ref, st.setpoint.T, st.setpoint.twist, st.c.sp
     ds = 0.0
     for i in range(3):
         ds += T_ref[i, 2] * (st.T_start[i, 3] - T_ref[i, 3])
-    ds += sp * (held[0] - st.x0)
-    vs = sp * held[1]
+    ds += sp * (held[FWD1_X] - st.x0)
+    vs = sp * held[FWD1_V]
     for i in range(3):
         z = T_ref[i, 2]
         for j in range(3):
@@ -326,7 +335,7 @@ def outgoing1(k, st, fwd, P):  # pragma: no cover - compiled
 def alignment(k, st):  # pragma: no cover - compiled
     """``GuidanceField.alignment`` when guided: the stiffness ``max(diag S o k_nom, floor)`` with z the
     axial stiffness, the reference the field's ``T_ref`` once it has one (else the start pose); on ticks
-    that are multiples of 10, ``F_STIFF`` if that stiffness differs from the one last set (then recorded
+    that are multiples of :data:`ALIGN_EVERY`, ``F_STIFF`` if that stiffness differs from the one last set (then recorded
     as set; the caller sets it in the world)."""
     if st.guided == 0:
         return 0
@@ -337,7 +346,7 @@ def alignment(k, st):  # pragma: no cover - compiled
         st.k_align[i] = a if (a >= b or a != a) else b  # np.maximum (NaN kept)
     st.k_align[2] = st.k_axial
     st.T_ref[:, :] = g.T_ref if g.has_ref != 0.0 else st.T_start
-    if k % 10 != 0:
+    if k % ALIGN_EVERY != 0:
         return 0
     changed = False
     for i in range(6):
@@ -360,6 +369,7 @@ def tick1(k, st1, fwd, bwd, world, rows, h_force, h_anchor, h_stiffness, h_dampi
     """
     st = st1[0]
     c, g = st.c, st.guidance
+    P, qpos = world[6], world[8]  # the controller's vector, the joint positions
     read_world(st.reads, c, world)                                            # the world's reads
     if not GK.tick(g, st.reads.T_peg, st.reads.twist, c.tol):                 # guidance
         return F_WRENCH
@@ -372,37 +382,38 @@ def tick1(k, st1, fwd, bwd, world, rows, h_force, h_anchor, h_stiffness, h_dampi
         slave_port_books(st.reads, st.port_s)                                 # slave port's books
     held = send_back(k, st, bwd, g_ax, st.T_ref[:, 2])                        # packet back, channel s->m
     sf, j = c.sf, st.joystick                                                 # the joystick side
-    f_fb = sf * (held[10] * held[0] + held[11] * held[1] + held[12] * held[2])
-    f_g = sf * held[3]
+    a, fb = BACK_AXIS, BACK_F
+    f_fb = sf * (held[a] * held[fb] + held[a + 1] * held[fb + 1] + held[a + 2] * held[fb + 2])
+    f_g = sf * held[BACK_G]  # the axial guidance
     f = f_fb + f_g
     if c.tdpa:
-        if k:
+        if k:  # the last tick's force over the displacement it made (none before tick 0)
             TK.port_correct_work(st.port_m, st.f_last * (j.x - st.x_last))
         st.x_last = j.x
-        f *= TK.port_scale(st.port_m, f * j.v, held[9])
+        f *= TK.port_scale(st.port_m, f * j.v, held[BACK_E])
     TK.joystick_record_step(j, f, h_force, h_anchor, h_stiffness, h_damping)
     st.f_last = f
     f0 = f_fb + f_g
     r = j.f / f0 if f0 != 0.0 else 0.0
     row = rows[k]                                                             # the signal row
-    record_common(row, st, world[8])
+    record_common(row, st, qpos)
     for i in range(3):
-        z = held[10 + i]
+        z = held[BACK_AXIS + i]
         row.f_felt[i] = j.f * z
         row.f_fb[i] = (r * f_fb) * z
         row.f_guid[i] = (r * f_g) * z
         row.axis[i] = z
     row.f_hand[0], row.v_master[0], row.p_master[0] = j.f_hand, j.v, j.x
     for i in range(6):
-        row.stiffness[i] = world[6][SK.P_KCUR + i]
+        row.stiffness[i] = P[SK.P_KCUR + i]
     flags |= uniforms_flags(st)
     if k % c.check_every == 0 and not math.isfinite(st.reads.depth + j.x):
         flags |= F_NONFINITE
     if st.reads.depth >= c.goal:
         flags |= F_SUCCESS
     st.obs_x, st.obs_v, st.obs_f = TK.joystick_measured(j), j.v, j.f          # the operator's next view
-    if st.fwd.ui > c.block - 4:
+    if st.fwd.ui > c.refill_at:
         return flags | F_OUT
-    if not outgoing1(k + 1, st, fwd, world[6]):                               # next tick's setpoint out
+    if not outgoing1(k + 1, st, fwd, P):                               # next tick's setpoint out
         flags |= F_REFUSED
     return flags
