@@ -35,7 +35,7 @@ def _run_and_compare(sc, n: int, ref: dict, keys) -> TrialLoop:
     for key in keys:
         got = loop.signals[key]
         if key in ("cov", "est_valid"):  # written at estimator outputs only, then held: compare the outputs
-            rows = np.flatnonzero(loop._est_rows[:n])
+            rows = np.flatnonzero(loop.estimate_rows[:n])
             assert rows.size > 50
             got, want = got[rows], ref[key][rows]
         else:
@@ -48,14 +48,10 @@ def _reference_run6(scenario, n_ticks: int) -> dict[str, np.ndarray]:
     comp = build_components(scenario)
     loop = TrialLoop(scenario, comp)
     w, m, op, perc, guid, obs = loop.world, loop.master, loop.operator, loop.perception, loop.guidance, loop.obs
-    n = loop.signals.n
-    loop._seen, loop._vb = False, np.zeros(17)
-    loop._est_rows, loop._T_est_rows, loop._T_true_rows = np.zeros(n, bool), np.zeros((n, 4, 4)), np.zeros((n, 4, 4))
     sp, sf = loop.sp, loop.sf
     T_hole = loop.T_world_hole_true
     z_hole = T_hole[:3, 2].copy()
     d_hole = float(z_hole @ T_hole[:3, 3])
-    video = loop.video
     out = {k: np.zeros((n_ticks, *loop.signals.arrays[k].shape[1:])) for k in COMPARED}
     out["cov"].fill(np.nan)
     f_last, x_last = np.zeros(3), np.zeros(3)
@@ -65,9 +61,7 @@ def _reference_run6(scenario, n_ticks: int) -> dict[str, np.ndarray]:
         obs.tick, obs.p_m, obs.R_master = k, p_m, R_m
         obs.v_m_s3, obs.omega_rad_s = m.velocity_m_s, m.omega_rad_s
         obs.force_felt3_N, obs.torque_felt_Nm = m.force_applied_N, m.torque_applied_Nm
-        if not k % video.period_ticks:
-            loop._video_push(k)
-        loop._video_pull(k)
+        loop.video_tick(k)
         hand = op.act(obs)
         # master -> slave
         p_t, R_t = loop.mapping.setpoint(p_m, R_m)
@@ -149,7 +143,6 @@ def _reference_run1(scenario, n_ticks: int) -> dict[str, np.ndarray]:
     comp = build_components(scenario)
     loop = TrialLoop(scenario, comp)
     w, m, op, perc, guid, obs = loop.world, loop.master, loop.operator, loop.perception, loop.guidance, loop.obs
-    loop._seen, loop._vb = False, np.zeros(17)
     sp, sf, tdpa = loop.sp, loop.sf, loop.tdpa
     T_hole = loop.T_world_hole_true
     z_hole = T_hole[:3, 2].copy()
@@ -160,21 +153,18 @@ def _reference_run1(scenario, n_ticks: int) -> dict[str, np.ndarray]:
     zeta = np.full(6, scenario.arm.damping_ratio)
     k_set = loop.arm_stiffness.copy()
     guided = scenario.guidance.mode != "none"
-    video = loop.video
     out = {k: np.zeros((n_ticks, *loop.signals.arrays[k].shape[1:])) for k in COMPARED1}
     out["cov"].fill(np.nan)
     f_last = x_last = 0.0
     raw_est = est = None
     for k in range(n_ticks):
         obs.tick, obs.x_m, obs.v_m_s, obs.force_felt_N = k, m.position_measured, m.velocity_m_s, m.force_applied_N
-        if not k % video.period_ticks:
-            loop._video_push(k)
-        loop._video_pull(k)
+        loop.video_tick(k)
         hand = op.act(obs)
         # master -> slave: the joystick's displacement along the reference axis
         rx = loop.fwd.transfer(k, np.array([m.position_measured, m.velocity_m_s, loop.port_m.energy_in_J]))
         z = T_ref[:3, 2]
-        ds = float(z @ (loop._p_start - T_ref[:3, 3])) + sp * (rx[0] - loop.x0)
+        ds = float(z @ (loop.T_start[:3, 3] - T_ref[:3, 3])) + sp * (rx[0] - loop.x0)
         T_set = T_ref.copy()
         T_set[:3, 3] = T_ref[:3, 3] + ds * z
         w.set_setpoint(T_set, np.concatenate([(sp * rx[1]) * z, np.zeros(3)]))

@@ -92,7 +92,8 @@ class CartesianImpedance:
         self.q_null[:] = as_float_array("q_null", q_null, (7,))
         self.tau_max[:] = LWR_TORQUE_LIMITS_NM
         P[K.P_EVEC:K.P_EVEC + 36] = np.eye(6).ravel()
-        self._update = self._make_update()
+        #: the tick as one callable, what :meth:`update` calls (a compiled loop's caller may take it)
+        self.update_fn = self._make_update()
 
     @property
     def use_damping(self) -> bool:
@@ -149,7 +150,7 @@ class CartesianImpedance:
     # --- the tick ---
     def update(self) -> None:
         """Compute and write the arm's torques; call between ``mj_step1`` and ``mj_step2``."""
-        self._update()
+        self.update_fn()
 
     def _make_update(self):
         """The tick as a closure over its buffers (no attribute look-ups in the 1 kHz loop)."""

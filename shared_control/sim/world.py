@@ -237,7 +237,7 @@ class World:
         if n < 0:
             raise InputError(f"n: the number of ticks must be >= 0, got {n!r}")
         m, d = self.model, self.data
-        step1, step2, update = mujoco.mj_step1, mujoco.mj_step2, self.controller._update
+        step1, step2, update = mujoco.mj_step1, mujoco.mj_step2, self.controller.update_fn
         if self._camera_moves:
             cam, ctrl1, tick = self.camera_arm, self._a1_ctrl, self.tick
             for k in range(n):

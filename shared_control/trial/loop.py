@@ -75,6 +75,14 @@ class TrialLoop:
         #: the tick being run, and the loop record the compiled tick steps (:mod:`shared_control.trial.tick`)
         self.k = 0
         self.state = np.zeros(1, dtype=TT.LOOP1 if self.one_dof else TT.LOOP6)
+        n = self.signals.n
+        #: the rows written at estimator outputs (held after the loop)
+        self.estimate_rows = np.zeros(n, dtype=bool)
+        # the estimate and the truth at each output; the errors are computed in one batch after the loop
+        self._T_est_rows = np.zeros((n, 4, 4))
+        self._T_true_rows = np.zeros((n, 4, 4))
+        self._seen = False  # the operator's screen has shown a frame
+        self._vb = np.zeros(17)  # a video frame's packet
         # the arm's impedance, then the pre-positioning move to the start
         w.set_stiffness(np.asarray(s.arm.stiffness), damping_ratio=np.full(6, s.arm.damping_ratio), immediately=True)
         w.set_stiffness_rate(np.asarray(s.arm.stiffness_rate))
@@ -187,9 +195,7 @@ class TrialLoop:
         :func:`shared_control.vision.perception.estimate_error`) and ``NEES = e^T cov_hole^-1 e``
         (a pseudo-inverse where the covariance is singular, e.g. error models scaled to 0).
         """
-        rows = getattr(self, "_est_rows", None)
-        if rows is None:
-            return
+        rows = self.estimate_rows
         n = self.signals.used if k1 is None else k1
         A = self.signals.arrays
         valid = k0 + np.flatnonzero(rows[k0:n] & (A["est_valid"][k0:n] > 0.5))
@@ -212,14 +218,7 @@ class TrialLoop:
             a[k0:n][have] = a[idx[have]]
 
     def _run(self, progress) -> tuple[str, str]:
-        n = self.signals.n
         self.k = 0
-        self._seen = False
-        self._vb = np.zeros(17)
-        self._est_rows = np.zeros(n, dtype=bool)  # rows written at estimator outputs (held after the loop)
-        # the estimate and the truth at each output; the errors are computed in one batch after the loop
-        self._T_est_rows = np.zeros((n, 4, 4))
-        self._T_true_rows = np.zeros((n, 4, 4))
         return self._ticks(progress, one.Side1(self) if self.one_dof else six.Side6(self))
 
     def _ticks(self, progress, side: one.Side1 | six.Side6) -> tuple[str, str]:
@@ -329,7 +328,7 @@ class TrialLoop:
         A = self.signals.arrays
         A["cov"][k] = est.cov_hole
         np.matmul(T_peg, est.T_peg_hole_est, out=A["T_world_hole_est"][k])
-        self._est_rows[k] = True
+        self.estimate_rows[k] = True
         if est.valid:
             A["est_valid"][k] = 1.0
             self._T_est_rows[k] = est.T_peg_hole_est
