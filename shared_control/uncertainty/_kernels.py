@@ -77,6 +77,15 @@ def _transport(S, R2, p2, out, tmp):
 
 
 @_jit
+def _copy_pose(R_from, p_from, R, p):
+    """``R, p = R_from, p_from`` (3, 3), (3,), in place."""
+    for i in range(3):
+        p[i] = p_from[i]
+        for j in range(3):
+            R[i, j] = R_from[i, j]
+
+
+@_jit
 def _write_pose(R, p, T_out):
     """``T_out`` (4, 4) = ``[[R, p], [0, 1]]``."""
     for i in range(3):
@@ -222,10 +231,7 @@ def _chain_into(Ts, covs, T_out, S_out, S, Y, tmp, w, R, p, Rn, pn, R2, p2):
         _transport(S, R2, p2, Y, tmp)  # Y = S1 = Ad(T2^-1) S Ad(T2^-1)^T
         _fourth_terms(Y, covs[k], S, w)
         _pose_step(R, p, R2, p2, Rn, pn)
-        for i in range(3):
-            p[i] = pn[i]
-            for j in range(3):
-                R[i, j] = Rn[i, j]
+        _copy_pose(Rn, pn, R, p)
     _write_pose(R, p, T_out)
     for i in range(6):
         for j in range(6):
@@ -310,10 +316,7 @@ def _first_order_chain(Ts, covs, first, T_out, S_out, S, Y, t, R, p, Rn, pn):
             for j in range(3):
                 Rn[i, j] = R[i, 0] * Ts[k, 0, j] + R[i, 1] * Ts[k, 1, j] + R[i, 2] * Ts[k, 2, j]
             pn[i] = R[i, 0] * q0 + R[i, 1] * q1 + R[i, 2] * q2 + p[i]
-        for i in range(3):
-            p[i] = pn[i]
-            for j in range(3):
-                R[i, j] = Rn[i, j]
+        _copy_pose(Rn, pn, R, p)
     _write_pose(R, p, T_out)
     for i in range(6):
         for j in range(6):
