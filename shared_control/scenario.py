@@ -13,7 +13,7 @@ name. Tables and what they become:
                  starts: ``start_offset_m`` (3,) [m, world frame], the peg tip's offset from its
                  aligned start above the hole, reached by a minimum-jerk pre-positioning move of
                  ``preposition_s`` before the trial's clock starts (tick 0); ``friction_model``
-                 ``"native"`` or ``"bristle"`` (``ContactSettings.friction_model``; default: its default).
+                 ``"bristle"`` (the default, ``ContactSettings.friction_model``) or ``"native"`` (MuJoCo's own friction rows).
 ``[arm]``        the slave's Cartesian impedance: ``stiffness`` (6,) [N/m x3, Nm/rad x3],
                  ``damping_ratio``, ``stiffness_rate`` (6,) [per s]; ``alignment_floor`` (6,), the
                  least stiffness the slave keeps about the alignment reference (1-DoF master).

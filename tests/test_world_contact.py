@@ -176,7 +176,7 @@ def _normal_and_ratio(f, depth):
 
 def test_with_bristle_friction_a_peg_sliding_down_a_wall_stays_on_it_with_coulomb_friction():
     # the mean normal force is the impedance's 3000 N/m x (1 mm offset - 0.25 mm side gap) = 2.25 N
-    f, depth, flicker = _slide_down_a_wall(ContactSettings(friction_model="bristle"))
+    f, depth, flicker = _slide_down_a_wall(ContactSettings())  # the default: the bristle
     normal, ratio = _normal_and_ratio(f, depth)
     assert flicker < 0.02  # MuJoCo's contacts of the pair stay made
     assert normal.mean() == pytest.approx(2.25, rel=0.05)
@@ -187,7 +187,7 @@ def test_with_bristle_friction_a_peg_sliding_down_a_wall_stays_on_it_with_coulom
 @pytest.mark.slow
 def test_with_mujocos_own_friction_the_slide_chatters_and_the_kick_comes_from_friction():
     # the known artefact of MuJoCo's elliptic cone: one tick of ~10 N every 4-5 ticks, off the wall between
-    native = ContactSettings()  # the default, MuJoCo's friction rows
+    native = ContactSettings(friction_model="native")  # MuJoCo's friction rows
     f, depth, flicker = _slide_down_a_wall(native)
     normal, ratio = _normal_and_ratio(f, depth)
     assert flicker > 0.3 and normal.max() > 3.0 * normal.mean()

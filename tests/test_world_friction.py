@@ -112,10 +112,11 @@ def test_the_friction_never_leaves_the_cone_and_the_board_feels_its_reaction():
 
 
 def test_the_native_switch_gives_mujoco_friction_and_bad_values_are_refused():
-    w = World(Scene())  # the default: MuJoCo's friction
+    assert ContactSettings().friction_model == "bristle"  # the default
+    w = World(Scene(contact=ContactSettings(friction_model="native")))  # MuJoCo's friction
     assert w.friction is None and w.contact_patches() == []
     assert set(int(x) for x in w.model.geom_condim[w.model.geom_contype > 0]) == {3}
-    w = World(Scene(contact=BRISTLE))
+    w = World(Scene())
     assert w.friction is not None
     assert set(int(x) for x in w.model.geom_condim[w.model.geom_contype > 0]) == {1}
     # the scenario's [world] friction_model key (default: ContactSettings'); a bad value is refused

@@ -7,6 +7,14 @@ the same scene, the same number of ticks of bare ``mj_step`` (controls held) and
 the ratio trial / bare says what the loop costs beyond the physics. --repeats runs everything
 again (the medians are reported). Timings on a shared machine vary with its load; --cpu-time counts
 this process's CPU time only.
+
+``--friction native,bristle`` compares friction models in one process instead: the same trial with
+each ``ContactSettings.friction_model`` in turn (the models take turns, repeat by repeat, so the
+machine's load hits them alike), each on its own trajectory. Per model: the loop's cost per tick,
+``World.step``'s cost per tick split into ticks in contact and ticks without (MuJoCo's contact list
+after the tick; the per-call timer adds the same to both models) and the fraction of ticks in
+contact; the whole tick's ratio to the first model is the figure that counts (a model that changes
+how long the peg stays in contact changes the mix as well as the per-tick cost).
 """
 
 from __future__ import annotations
@@ -30,6 +38,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--breakdown", action="store_true",
                         help="also time each component's per-tick calls and the trial's own mj_step1/mj_step2 (wrapped "
                              "timers, which add their own cost; the rest is the loop's own work)")
+    parser.add_argument("--friction", default=None,
+                        help="compare friction models in one run, e.g. native,bristle (module docstring)")
     parser.add_argument("--json", action="store_true", help="print the results as JSON")
     parser.add_argument("--out", default="logs/bench", help="folder for trial.json (default: %(default)s)")
 
@@ -135,6 +145,92 @@ def measure(scenario, repeats: int = 1, cpu: bool = False, breakdown: bool = Fal
     return out
 
 
+def compare_friction(scenario, models: list[str], repeats: int = 1, cpu: bool = False) -> dict:
+    """The trial with each friction model in turn: loop and ``World.step`` cost per tick, in and out of contact.
+
+    Returns ``{"models": {model: {...}}, "ratio_trial": {model: us_trial / us_trial of models[0]}}``
+    with medians over ``repeats`` of ``us_per_tick_trial``, ``us_step_contact``, ``us_step_free``,
+    ``contact_fraction`` and the trial's status.
+    """
+    import dataclasses
+
+    from shared_control.trial import build_components
+    from shared_control.trial.loop import TrialLoop
+
+    clock = time.process_time if cpu else time.perf_counter
+
+    def variant(model: str):
+        return dataclasses.replace(scenario, scene=dataclasses.replace(
+            scenario.scene, contact=dataclasses.replace(scenario.scene.contact, friction_model=model)))
+
+    scs = {m: variant(m) for m in models}
+    for m in models:  # compiled kernels loaded before anything is timed
+        warm = dataclasses.replace(scs[m], time_limit_s=0.3)
+        TrialLoop(warm, build_components(warm)).run()
+    rows: dict[str, list[dict]] = {m: [] for m in models}
+    for _ in range(max(1, repeats)):
+        for m in models:
+            comp = build_components(scs[m])
+            loop = TrialLoop(scs[m], comp)
+            w = comp.world
+            inner = w.step
+            acc = [0.0, 0.0, 0, 0]  # time in contact, time free, ticks in contact, ticks free
+
+            def step(n: int = 1, _inner=inner, _d=w.data, _acc=acc) -> None:
+                t0 = clock()
+                _inner(n)
+                dt = clock() - t0
+                if _d.ncon:
+                    _acc[0] += dt
+                    _acc[2] += n
+                else:
+                    _acc[1] += dt
+                    _acc[3] += n
+
+            w.step = step  # type: ignore[method-assign]
+            t = clock()
+            status, _ = loop.run()
+            t_trial = clock() - t
+            ticks = loop.signals.used
+            rows[m].append({"status": status, "ticks": ticks, "us_per_tick_trial": 1e6 * t_trial / ticks,
+                            "us_step_contact": 1e6 * acc[0] / max(1, acc[2]),
+                            "us_step_free": 1e6 * acc[1] / max(1, acc[3]),
+                            "contact_fraction": acc[2] / max(1, acc[2] + acc[3])})
+    out: dict = {"models": {}, "clock": "cpu" if cpu else "wall", "repeats": max(1, repeats)}
+    for m, rs in rows.items():
+        o = {k: statistics.median(r[k] for r in rs) for k in rs[0] if k != "status"}
+        o["statuses"] = [r["status"] for r in rs]
+        out["models"][m] = o
+    base = out["models"][models[0]]["us_per_tick_trial"]
+    out["ratio_trial"] = {m: o["us_per_tick_trial"] / base for m, o in out["models"].items()}
+    return out
+
+
+def _main_friction(args: argparse.Namespace, sc) -> int:
+    from shared_control.errors import ScenarioError
+
+    models = [m.strip() for m in args.friction.split(",") if m.strip()]
+    bad = [m for m in models if m not in ("native", "bristle")]
+    if bad or not models:
+        raise ScenarioError(f"--friction {args.friction!r}: expected a comma-separated list of native, bristle")
+    res = compare_friction(sc, models, args.repeats, args.cpu_time)
+    res["scenario"], res["gains"] = sc.name, sc.guidance.mode
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "trial_friction.json").write_text(json.dumps(res, indent=1))
+    if args.json:
+        print(json.dumps(res, indent=1))
+        return 0
+    print(f"bench trial --friction: {sc.name}, gains {sc.guidance.mode}, {res['clock']} clock, "
+          f"{res['repeats']} repeat(s), medians")
+    print(f"  {'model':<8} {'trial us/tick':>13} {'x ' + models[0]:>9} {'World.step in contact':>22} {'free':>7} "
+          f"{'in contact':>10}  status")
+    for m, o in res["models"].items():
+        print(f"  {m:<8} {o['us_per_tick_trial']:13.1f} {res['ratio_trial'][m]:9.2f} {o['us_step_contact']:19.1f} us "
+              f"{o['us_step_free']:7.1f} {100 * o['contact_fraction']:9.1f} %  {', '.join(o['statuses'])}")
+    return 0
+
+
 def main(args: argparse.Namespace) -> int:
     from shared_control.errors import ScenarioError
     from shared_control.scenario import load_scenario
@@ -148,6 +244,8 @@ def main(args: argparse.Namespace) -> int:
         sc = sc.with_seed(args.seed)
     if args.operator:
         sc = sc.with_operator(args.operator)
+    if args.friction:
+        return _main_friction(args, sc)
     res = measure(sc, args.repeats, args.cpu_time, args.breakdown)
     res["scenario"] = sc.name
     res["gains"] = sc.guidance.mode

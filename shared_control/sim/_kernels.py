@@ -629,14 +629,14 @@ def bristle_friction(frs, patches, slots, ncon, con_geom, con_pos, con_frame, co
     # constrained mobility of body a at ref: A6 = (Lambda + N^T R^-1 N)^-1, Lambda = (J M^-1 J^T)^-1
     Li = np.empty((6, 6))
     _mobility6(jminv, jac, nv, Li)
-    H = np.empty((6, 6))
-    A6 = np.empty((6, 6))
-    if not _chol6_inv(Li, H):
+    L0 = np.empty((6, 6))
+    if not _chol6_inv(Li, L0):
         for i in range(6):  # a singular chain: treat the lost directions as very heavy
             Li[i, i] += 1e-9
-        _chol6_inv(Li, H)
-    wv = np.empty(6)
-    NQ = np.zeros((npatch, 6))  # per patch, sum_i w_i / R_i: its normal force falls by NQ . (change of acceleration)
+        _chol6_inv(Li, L0)
+    # each contact's unit normal wrench about ref (into body a) and 1 / R; rows without force are out
+    Wc = np.zeros((ncon, 6))
+    iR = np.zeros(ncon)
     for i in range(ncon):
         if cslot[i] < 0 or qof[cslot[i]] < 0:
             continue
@@ -645,22 +645,14 @@ def bristle_friction(frs, patches, slots, ncon, con_geom, con_pos, con_frame, co
         if efc_force[a] <= 0.0:
             continue
         for k in range(3):
-            wv[k] = sgn * con_frame[i, k]
+            Wc[i, k] = sgn * con_frame[i, k]
         r0, r1, r2 = con_pos[i, 0] - ref[0], con_pos[i, 1] - ref[1], con_pos[i, 2] - ref[2]
-        wv[3] = r1 * wv[2] - r2 * wv[1]
-        wv[4] = r2 * wv[0] - r0 * wv[2]
-        wv[5] = r0 * wv[1] - r1 * wv[0]
-        ir = 1.0 / efc_R[a]
-        q = qof[cslot[i]]
-        for j in range(6):
-            NQ[q, j] += ir * wv[j]
-            for k in range(6):
-                H[j, k] += ir * wv[j] * wv[k]
-    _chol6_inv(H, A6)
-    # patch rows S (3 per patch, as wrenches about ref) and their mobilities G_qq = S_q A6 S_q^T
+        Wc[i, 3] = r1 * Wc[i, 2] - r2 * Wc[i, 1]
+        Wc[i, 4] = r2 * Wc[i, 0] - r0 * Wc[i, 2]
+        Wc[i, 5] = r0 * Wc[i, 1] - r1 * Wc[i, 0]
+        iR[i] = 1.0 / efc_R[a]
+    # patch rows S (3 per patch, as wrenches about ref)
     S = np.zeros((npatch, 3, 6))
-    AS = np.zeros((npatch, 3, 6))  # A6 S_q^T, row by row
-    G = np.zeros((npatch, 3, 3))
     for q in range(npatch):
         c0, c1, c2 = Cs[q, 0] - ref[0], Cs[q, 1] - ref[1], Cs[q, 2] - ref[2]
         for j, t in enumerate((T1[q], T2[q])):
@@ -670,18 +662,6 @@ def bristle_friction(frs, patches, slots, ncon, con_geom, con_pos, con_frame, co
             S[q, j, 5] = c0 * t[1] - c1 * t[0]
         for k in range(3):
             S[q, 2, 3 + k] = Rt[q] * Ns[q, k]
-        for j in range(3):
-            for r in range(6):
-                s_ = 0.0
-                for k in range(6):
-                    s_ += A6[r, k] * S[q, j, k]
-                AS[q, j, r] = s_
-        for i in range(3):
-            for j in range(3):
-                s_ = 0.0
-                for r in range(6):
-                    s_ += S[q, i, r] * AS[q, j, r]
-                G[q, i, j] = s_
     # bristles in this tick's patch coordinates, clipped to the cone; warm start from last tick's force
     Z = np.zeros((npatch, 3))
     F = np.zeros((npatch, 3))
@@ -711,17 +691,13 @@ def bristle_friction(frs, patches, slots, ncon, con_geom, con_pos, con_frame, co
             for k in range(3):
                 p.z[k] = 0.0
             p.theta = 0.0
-    # Y = A6 (W - W_applied): the twist change (per dt) of the forces under trial
+    H = np.empty((6, 6))
+    A6 = np.empty((6, 6))
+    NQ = np.zeros((npatch, 6))  # per patch, sum_i w_i / R_i: its normal force falls by NQ . (change of acceleration)
+    AS = np.zeros((npatch, 3, 6))  # A6 S_q^T, row by row
+    G = np.zeros((npatch, 3, 3))  # G_qq = S_q A6 S_q^T
     Y = np.zeros(6)
-    for r in range(6):
-        s_ = 0.0
-        for k in range(6):
-            s_ -= A6[r, k] * fr.w_applied[k]
-        Y[r] = s_
-    for q in range(npatch):
-        for j in range(3):
-            for r in range(6):
-                Y[r] += AS[q, j, r] * F[q, j]
+    out = np.zeros(npatch, dtype=np.int64)  # 1: the patch separates (no normal force): its rows left the mobility
     stick = np.ones(npatch, dtype=np.int64)
     Fq = Fn.copy()
     Mx = np.empty((3, 3))
@@ -730,60 +706,119 @@ def bristle_friction(frs, patches, slots, ncon, con_geom, con_pos, con_frame, co
     b = np.empty(3)
     Dg = np.empty(3)
     sweeps = 0
-    for sweep in range(fr.max_sweeps):
-        sweeps = sweep + 1
-        change = 0.0
+    # active set: solve; a patch whose normal force the friction under trial takes to zero separates, its
+    # normal rows leave the constrained mobility and the friction is solved again (at most one pass per patch)
+    for _apass in range(npatch + 1):
+        for j in range(6):
+            for k in range(6):
+                H[j, k] = L0[j, k]
+            for q in range(npatch):
+                NQ[q, j] = 0.0
+        for i in range(ncon):
+            if iR[i] == 0.0 or out[qof[cslot[i]]] == 1:
+                continue
+            q = qof[cslot[i]]
+            ir = iR[i]
+            for j in range(6):
+                NQ[q, j] += ir * Wc[i, j]
+                for k in range(6):
+                    H[j, k] += ir * Wc[i, j] * Wc[i, k]
+        _chol6_inv(H, A6)
         for q in range(npatch):
-            # the normal force as the solve will give it with the friction under trial (its linear response)
-            fnq = Fn[q]
-            for r in range(6):
-                fnq -= NQ[q, r] * Y[r]
-            fnq = max(0.0, fnq)
-            Fq[q] = fnq
-            k_b = s0 * fnq
-            fmax = mu * fnq
-            nd = 3 if Rt[q] > 0.0 else 2
-            # b = patch velocity predicted without this patch's own trial force
             for j in range(3):
-                s_ = 0.0
                 for r in range(6):
-                    s_ += S[q, j, r] * (Vp[r] + dt * Y[r])
-                for i in range(3):
-                    s_ -= dt * G[q, j, i] * F[q, i]
-                b[j] = s_
-            gt = G[q, 0, 0] + G[q, 1, 1]
-            m_t = 2.0 / gt if gt > 1e-12 else 1e12
-            m_r = 1.0 / G[q, 2, 2] if G[q, 2, 2] > 1e-12 else 1e12
-            c_t = 2.0 * fr.zeta * np.sqrt(k_b * m_t)
-            c_r = 2.0 * fr.zeta * np.sqrt(k_b * m_r)
-            Dg[0], Dg[1], Dg[2] = k_b * dt + c_t, k_b * dt + c_t, k_b * dt + c_r
+                    s_ = 0.0
+                    for k in range(6):
+                        s_ += A6[r, k] * S[q, j, k]
+                    AS[q, j, r] = s_
             for i in range(3):
                 for j in range(3):
-                    Mx[i, j] = (1.0 if i == j else 0.0) + dt * Dg[i] * G[q, i, j]
-                rhs[i] = -(k_b * Z[q, i] + Dg[i] * b[i])
-            if nd == 2:
-                for i in range(3):
-                    Mx[2, i] = 0.0
-                    Mx[i, 2] = 0.0
-                Mx[2, 2] = 1.0
-                rhs[2] = 0.0
-            _solve3(Mx, rhs, x)
-            fm = np.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2])
-            if fm > fmax:
-                sc = fmax / fm if fm > 0.0 else 0.0
-                for i in range(3):
-                    x[i] *= sc
-                stick[q] = 0
-            else:
-                stick[q] = 1
-            for j in range(3):
-                dF = x[j] - F[q, j]
-                if dF != 0.0:
-                    change = max(change, abs(dF))
+                    s_ = 0.0
                     for r in range(6):
-                        Y[r] += AS[q, j, r] * dF
-                    F[q, j] = x[j]
-        if change <= fr.tol:
+                        s_ += S[q, i, r] * AS[q, j, r]
+                    G[q, i, j] = s_
+        # Y = A6 (W - W_applied): the twist change (per dt) of the forces under trial
+        for r in range(6):
+            s_ = 0.0
+            for k in range(6):
+                s_ -= A6[r, k] * fr.w_applied[k]
+            Y[r] = s_
+        for q in range(npatch):
+            for j in range(3):
+                for r in range(6):
+                    Y[r] += AS[q, j, r] * F[q, j]
+        for _sweep in range(fr.max_sweeps):
+            sweeps += 1
+            change = 0.0
+            for q in range(npatch):
+                if out[q] == 1:
+                    Fq[q] = 0.0
+                    stick[q] = 0
+                    for j in range(3):
+                        dF = -F[q, j]
+                        if dF != 0.0:
+                            change = max(change, abs(dF))
+                            for r in range(6):
+                                Y[r] += AS[q, j, r] * dF
+                            F[q, j] = 0.0
+                    continue
+                # the normal force as the solve will give it with the friction under trial (its linear response)
+                fnq = Fn[q]
+                for r in range(6):
+                    fnq -= NQ[q, r] * Y[r]
+                fnq = max(0.0, fnq)
+                Fq[q] = fnq
+                k_b = s0 * fnq
+                fmax = mu * fnq
+                nd = 3 if Rt[q] > 0.0 else 2
+                # b = patch velocity predicted without this patch's own trial force
+                for j in range(3):
+                    s_ = 0.0
+                    for r in range(6):
+                        s_ += S[q, j, r] * (Vp[r] + dt * Y[r])
+                    for i in range(3):
+                        s_ -= dt * G[q, j, i] * F[q, i]
+                    b[j] = s_
+                gt = G[q, 0, 0] + G[q, 1, 1]
+                m_t = 2.0 / gt if gt > 1e-12 else 1e12
+                m_r = 1.0 / G[q, 2, 2] if G[q, 2, 2] > 1e-12 else 1e12
+                c_t = 2.0 * fr.zeta * np.sqrt(k_b * m_t)
+                c_r = 2.0 * fr.zeta * np.sqrt(k_b * m_r)
+                Dg[0], Dg[1], Dg[2] = k_b * dt + c_t, k_b * dt + c_t, k_b * dt + c_r
+                for i in range(3):
+                    for j in range(3):
+                        Mx[i, j] = (1.0 if i == j else 0.0) + dt * Dg[i] * G[q, i, j]
+                    rhs[i] = -(k_b * Z[q, i] + Dg[i] * b[i])
+                if nd == 2:
+                    for i in range(3):
+                        Mx[2, i] = 0.0
+                        Mx[i, 2] = 0.0
+                    Mx[2, 2] = 1.0
+                    rhs[2] = 0.0
+                _solve3(Mx, rhs, x)
+                fm = np.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2])
+                if fm > fmax:  # radial return onto the cone: the trial's direction, mu fn
+                    sc = fmax / fm if fm > 0.0 else 0.0
+                    for i in range(3):
+                        x[i] *= sc
+                    stick[q] = 0
+                else:
+                    stick[q] = 1
+                for j in range(3):
+                    dF = x[j] - F[q, j]
+                    if dF != 0.0:
+                        change = max(change, abs(dF))
+                        for r in range(6):
+                            Y[r] += AS[q, j, r] * dF
+                        F[q, j] = x[j]
+            if change <= fr.tol:
+                break
+        more = False
+        for q in range(npatch):
+            if out[q] == 0 and Fn[q] > 0.0 and Fq[q] <= 0.0:
+                out[q] = 1
+                more = True
+        if not more:
             break
     # (4) the wrench on body a about ref, into xfrc at the centres of mass; the records
     W = np.zeros(6)

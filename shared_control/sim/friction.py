@@ -55,8 +55,15 @@ critically damped whatever holds the body. Defaults: ``mu`` from ``Taskboard.fri
 4. *Backward-Euler stick trial, patches together*: block Gauss-Seidel over the patches; for patch
    ``q`` with the others fixed, ``(I + dt D G_qq) F = -(k z + D b)``, ``D = k dt + c`` (per slip
    direction), ``b`` the slip predicted without ``q``'s own force; where the trial leaves the cone,
-   radial return to ``mu fn``. Sweeps until no force changes by more than ``tol`` (or
-   ``max_sweeps``).
+   radial return to ``mu fn`` (the trial's direction kept: the sliding force is the projection of
+   the implicit trial onto the cone, never ``-mu fn sign(v)`` of an explicit velocity, so it cannot
+   overshoot a slip that the tick would stop). The normal force under trial is the pre-solve's
+   less its linear response to the friction, ``fn - N_q . A6 (W - W_applied)``. Sweeps until no
+   force changes by more than ``tol`` (or ``max_sweeps``).
+   *Active set*: a patch whose normal force the friction under trial takes to zero separates; its
+   normal rows leave ``A6`` (a separating row is no constraint), its friction is zero and the
+   solve runs again with the new mobility (at most one pass per patch; rows without force in the
+   pre-solve are never in ``A6``).
 5. The friction wrench goes into ``xfrc_applied`` (moved to each body's centre of mass), MuJoCo's
    second solve of the tick (``mj_step2``) takes it, and its normal forces adjust to it.
 

@@ -34,11 +34,11 @@ with 3000 N/m, setpoint 5 mm below the floor: 15 N at rest; ``shared-control ben
   (at the 75 N impact on the floor), 0.47 um at rest, 15.00 N (error 0.01 %). MuJoCo's defaults
   (``solref 0.02 1``, ``solimp 0.9 0.95 0.001 0.5 2``) give 137 um at impact and 24 um at rest,
   comparable to the 75 um side gap.
-- Friction (``ContactSettings.friction_model``): ``"native"`` by default, MuJoCo's own friction
-  rows (``condim 3``); ``"bristle"``: the peg/board geoms have ``condim 1`` (MuJoCo solves the
-  normal force only) and the friction is the elasto-plastic bristle of
-  :mod:`shared_control.sim.friction`, applied by :class:`~shared_control.sim.world.World` each tick
-  (``shared-control bench contact`` measures both models). The native rows' known artefact: a peg sliding
+- Friction (``ContactSettings.friction_model``): ``"bristle"`` by default, the peg/board geoms
+  have ``condim 1`` (MuJoCo solves the normal force only) and the friction is the elasto-plastic
+  bristle of :mod:`shared_control.sim.friction`, applied by :class:`~shared_control.sim.world.World`
+  each tick; ``"native"``: MuJoCo's own friction rows (``condim 3``) (``shared-control bench
+  contact`` measures both models). The native rows' known artefact, the reason for the default: a peg sliding
   along a wall chatters (44 % of the contact ticks of a 40 mm slide at 20 mm/s with 2.25 N on
   the wall are new contacts, one tick of ~10 N then 3-4 ticks off the wall; 75 % of the careful
   expert's contact ticks in lab_6dof, seed 1, no guidance). The friction rows, at the normal's

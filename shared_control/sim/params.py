@@ -130,9 +130,9 @@ class ContactSettings:
     multiccd: bool = True
     #: Peg/board friction: ``"native"`` (MuJoCo's own friction rows, ``condim`` 3 with the cone, solref and
     #: noslip above) or ``"bristle"`` (MuJoCo's normal contact, ``condim`` 1, with the elasto-plastic bristle
-    #: friction of :mod:`shared_control.sim.friction`). Native by default while the 1-DoF joystick loop
-    #: needs the damping of MuJoCo's friction rows to settle on the board (see that module).
-    friction_model: str = "native"
+    #: friction of :mod:`shared_control.sim.friction`, the default: the native rows make a sliding contact
+    #: chatter, see :mod:`shared_control.sim.mjcf`).
+    friction_model: str = "bristle"
     #: The bristle's stiffness per unit normal force ``sigma0`` [1/m] (presliding ``mu / sigma0`` at the onset of sliding).
     bristle_stiffness_per_m: float = 1e5
     #: The bristle's damping ratio (1: critically damped with the patch's effective mass).

@@ -4,10 +4,10 @@ A :class:`World` is built from a :class:`~shared_control.sim.params.Scene` (vali
 owns a MuJoCo model of two KUKA LWR 4+ arms 0.5 m apart, the peg-in-hole taskboard, the force
 sensors and the camera (:mod:`shared_control.sim.mjcf`). One :meth:`World.step` is one physics and
 control tick (1 ms by default): ``mj_step1`` -> arm 1's scripted joint targets and arm 2's Cartesian
-impedance law (:mod:`shared_control.sim.controller`) -> the peg/board friction (with
+impedance law (:mod:`shared_control.sim.controller`) -> the peg/board friction (with the default
 ``friction_model = "bristle"``: :class:`~shared_control.sim.friction.BristleFriction` pre-solves
 the normal forces and applies the friction as a wrench on the peg, its reaction on the board; with
-the default ``"native"``, MuJoCo's own friction rows, nothing here) -> ``mj_step2``. Time is an integer tick count.
+``"native"``, MuJoCo's own friction rows, nothing here) -> ``mj_step2``. Time is an integer tick count.
 
 Frames (all poses are 4x4 homogeneous transforms ``T_a_b``, b in a, SI units):
 
