@@ -485,8 +485,8 @@ def bristle_release(frs, patches, xfrc):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def bristle_friction(frs, patches, slots, ncon, con_geom, con_pos, con_frame, con_efc, efc_force, efc_R, dyn,
-                     jac, jminv, ref, xipos, xfrc):  # pragma: no cover - compiled
+def bristle_friction(frs, patches, slots, ncon, con_geom, con_pos, con_frame, con_efc, efc_force, efc_R, qvel, qacc,
+                     qacc_warmstart, jac, jminv, ref, xipos, xfrc):  # pragma: no cover - compiled
     """One tick of bristle friction between body a (moving) and body b (fixed); see :mod:`shared_control.sim.friction`.
 
     Call after MuJoCo's constraint solve of this tick with last tick's friction still in ``xfrc``
@@ -495,8 +495,8 @@ def bristle_friction(frs, patches, slots, ncon, con_geom, con_pos, con_frame, co
     ``con_*`` the contact list's ``geom`` (n, 2), ``pos`` (n, 3), ``frame`` (n, 9) and
     ``efc_address`` (n,) for its first ``ncon`` rows (condim 1: one normal row each; an empty
     ``efc_address`` when every contact of the model has condim 1: its rows are then the last
-    ``ncon`` of ``efc_force``, in contact order); ``dyn`` the
-    tuple ``(qvel, qacc, qacc_warmstart)``; ``jac`` (6, nv) ``[Jp; Jr]`` of body a at the reference
+    ``ncon`` of ``efc_force``, in contact order); ``qvel``, ``qacc``,
+    ``qacc_warmstart`` MuJoCo's (nv,) arrays; ``jac`` (6, nv) ``[Jp; Jr]`` of body a at the reference
     point ``ref`` (3,), ``jminv`` (6, nv) ``jac M^-1``; ``xipos`` the bodies' centres of mass. Steps: (1) each bristle moves
     by the displacement that happened on the last tick (``dt`` times the velocity ``qvel`` now at
     last tick's centre), is projected onto the new tangent plane and clipped to the cone; (2) the
@@ -510,7 +510,6 @@ def bristle_friction(frs, patches, slots, ncon, con_geom, con_pos, con_frame, co
     """
     fr = frs[0]
     off = efc_force.shape[0] - ncon if con_efc.shape[0] == 0 else -1
-    qvel, qacc, qacc_warmstart = dyn
     slot_a, slot_b = slots[0], slots[1]
     com_a, com_b = xipos[fr.body_a], xipos[fr.body_b]
     nv = jac.shape[1]
@@ -583,6 +582,14 @@ def bristle_friction(frs, patches, slots, ncon, con_geom, con_pos, con_frame, co
             continue
         idx[npatch] = s
         npatch += 1
+    if npatch == 0:  # contacts, none of them between a and b: nothing to apply
+        for i in range(6):
+            fr.w_applied[i] = 0.0
+            xfrc[fr.body_a, i] = 0.0
+            xfrc[fr.body_b, i] = 0.0
+        fr.sweeps = 0
+        fr.npatch = 0
+        return
     # centres, normals, tangent bases, torsional radii
     T1 = np.zeros((npatch, 3))
     T2 = np.zeros((npatch, 3))

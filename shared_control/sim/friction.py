@@ -81,22 +81,25 @@ Dry aluminium on anodised or oxidised aluminium has ``mu`` 0.3-0.6; unfilled PEE
 0.3-0.45; the static coefficient equals the kinetic one here (a choice: a higher static coefficient
 makes wedges hold at larger tilts).
 
-**Not yet the default** (``ContactSettings.friction_model = "native"`` is). A 1-DoF joystick pushed
-onto the board's top at 0.23 m/s hopped in a limit cycle of 700-900 N impacts with this friction
-(at mu 0.15, 0.3, 0.6, any bristle stiffness or damping) and equally without friction; only the
-damping of MuJoCo's friction rows below the cone settled it. That cause was the loop, not the
-contact: the setpoint sent to the slave had no twist, so the impedance damping ``D (v_d - v)`` had
-``v_d = 0`` and reflected no damping to the 0.2 kg handle once the peg stopped on the board
-(:mod:`shared_control.teleop.remote` now sends the master's scaled velocity, as the trial's tick
-always did; the handle then settles with this friction). What still holds the switch back: the
-fast novice with precision guidance on lab_6dof (its own seed) wedges the peg 1.2 deg tilted
-between two opposite walls (normal forces 350-750 N per patch) and the patches' sliding friction
-then flips sign every tick for 6 ticks (+-400 N on the taskboard), which the trial's stability flag
-calls a failure. A period-2 flip is the solve's doing, not Coulomb's (a Coulomb slip from 90 mm/s
-with the 2 kg the flips imply stops within the tick). A likely cause, not yet verified: the
-constrained mobility treats the wedge's normal rows as bilateral, so it underestimates how freely
-the peg moves along the walls, the stick trial asks for more than ``mu fn`` and the sliding force
-overshoots.
+**The default** (``ContactSettings.friction_model = "bristle"``; ``"native"`` keeps MuJoCo's own
+friction rows). Two earlier hold-ups are gone. A 1-DoF joystick pushed onto the board's top hopped
+in a limit cycle of 700-900 N impacts with either model; the cause was the loop, whose setpoint had
+no twist, so the impedance damping ``D (v_d - v)`` reflected no damping to the handle
+(:mod:`shared_control.teleop.remote` now sends the master's scaled velocity). The fast novice on
+lab_6dof, once flagged unstable while wedged 1.2 deg between two walls (350-750 N per patch, the
+sliding friction flipping sign every tick), does not wedge on the current loop: seed 1 with
+precision guidance inserts at 21.7 s (peak 138 N, two patches sliding), without guidance at 11.4 s
+(peak 62 N and 37.5 um at its first impact, one patch sliding onto the chamfer at 0.6 mm depth;
+the 688 N and 240 um once reported there do not reproduce). That was so before the active set
+above was added; the active set guards the case itself, where a wedge's separating rows would
+otherwise stiffen the mobility that the stick trial uses.
+
+Which modelling choices move what: ``sigma0`` and ``zeta`` set the presliding (``mu / sigma0``)
+and its recoil after a slip stops, not the sliding force; ``mu`` sets the sliding force and the
+range of tilts over which a peg in two-point contact can wedge (Whitney, "Quasi-static assembly of
+compliantly supported rigid parts", J. Dyn. Syst. Meas. Control 104, 1982: wedging needs a tilt
+below about ``mu`` times the clearance ratio); a static coefficient above the kinetic one (not
+modelled) would widen that range.
 
 The moving body's inertia, its Jacobian and ``J M^-1`` come from the caller (the slave's impedance
 controller computes them each tick at the peg tip); the fixed body is taken as not moving. Same
@@ -184,7 +187,7 @@ class BristleFriction:
         presolve, stage = mujoco.mj_forwardSkip, int(mujoco.mjtStage.mjSTAGE_VEL)
         kernel, release = K.bristle_friction, K.bristle_release
         state, patches, slots, coms, xfrc = self.state, self.patches, self._slots, d.xipos, d.xfrc_applied
-        dyn = (d.qvel, d.qacc, d.qacc_warmstart)  # fixed-size arrays: their memory never moves
+        qvel, qacc, qwarm = d.qvel, d.qacc, d.qacc_warmstart  # fixed-size arrays: their memory never moves
         derived = self._efc_derived
         no_adr = np.zeros(0, dtype=np.int32)
         on = [False]
@@ -195,7 +198,7 @@ class BristleFriction:
                 presolve(m, d, stage, 1)  # actuation, smooth dynamics, constraint solve; no sensors
                 c = d.contact
                 kernel(state, patches, slots, ncon, c.geom, c.pos, c.frame, no_adr if derived else c.efc_address,
-                       d.efc_force, d.efc_R, dyn, jac, jminv, ref, coms, xfrc)
+                       d.efc_force, d.efc_R, qvel, qacc, qwarm, jac, jminv, ref, coms, xfrc)
                 on[0] = True
             elif on[0]:
                 release(state, patches, xfrc)
