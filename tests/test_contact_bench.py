@@ -42,3 +42,14 @@ def test_an_unknown_key_is_refused_with_the_allowed_ones():
         parse_setting("damping=3")
     with pytest.raises(InputError, match=r"--setting solref='a,b': not a valid value"):
         parse_setting("solref=a,b")
+
+
+def test_bench_trial_refuses_an_unknown_friction_model():
+    import argparse
+
+    from shared_control.bench.trial import _main_friction
+    from shared_control.errors import ScenarioError
+
+    args = argparse.Namespace(friction="native,lugre", repeats=1, cpu_time=True, json=False, out="unused")
+    with pytest.raises(ScenarioError, match=r"--friction 'native,lugre': expected a comma-separated list of native, bristle"):
+        _main_friction(args, None)
