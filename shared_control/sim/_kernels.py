@@ -503,8 +503,10 @@ def bristle_friction(frs, patches, slots, ncon, con_geom, con_pos, con_frame, co
     patches of this tick (force-weighted centre, normal, torsional radius); (3) block Gauss-Seidel
     over the patches of the backward-Euler stick trial with the constrained mobility, sliding at
     ``mu fn`` where the trial leaves the cone, ``fn`` the normal force the solve will give with the
-    friction under trial (its linear response ``fn - N_q . dacc``); (4) the friction wrench into ``xfrc`` (body a) and its
-    reaction (body b). Writes the patch records, ``fr.w_applied``, ``fr.sweeps``, ``fr.npatch``;
+    friction under trial (its linear response ``fn - N_q . dacc``), repeated with the mobility
+    recomputed without a patch that this takes to zero normal force (the active set: it separates);
+    (4) the friction wrench into ``xfrc`` (body a) and its reaction (body b). Writes the patch
+    records, ``fr.w_applied``, ``fr.sweeps`` (over all passes), ``fr.npatch``;
     ``qacc_warmstart`` gets the pre-solve's ``qacc`` (the next solve starts there). ``frs`` is the (1,)
     array of the :data:`FRICTION` record (an array passes to compiled code faster than a record).
     """
