@@ -259,6 +259,21 @@ def _report(db: Path, baseline: str | None = None) -> tuple[str, list[str]]:
     return rep.text, paths
 
 
+def _headline(p: Prepared, tuned: Any) -> Any:
+    """The fair comparison's paragraph (:mod:`shared_control.study.headline`) of a study whose fixed gain
+    was tuned, written to DIR/headline.md; None when the study lacks precision or none."""
+    from shared_control.study.headline import headline
+    from shared_control.study.store import ResultsStore
+
+    ids = {t.trial_id for t in p.design.trials}
+    with ResultsStore.open(p.db) as st:
+        recs = [r for r in st.records() if r["trial_id"] in ids]
+    head = headline(recs, tuned.best, tuning=tuned)
+    if head is not None:
+        (p.out / "headline.md").write_text(head.text + "\n")
+    return head
+
+
 def _raise_interrupt(signum, frame):  # SIGTERM stops the study like Ctrl-C
     raise KeyboardInterrupt
 
@@ -350,8 +365,13 @@ def main(args: argparse.Namespace) -> int:
             "warm_up_s": summary.warm_up_s, "database": str(p.db), "exports": exported, "report": report_paths,
             "recordings": rec_files, "side_by_side": [str(x) for x in merged],
             "workers_lost": summary.workers_lost, "trials_rescheduled": summary.rescheduled}
+    head = None
     if tuned is not None:
         info["tuning"] = tuned.as_dict()
+        if tuned.tune.name == "fixed":
+            head = _headline(p, tuned)
+            if head is not None:
+                info["headline"] = head.data
     if args.json:
         print(json.dumps(info, indent=1))
         return 0
@@ -374,6 +394,8 @@ def main(args: argparse.Namespace) -> int:
         print("\n" + text)
     if tuned is not None:
         print("\n" + tuned.text())
+    if head is not None:
+        print("\n" + _wrap(head.text))
     print(f"\nresults: {p.db}")
     for x in exported:
         print(f"export: {x}")
