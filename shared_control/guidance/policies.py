@@ -180,11 +180,32 @@ def p_within_1d(lam: Array) -> Array:
         return np.where(lam > 0.0, erf(1.0 / np.sqrt(2.0 * np.where(lam > 0.0, lam, 1.0))), 1.0)
 
 
+def arbitration_confidence(lam: Array) -> float:
+    """``c = prod_k P(|e_k| < 1)`` over the guided principal directions' variances ``lam`` in tolerance
+    units (module docstring, ``arbitration``); 1 for no guided direction."""
+    return float(np.prod(p_within_1d(lam)))
+
+
 def arbitration_alpha(lam: Array) -> float:
-    """``alpha = clip((c - c_lo) / (c_hi - c_lo), 0, 1)``, ``c = prod_k P(|e_k| < 1)`` (module docstring)."""
-    c = float(np.prod(p_within_1d(lam)))
+    """``alpha = clip((c - c_lo) / (c_hi - c_lo), 0, 1)``, ``c`` = :func:`arbitration_confidence` (module
+    docstring)."""
+    c = arbitration_confidence(lam)
     lo, hi = ARBITRATION_THRESHOLDS
     return min(1.0, max(0.0, (c - lo) / (hi - lo)))
+
+
+def guided_eigenvalues(C: Array, depth_m: float, w: Array, idx: Index, inflation: float = 1.0) -> Array:
+    """The eigenvalues ``lambda_k`` (ascending, >= 0) of ``Z_g``, the hole covariance ``C`` (6, 6, hole
+    frame, SI) inflated by ``inflation`` (``C <- F^2 C``) in the fixture's coordinates at depth ``depth_m``
+    [m] and tolerance units (``w = 1 / tolerance``, (6,)), on the guided directions ``idx`` (module
+    docstring's notation)."""
+    from shared_control.guidance.gains import fixture_covariance
+
+    if idx.size == 0:
+        return np.zeros(0)
+    Z = fixture_covariance(C * (inflation * inflation), depth_m) * np.outer(w, w)
+    Zg = Z[np.ix_(idx, idx)]
+    return np.maximum(np.linalg.eigvalsh(0.5 * (Zg + Zg.T)), 0.0)
 
 
 def target_scale(policy: Policy, C: Array, depth_m: float, w: Array, idx: Index, S: Array) -> None:
@@ -216,9 +237,7 @@ def target_scale(policy: Policy, C: Array, depth_m: float, w: Array, idx: Index,
             h2 = POE_OPERATOR_SPREAD ** 2
             _eig_scale(Z[np.ix_(idx, idx)], lambda lam: h2 / (1.0 + h2 + lam), idx, S)
         else:  # arbitration
-            Zg = Z[np.ix_(idx, idx)]
-            lam = np.linalg.eigvalsh(0.5 * (Zg + Zg.T)) if idx.size else np.zeros(0)
             S[:] = 0.0
-            S[idx, idx] = arbitration_alpha(np.maximum(lam, 0.0))
+            S[idx, idx] = arbitration_alpha(guided_eigenvalues(C, depth_m, w, idx))
     if G != 1.0:
         S *= G
