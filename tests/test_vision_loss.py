@@ -52,6 +52,42 @@ def test_sixty_percent_dropped_frames_usable_growing_and_shrinking():
     assert grew > 100 and shrank >= 0.9 * gaps > 5
 
 
+def test_lost_frames_grow_the_covariance_and_a_returning_frame_resets_it():
+    """Two perceptions of one approaching world with the same seed, one losing 60 % of the frames: while
+    frames are missing the lossy one's covariance is never below the one it had at its last frame (PSD
+    order) and strictly above it once the arms have moved; at every frame that comes back it equals (to
+    round-off) the covariance of the one that saw every frame: the allowance for motion is dropped with
+    the old frame, as a filter's update would."""
+    w = World(Scene(camera_path=PATH))
+    lossy = Perception(w, PerceptionConfig(drop_probability=0.6, scales=LAB), np.random.default_rng(7))
+    every = Perception(w, PerceptionConfig(drop_probability=0.0, scales=LAB), np.random.default_rng(7))
+    lossy.tick(0)
+    every.tick(0)
+    returns = above = 0
+    missed = False
+    C_last = None if lossy.estimate is None else lossy.estimate.cov_hole.copy()
+    for _ in range(2000):
+        w.step()
+        lossy.tick(w.tick)
+        every.tick(w.tick)
+        t = w.tick
+        if lossy.estimate is None:  # no frame found yet
+            continue
+        C = lossy.estimate.cov_hole
+        if t % 80 == 0 and lossy.last_vision.found:  # a frame: the same covariance as with every frame
+            np.testing.assert_allclose(C, every.estimate.cov_hole, rtol=1e-12,
+                                       atol=1e-12 * np.abs(C).max())
+            returns += missed
+            missed = False
+            C_last = C.copy()
+        elif t % 10 == 0 and C_last is not None:
+            missed = missed or t % 80 == 0
+            lam = np.linalg.eigvalsh(0.5 * ((C - C_last) + (C - C_last).T))
+            assert lam[0] >= -1e-12 * np.abs(C_last).max(), t
+            above += missed and np.trace(C) > np.trace(C_last)
+    assert returns > 5 and above > 50
+
+
 def test_no_motion_no_growth_and_stale_past_the_timeout():
     w = World()  # camera held, nothing moves
     p = Perception(w, PerceptionConfig(drop_probability=1.0, vision_timeout_s=0.5), np.random.default_rng(1))
@@ -101,3 +137,19 @@ def test_nees_with_sixty_percent_dropped_frames_is_consistent():
                     per_seed[i].append(estimate_error(p.estimate, T_true)[1])
     lo, hi = nees_bounds(6, n, 0.95)
     assert lo < np.mean([np.mean(v) for v in per_seed]) < hi
+
+
+@pytest.mark.slow
+def test_a_trial_with_sixty_percent_of_frames_dropped_keeps_its_estimate_usable():
+    """The default scenario, 4 s of a trial with perception.drop_probability = 0.6: the estimate is valid
+    on at least 95 % of the ticks after the first camera frame that found the hole."""
+    import shared_control as sc
+
+    scenario = sc.replace(sc.load_scenario("lab_6dof"), {"perception.drop_probability": 0.6,
+                                                         "scenario.time_limit_s": 4.0})
+    res = sc.run_trial(scenario, gains="precision", operator="careful_expert", seed=3)
+    sig = sc.trial_signals(res, ["est_valid", "vision"])
+    frames = sig["vision"][:, 0] > 0.5
+    found = np.flatnonzero(frames & (sig["vision"][:, 1] > 0.5))
+    assert found.size > 5 and 0.45 < np.mean(sig["vision"][frames, 2]) < 0.75  # about 60 % of frames lost
+    assert np.mean(sig["est_valid"][found[0]:] > 0.5) >= 0.95
