@@ -193,6 +193,24 @@ def test_gains():
         parse_gains("fixed,fixed")
     with pytest.raises(ScenarioError, match="expected a comma-separated list"):
         parse_gains("")
+    # every policy of the literature, by its canonical spec (fixed@1 is the nominal fixed gain)
+    assert parse_gains("none,fixed@0.1,fixed@0.3,fixed@1,precision,thesis,p_within,arbitration,poe~1,precision~2.0") \
+        == ("none", "fixed@0.1", "fixed@0.3", "fixed", "precision", "thesis", "p_within", "arbitration", "poe",
+            "precision~2")
+    with pytest.raises(ScenarioError, match=r"a mode appears twice \('fixed' and 'fixed@1' are both 'fixed'\)"):
+        parse_gains("fixed,fixed@1")
+
+
+def test_compare_help_lists_every_policy(capsys):
+    from shared_control.cli import main
+    from shared_control.guidance.policies import POLICIES
+
+    with pytest.raises(SystemExit):
+        main(["compare", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    start = text.index("--gains GAINS comma")
+    gains = text[start:text.index("--operators NAMES", start)]
+    assert all(name in gains for name in POLICIES) and "NAME[@G][~F]" in gains
 
 
 def test_a_sweep_that_changes_the_master_is_checked_against_the_operators():

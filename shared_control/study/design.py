@@ -323,7 +323,10 @@ def trial_id(scenario_digest: str, gains: str, operator_sha256: str, seed: int, 
 
 
 def parse_gains(text: str | list[str]) -> tuple[str, ...]:
-    """``"none,fixed,precision"`` -> the checked modes (no duplicates, at least one)."""
+    """``"none,fixed,precision"`` -> the checked modes, each as its canonical policy spec (``fixed@1`` is
+    ``fixed``, ``fixed@0.30`` is ``fixed@0.3``; :attr:`~shared_control.guidance.policies.Policy.spec`), no
+    duplicates after that, at least one."""
+    from shared_control.guidance.policies import parse_policy
     from shared_control.scenario import GAIN_MODES
 
     items = [g.strip() for g in (text.split(",") if isinstance(text, str) else text)]
@@ -333,9 +336,14 @@ def parse_gains(text: str | list[str]) -> tuple[str, ...]:
 
     for g in items:
         check_gain_mode("--gains", g)
-    if len(set(items)) != len(items):
-        raise ScenarioError(f"--gains {text!r}: a mode appears twice")
-    return tuple(items)
+    specs = [parse_policy(g).spec for g in items]
+    seen: dict[str, str] = {}
+    for g, c in zip(items, specs):
+        if c in seen:
+            same = "" if seen[c] == g else f" ({seen[c]!r} and {g!r} are both {c!r})"
+            raise ScenarioError(f"--gains {text!r}: a mode appears twice{same}")
+        seen[c] = g
+    return tuple(specs)
 
 
 def build_design(scenario: str | Path, *, gains: tuple[str, ...] = ("none", "fixed", "precision"),
