@@ -50,7 +50,7 @@ def _rec(g, seed, ok, hidden, nees=6.0):
 def test_summary_rows_and_table():
     recs = [_rec(g, s, ok, h, 24.0) for s in range(1, 9)
             for g, ok, h in (("none", True, 0.1), ("fixed", s <= 2, 0.5), ("precision~2", True, 0.1 + 0.01 * s))]
-    rows = mismatch.summarise(2.0, recs, "precision~2")
+    rows = mismatch.summarise(2.0, recs, "precision~2", ("none", "fixed"))
     by = {r["gains"]: r for r in rows}
     assert [r["gains"] for r in rows] == ["none", "fixed", "precision~2"]
     assert (by["fixed"]["successes"], by["fixed"]["n"]) == (2, 8) and by["precision~2"]["tuned"]

@@ -89,13 +89,17 @@ def _mean(xs: list[float]) -> float | None:
     return sum(xs) / len(xs) if xs else None
 
 
-def summarise(ratio: float, records: list[dict[str, Any]], tuned: str) -> list[dict[str, Any]]:
-    """One row per policy at one ratio (module docstring); ``tuned`` is the tuned spec."""
+def summarise(ratio: float, records: list[dict[str, Any]], tuned: str,
+              order: tuple[str, ...] = ()) -> list[dict[str, Any]]:
+    """One row per policy at one ratio (module docstring); ``tuned`` is the tuned spec; rows in ``order``
+    (the ``--gains`` order), then the tuned spec, then any other policy in the records."""
     from shared_control.study.inference import wilson_interval
     from shared_control.study.stats import POOLED, analyze, gain_key
 
     recs = [r for r in records if r["status"] != "error"]
-    modes = sorted({r["gains"] for r in recs}, key=gain_key)
+    found = {r["gains"] for r in recs}
+    first = [g for g in (*order, tuned) if g in found]
+    modes = list(dict.fromkeys(first + sorted(found - set(first), key=gain_key)))
     have = {k for r in recs for k, v in r["metrics"].items() if isinstance(v, (int, float))}
     ops = {r["operator"] for r in recs}
     st = analyze(recs, baseline="none", metrics=[m for m in ("task_time_s", "hidden_mean_N") if m in have],
@@ -182,6 +186,7 @@ def main(args: argparse.Namespace) -> int:
     from shared_control.checks import check_writable_folder
     from shared_control.commands.compare import prepare, run_prepared
     from shared_control.study import tuning
+    from shared_control.study.design import parse_gains
     from shared_control.study.store import ResultsStore
 
     ratios = parse_ratios(args.ratios)
@@ -205,7 +210,7 @@ def main(args: argparse.Namespace) -> int:
         ids = {t.trial_id for t in p.design.trials}
         with ResultsStore.open(p.db) as st:
             recs = [x for x in st.records() if x["trial_id"] in ids]
-        rows += summarise(r, recs, tuned.best)
+        rows += summarise(r, recs, tuned.best, parse_gains(args.gains))
         choices[f"{r:g}"] = tuned.as_dict()
         if not args.quiet:
             print(tuned.text(), flush=True)
