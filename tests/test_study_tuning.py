@@ -90,3 +90,6 @@ def test_tuned_study_holds_out_its_training_seeds(tmp_path, capsys):
     assert sorted({r["seed"] for r in train}) == [20, 21] and {r["gains"] for r in train} == {"fixed@0.3", "fixed"}
     assert sorted({r["seed"] for r in evaluation}) == [5, 6]
     assert {r["gains"] for r in evaluation} == {"none", "precision", choice["best"]}
+    head = (out / "headline.md").read_text()  # the fair comparison's paragraph, from the store
+    assert head.startswith("Fair comparison on 2 held-out pairs") and f"{choice['best']} " in head
+    assert "Verdict for precision" in head and "Verdict for precision" in " ".join(text.split())
