@@ -17,8 +17,8 @@ It ends with the statistics table, the tuning table, and the headline paragraph
 tuned fixed gain and against none, with paired intervals, Holm p and a verdict; also in
 ``DIR/headline.md``), then the paths of the database, the report, the plots and the recordings of
 the trials that did not succeed (``--record none`` skips them). Interrupted, the same command
-resumes (both phases). Budget: under 5 minutes on a 2-core machine from a fresh install, numba's
-first compile included: 30 training and 120 evaluation trials.
+resumes (both phases). Its size, 30 training and 120 evaluation trials, is the default study's
+150, chosen to keep the main job within its time budget (README, "Guidance policies").
 """
 
 from __future__ import annotations
