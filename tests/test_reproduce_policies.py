@@ -73,3 +73,15 @@ def test_plot_writes_a_png(tmp_path):
 def test_bad_ratios_are_refused(bad):
     with pytest.raises(InputError, match="--ratios"):
         mismatch.parse_ratios(bad)
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["reproduce", "arbitration", "--seeds", "0"], "--seeds 0: expected a whole number >= 1"),
+    (["reproduce", "arbitration", "--operators", " , "], "--operators ' , ': expected comma-separated"),
+    (["reproduce", "mismatch", "--ratios", "1,-2"], "--ratios '1,-2': expected distinct numbers > 0"),
+])
+def test_bad_arguments_are_one_paragraph_and_exit_code_2(argv, match, capsys, tmp_path):
+    from shared_control.cli import main
+
+    assert main(argv + ["--out", str(tmp_path / "x")]) == 2
+    assert match in capsys.readouterr().err
