@@ -1,0 +1,399 @@
+"""The reference device adapter: a simulated haptic device speaking the bridge's wire format.
+
+``shared-control device-sim --connect HOST:PORT [--operator NAME] [--seed N]`` (or ``python -m
+shared_control.live.adapter ...``) is what a lab's adapter for a real device does, with the device
+simulated: the master model of :mod:`shared_control.teleop.masters` (the preset the HELLO names,
+loaded with the operator's arm as a trial loads it) held by a scripted operator profile, which sees
+the screen the COMMANDs carry and feels the wrench they command. It
+
+1. sends its rest STATE every 20 ms until ``live`` answers with HELLO (the session), builds the
+   operator's context from it (:class:`~shared_control.operator.protocol.OperatorContext`) and
+   acknowledges (a STATE echoing seq 0);
+2. paced session (``"paced": true`` in the HELLO): from the first COMMAND on, steps the device at
+   1 kHz on its own clock with the newest COMMAND's wrench (zero when none came for
+   :data:`COMMAND_TIMEOUT_S`: an adapter must never keep rendering a stale force) and sends its STATE
+   after every step; lock-step session: steps once per COMMAND and answers it (``echo_seq``), a
+   repeated COMMAND answered again with the same STATE;
+3. stops at a BYE, or when no COMMAND came for :data:`SILENCE_EXIT_S`.
+
+A real device's adapter replaces :class:`SimulatedDevice` by the SDK's calls, once per tick:
+read the handle's pose and velocity (Force Dimension ``dhdGetPosition`` / ``drdGetPositionAndOrientationFrame``
+and ``dhdGetLinearVelocity``; OpenHaptics ``hdGetDoublev(HD_CURRENT_TRANSFORM)`` and
+``HD_CURRENT_VELOCITY`` in a scheduler callback; Haply's Inverse3 ``device.end_effector_force(...)``
+returns the position and velocity), convert to metres, the task axes and the home at the origin,
+send it; apply the COMMAND's force and torque (``dhdSetForceAndTorque``; ``HD_CURRENT_FORCE``;
+``end_effector_force``) within the device's limits. See the README's "Live sessions".
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import select
+import socket
+import sys
+import time
+from typing import Any
+
+import numpy as np
+
+from shared_control.errors import InputError, SharedControlError
+from shared_control.live import wire
+
+#: No COMMAND for this long: the adapter renders zero wrench [s].
+COMMAND_TIMEOUT_S = 0.05
+#: No COMMAND for this long: the adapter ends [s].
+SILENCE_EXIT_S = 5.0
+ANNOUNCE_S = 0.02
+
+
+class SimulatedDevice:
+    """A master model with a scripted operator's hand on it (module docstring).
+
+    ``profile``: an operator profile (file or shipped name); ``seed``: the trial seed whose
+    ``operator`` stream draws it (:func:`shared_control.trial.child_generators`), so the device's
+    operator is the one an in-process trial of that seed has.
+    """
+
+    def __init__(self, profile: str, seed: int) -> None:
+        from shared_control.operator.profile import load_operator
+        from shared_control.paths import resolve_operator
+        from shared_control.trial import child_generators
+
+        path = resolve_operator(profile)
+        if not path.is_file():
+            raise InputError(f"--operator {profile}: operator file not found")
+        self.operator = load_operator(path, child_generators(seed)["operator"])
+        self.master: Any = None
+        self.tick = 0
+
+    def start(self, hello: dict[str, Any]) -> None:
+        """Build the master the HELLO names and reset the operator with the session's context."""
+        from shared_control.operator.arm import loaded_master_params
+        from shared_control.operator.protocol import OperatorContext, OperatorObservation
+        from shared_control.teleop.masters import Impedance6Dof, Impedance6Params, preset
+
+        if hello.get("master_kind") != "6dof":
+            raise InputError(f"HELLO: master_kind {hello.get('master_kind')!r}: the simulated device is a 6-DoF master")
+        params = loaded_master_params(preset(str(hello["master_preset"])), self.operator.arm)
+        if not isinstance(params, Impedance6Params):
+            raise InputError(f"HELLO: master_preset {hello['master_preset']!r} is not a 6-DoF master")
+        tick_s = float(hello["tick_s"])
+        self.master = Impedance6Dof(params, tick_s)
+        keys = ("master_kind", "tick_s", "time_limit_s", "position_scale", "force_scale", "workspace_shape",
+                "workspace_m", "workspace_margin_m", "R_handle_peg", "entry_tolerance_m", "video_lag_s")
+        ctx = {k: hello[k] for k in keys}
+        ctx["workspace_m"] = tuple(ctx["workspace_m"])
+        ctx["R_handle_peg"] = np.asarray(ctx["R_handle_peg"], dtype=float)
+        self.operator.reset(OperatorContext(**ctx))
+        self.obs = OperatorObservation()
+        self.tick = 0
+
+    def step(self, cmd: wire.Command | None) -> None:
+        """One tick: the operator sees the device and the command's screen, its hand and the command's
+        wrench (zero without one) move the device."""
+        m, obs = self.master, self.obs
+        obs.tick = self.tick
+        obs.p_m, obs.R_master = m.pose_measured()
+        obs.v_m_s3, obs.omega_rad_s = m.velocity_m_s, m.omega_rad_s
+        obs.force_felt3_N, obs.torque_felt_Nm = m.force_applied_N, m.torque_applied_Nm
+        if cmd is not None:
+            obs.T_peg_hole_seen = cmd.T_peg_hole_seen
+            obs.seen = bool(cmd.screen & wire.SCREEN_SEEN)
+            obs.inserted_seen = bool(cmd.screen & wire.SCREEN_INSERTED)
+            f, t = cmd.force_N, cmd.torque_Nm
+        else:
+            f = t = np.zeros(3)
+        hand = self.operator.act(obs)
+        m.step(f, t, hand)
+        self.tick += 1
+
+    def state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+        """``(p, R, v, omega, flags)`` to send (the encoders' pose; QUIT once the operator is done)."""
+        m = self.master
+        p, R = m.pose_measured()
+        return p, R, m.velocity_m_s, m.omega_rad_s, wire.STATE_QUIT if self.operator.done else 0
+
+
+class Adapter:
+    """The UDP client around a device (:class:`SimulatedDevice` or anything with ``start``, ``step``,
+    ``state``): the handshake, then the paced or lock-step session (module docstring)."""
+
+    def __init__(self, host: str, port: int, device: Any, log=None) -> None:
+        self.addr = (host, port)
+        self.device = device
+        self.log = log or (lambda msg: None)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setblocking(False)
+        self.seq = 0
+        self.peer_seq = -1
+        self.last_cmd: wire.Command | None = None
+        self.last_cmd_ns = 0
+        self.counters = {"commands": 0, "malformed": 0, "stale": 0, "steps": 0}
+        self.ended = ""
+
+    def _send_state(self, echo_seq: int, echo_t_ns: int, rest: bool = False) -> None:
+        self.seq += 1
+        if rest or self.device.master is None:
+            p, R, v, w, flags = np.zeros(3), np.eye(3), np.zeros(3), np.zeros(3), 0
+        else:
+            p, R, v, w, flags = self.device.state()
+        pkt = wire.pack_state(self.seq, time.perf_counter_ns(), echo_seq, echo_t_ns, p, R, v, w, 0, flags)
+        with contextlib.suppress(OSError):  # the simulator's port is gone: it sees the silence
+            self.sock.sendto(pkt, self.addr)
+
+    def _recv(self, timeout_s: float) -> tuple[int, bytes] | None:
+        r, _, _ = select.select([self.sock], [], [], max(0.0, timeout_s))
+        if not r:
+            return None
+        try:
+            data, _ = self.sock.recvfrom(wire.MAX_DATAGRAM)
+        except OSError:
+            return None
+        try:
+            h = wire.decode_header(data)
+        except wire.WireError:
+            self.counters["malformed"] += 1
+            return None
+        return h.kind, data
+
+    def handshake(self, wait_s: float) -> dict[str, Any]:
+        deadline = time.monotonic() + wait_s
+        while time.monotonic() < deadline:
+            self._send_state(wire.NO_SEQ, 0, rest=True)
+            got = self._recv(ANNOUNCE_S)
+            if got is None or got[0] != wire.HELLO:
+                continue
+            hello = wire.decode_hello(got[1])
+            self.device.start(hello)
+            self.hello = hello
+            self._send_state(0, 0, rest=True)  # the acknowledgement: echo_seq 0
+            self.log(f"device-sim: session {hello.get('scenario', '?')} ({'paced' if hello.get('paced') else 'lock-step'})")
+            return hello
+        raise SharedControlError(f"device-sim: no HELLO from {self.addr[0]}:{self.addr[1]} within {wait_s:g} s; "
+                                 "start `shared-control live SCENARIO --device udp:HOST:PORT` there")
+
+    def _take_command(self, data: bytes) -> wire.Command | None:
+        try:
+            cmd = wire.decode_command(data)
+        except wire.WireError:
+            self.counters["malformed"] += 1
+            return None
+        if cmd.header.seq <= self.peer_seq:
+            self.counters["stale"] += 1
+            return None
+        self.peer_seq = cmd.header.seq
+        self.counters["commands"] += 1
+        return cmd
+
+    def run(self, wait_s: float = 60.0) -> str:
+        """Handshake, then the session; returns why it ended."""
+        hello = self.handshake(wait_s)
+        try:
+            if hello.get("paced", True):
+                self._paced(float(hello["tick_s"]))
+            else:
+                self._lockstep()
+        finally:
+            self.sock.close()
+        return self.ended
+
+    def _lockstep(self) -> None:
+        while True:
+            got = self._recv(SILENCE_EXIT_S)
+            if got is None:
+                self.ended = f"no COMMAND for {SILENCE_EXIT_S:g} s"
+                return
+            kind, data = got
+            if kind == wire.BYE:
+                self.ended = "BYE"
+                return
+            if kind != wire.COMMAND:
+                continue
+            try:
+                cmd = wire.decode_command(data)
+            except wire.WireError:
+                self.counters["malformed"] += 1
+                continue
+            if cmd.header.seq > self.peer_seq:
+                self.peer_seq = cmd.header.seq
+                self.counters["commands"] += 1
+                self.device.step(cmd)
+                self.counters["steps"] += 1
+            self._send_state(cmd.header.seq, cmd.header.t_ns)  # a repeated COMMAND: the same answer again
+
+    def _paced(self, tick_s: float) -> None:
+        from shared_control.live.pacer import Pacer
+
+        # before the first COMMAND: keep announcing the rest pose (the trial is being set up)
+        t_start = time.monotonic()
+        while self.last_cmd is None:
+            got = self._recv(0.001)
+            if got is not None and got[0] == wire.COMMAND:
+                self.last_cmd = self._take_command(got[1])
+                self.last_cmd_ns = time.perf_counter_ns()
+            elif got is not None and got[0] == wire.BYE:
+                self.ended = "BYE"
+                return
+            else:
+                self._send_state(wire.NO_SEQ, 0, rest=True)
+            if time.monotonic() - t_start > 120.0:
+                self.ended = "no first COMMAND within 120 s"
+                return
+        pacer = Pacer(tick_s, 1 << 22)
+        pacer.start()
+        k = 0
+        stale_ns, exit_ns = int(COMMAND_TIMEOUT_S * 1e9), int(SILENCE_EXIT_S * 1e9)
+        while True:
+            pacer.wait(k)
+            while True:  # drain: the newest COMMAND
+                try:
+                    data, _ = self.sock.recvfrom(wire.MAX_DATAGRAM)
+                except (BlockingIOError, InterruptedError):
+                    break
+                except OSError:
+                    break
+                try:
+                    h = wire.decode_header(data)
+                except wire.WireError:
+                    self.counters["malformed"] += 1
+                    continue
+                if h.kind == wire.BYE:
+                    self.ended = "BYE"
+                    self.lateness = pacer.summary()
+                    return
+                if h.kind == wire.COMMAND:
+                    cmd = self._take_command(data)
+                    if cmd is not None:
+                        self.last_cmd, self.last_cmd_ns = cmd, time.perf_counter_ns()
+            age = time.perf_counter_ns() - self.last_cmd_ns
+            if age > exit_ns:
+                self.ended = f"no COMMAND for {SILENCE_EXIT_S:g} s"
+                self.lateness = pacer.summary()
+                return
+            self.device.step(self.last_cmd if age <= stale_ns else None)
+            self.counters["steps"] += 1
+            c = self.last_cmd
+            assert c is not None
+            self._send_state(c.header.seq, c.header.t_ns)
+            k += 1
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--connect", default="127.0.0.1:47000", metavar="HOST:PORT",
+                        help="where `shared-control live --device udp:HOST:PORT` listens (default: %(default)s)")
+    parser.add_argument("--operator", default="careful_expert", metavar="FILE|NAME",
+                        help="the scripted operator holding the simulated device (default: %(default)s)")
+    parser.add_argument("--seed", type=int, default=1, help="seed of the operator's draw (default: %(default)s)")
+    parser.add_argument("--wait", type=float, default=60.0, help="seconds to wait for the session (default: %(default)s)")
+    parser.add_argument("--quiet", action="store_true", help="no messages")
+
+
+def main(args: argparse.Namespace) -> int:
+    from shared_control.live.link import parse_udp
+
+    host, port = parse_udp(f"udp:{args.connect}")
+    if args.seed < 0:
+        raise InputError(f"--seed {args.seed}: expected a whole number >= 0")
+    log = (lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
+    ad = Adapter(host, port, SimulatedDevice(args.operator, args.seed), log)
+    log(f"device-sim: simulated device with operator {args.operator} (seed {args.seed}), connecting to {host}:{port}")
+    why = ad.run(args.wait)
+    log(f"device-sim: session over ({why}); {ad.counters['steps']} steps, {ad.counters['commands']} commands, "
+        f"{ad.counters['malformed']} malformed, {ad.counters['stale']} stale")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    from shared_control import configure_numba_cache
+
+    configure_numba_cache()
+    parser = argparse.ArgumentParser(prog="python -m shared_control.live.adapter", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_arguments(parser)
+    try:
+        sys.exit(main(parser.parse_args()))
+    except SharedControlError as exc:
+        print(f"device-sim: error: {exc}", file=sys.stderr)
+        sys.exit(2)
+
+
+class InProcessLink:
+    """A lock-step bridge without a socket: every COMMAND is packed, decoded by the adapter's side,
+    stepped on ``device`` and answered by a packed STATE that is decoded and sorted as
+    :class:`~shared_control.live.link.UdpLink` sorts it. The same bytes as over UDP, in one
+    process and deterministic (tests; replaying a scripted device against the session's logic).
+    ``tamper(seq, data) -> list[bytes]`` may rewrite, drop or repeat each STATE before it is sorted."""
+
+    renders_force = True
+    kind = "inprocess"
+
+    def __init__(self, device: Any, tamper=None) -> None:
+        from shared_control.live.link import COUNTERS
+
+        self.device = device
+        self.tamper = tamper
+        self.counters = dict.fromkeys(COUNTERS, 0)
+        self.seq = self.dev_seq = 0
+        self.newest_seq = -1
+        self.inbox: list[bytes] = []
+        self.started = False
+
+    def _device_state(self, echo: int) -> bytes:
+        self.dev_seq += 1
+        if self.device.master is None:
+            p, R, v, w, flags = np.zeros(3), np.eye(3), np.zeros(3), np.zeros(3), 0
+        else:
+            p, R, v, w, flags = self.device.state()
+        return wire.pack_state(self.dev_seq, 0, echo, 0, p, R, v, w, 0, flags)
+
+    def _deliver(self, data: bytes) -> None:
+        out = [data] if self.tamper is None else self.tamper(self.dev_seq, data)
+        self.inbox.extend(out)
+
+    def connect(self, session: dict[str, Any], timeout_s: float) -> wire.State:
+        self.device.start(wire.decode_hello(wire.pack_hello(0, wire.NO_SEQ, 0, json.loads(json.dumps(session)))))
+        st = wire.decode_state(self._device_state(0))
+        self.newest_seq = st.header.seq
+        self.counters["accepted"] += 1
+        return st
+
+    def send_command(self, tick: int, force_N, torque_Nm, scale: float, T_seen, screen: int, flags: int) -> int:
+        self.seq += 1
+        cmd = wire.decode_command(wire.pack_command(self.seq, 0, self.newest_seq, 0, tick, force_N, torque_Nm, scale,
+                                                    T_seen, screen, flags))
+        self.counters["sent"] += 1
+        self.device.step(cmd)
+        self._deliver(self._device_state(cmd.header.seq))
+        return self.seq
+
+    def receive(self, wait_for_echo: int | None = None, wait_s: float = 0.0) -> wire.State | None:
+        got = None
+        for data in self.inbox:
+            self.counters["received"] += 1
+            try:
+                st = wire.decode_state(data)
+            except wire.WireError:
+                self.counters["malformed"] += 1
+                continue
+            if st.header.seq == self.newest_seq:
+                self.counters["duplicate"] += 1
+            elif st.header.seq < self.newest_seq:
+                self.counters["out_of_order"] += 1
+            else:
+                if got is not None:
+                    self.counters["superseded"] += 1
+                self.counters["accepted"] += 1
+                self.newest_seq = st.header.seq
+                got = st
+        self.inbox.clear()
+        if wait_for_echo is not None and (got is None or got.header.echo_seq < wait_for_echo):
+            return None
+        return got
+
+    def close(self) -> None:
+        pass
+
+    def describe(self) -> str:
+        return f"in-process bridge (wire format v{wire.VERSION}, lock-step)"

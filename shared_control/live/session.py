@@ -1,0 +1,320 @@
+"""A live session: the trial of ``run`` with the master's hand taken from a device, paced to the wall clock.
+
+The seam is the operator protocol (:mod:`shared_control.operator.protocol`): :class:`DeviceOperator`
+is an operator whose hand comes from the device's samples, and the loop
+(:class:`~shared_control.trial.loop.TrialLoop`) runs unchanged. Per tick ``k`` its ``act``
+
+1. waits for tick ``k``'s wall-clock time (:class:`~shared_control.live.pacer.Pacer`; lock-step
+   mode: no wait),
+2. sends the device the wrench the simulated master's motor held over tick ``k - 1`` (feedback +
+   guidance, master base frame, times the safe-stop ramp) and what the operator's screen shows,
+3. takes the device's newest valid sample (lock-step: the sample answering this tick's command),
+4. returns the hand that makes the simulated master follow the device: a stiff, critically damped
+   virtual coupling (Colgate, Stanley & Brown 1995, IROS) to the device's pose, with the device's
+   velocity fed forward (damping relative to it) and the motor's last wrench cancelled, so that the
+   simulated master's pose is the device's (a few ticks of lag: :data:`COUPLING_K_N_PER_M`) whatever it
+   renders. The master's own dynamics, limits and encoders still apply.
+
+Indexing: the session engages at the device's pose when it starts (like a clutch): the device's
+displacement from its first sample moves the simulated handle from its home, its rotation turns
+it (``R = R_m0 R_d0^T R_d``), as a replay's ``origin = "start"``.
+
+Safe stop (:data:`TIMEOUT_S`): when no valid sample has arrived for ``timeout_s`` (paced), when the
+answer to a command does not come within ``timeout_s`` (lock-step), when a sample puts the handle
+outside the master's workspace by more than :data:`WORKSPACE_SLACK_M`, or when the device flags a
+fault or asks to quit, the simulated handle is held at the last good pose (the coupling anchored
+there, velocity zero), the wrench sent to the device ramps linearly to zero over ``ramp_s``
+(guidance and feedback alike), and then the operator is done: the trial ends ``gave_up`` with the
+reason (``safe stop: the device fell silent for ...``). The arm holds meanwhile: its setpoint is the
+held handle's.
+
+In a live session the signal ``f_hand`` (and the hand metrics from it) is the coupling's force on
+the simulated master, not a measured human force.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from shared_control.errors import InputError
+from shared_control.live import wire
+from shared_control.live.pacer import Pacer
+from shared_control.operator.protocol import OperatorContext, OperatorObservation
+from shared_control.teleop.masters import Hand, Hand6
+
+Array = NDArray[np.float64]
+
+#: Device silence (no valid sample) that starts a safe stop [s].
+TIMEOUT_S = 0.1
+#: The safe stop's ramp of the rendered wrench to zero [s].
+RAMP_S = 0.2
+#: How far outside the master's workspace a sample may put the handle before it is refused [m].
+WORKSPACE_SLACK_M = 0.01
+#: Virtual coupling of the simulated master to the device: translation ``k`` [N/m] with critical
+#: damping for the master's mass (``b = 2 sqrt(k m)``; for the sigma.7's 0.5 kg, 1000 N s/m, a time
+#: constant of 1 ms, integrated exactly by the master), rotation a spring sampled per tick over a
+#: damper ``k_rot dt / b_rot = 0.4`` (:data:`COUPLING_B_ROT`), well inside the sampled spring's
+#: stability bound of 2.
+COUPLING_K_N_PER_M = 5e5
+COUPLING_B_ROT = 1.0
+COUPLING_K_ROT = 0.4 * COUPLING_B_ROT / 1e-3
+
+
+@dataclass(frozen=True)
+class DeviceArm:
+    """The arm the simulated master carries in a live session: none (the real hand is on the real
+    device); duck-types :class:`~shared_control.operator.arm.ArmParams` for
+    :func:`~shared_control.operator.arm.loaded_master_params`."""
+
+    mass_kg: float = 0.0
+    inertia_kgm2: float = 0.0
+
+
+@dataclass(frozen=True)
+class LiveSettings:
+    """How a session runs: ``paced`` (wall clock, 1 kHz) or lock-step (one device answer per tick, as
+    fast as both sides go: for tests and replays), the silence ``timeout_s`` and the safe stop's
+    ``ramp_s`` [s], the time to wait for the device to connect [s], and in lock-step the wall time
+    to wait for the answer to a command before the safe stop (``answer_timeout_s``: generous, since a
+    lock-step session's speed is no promise)."""
+
+    paced: bool = True
+    timeout_s: float = TIMEOUT_S
+    ramp_s: float = RAMP_S
+    connect_timeout_s: float = 30.0
+    answer_timeout_s: float = 5.0
+
+    def __post_init__(self) -> None:
+        for key in ("timeout_s", "ramp_s", "connect_timeout_s", "answer_timeout_s"):
+            v = getattr(self, key)
+            if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0):
+                raise InputError(f"{key}: expected a number of seconds > 0, got {v!r}")
+
+
+class Device(Protocol):
+    """What a session needs of a device (:class:`~shared_control.live.link.UdpLink`,
+    :mod:`shared_control.live.local`): connect, a command out and the newest sample in per tick."""
+
+    renders_force: bool
+    kind: str
+    counters: dict[str, int]
+
+    def connect(self, session: dict[str, Any], timeout_s: float) -> wire.State: ...
+
+    def send_command(self, tick: int, force_N: Array, torque_Nm: Array, scale: float, T_seen: Array, screen: int,
+                     flags: int) -> int: ...
+
+    def receive(self, wait_for_echo: int | None = None, wait_s: float = 0.0) -> wire.State | None: ...
+
+    def close(self) -> None: ...
+
+    def describe(self) -> str: ...
+
+
+@dataclass
+class SessionLog:
+    """What a session counted (owned by its :class:`DeviceOperator`)."""
+
+    refused_workspace: int = 0
+    silent_ticks_max: int = 0
+    safe_stop_tick: int | None = None
+    safe_stop_reason: str = ""
+    buttons_pressed: int = 0
+    events: list[str] = field(default_factory=list)
+
+
+class DeviceOperator:
+    """The operator of a live session (module docstring): the hand from a device's samples."""
+
+    phase = "live"
+
+    def __init__(self, device: Device, settings: LiveSettings, master: Any, extra_hello: dict[str, Any] | None = None):
+        self.device = device
+        self.settings = settings
+        self.master = master  # the simulated master (its params: workspace, mass)
+        self.arm = DeviceArm()
+        self.parameters: dict[str, Any] = {"device": device.kind, "paced": settings.paced,
+                                           "timeout_s": settings.timeout_s, "ramp_s": settings.ramp_s}
+        self.extra_hello = dict(extra_hello or {})
+        self.done = False
+        self.status = "running"
+        self.reason = ""
+        self.log = SessionLog()
+        self.ctx: OperatorContext | None = None
+        self.pacer: Pacer | None = None
+        #: an optional view with ``tick(k)`` (:mod:`shared_control.live.view`), called after each hand
+        self.view: Any = None
+
+    # ------------------------------------------------------------------ protocol
+    def reset(self, context: OperatorContext) -> None:
+        if not isinstance(context, OperatorContext):
+            raise InputError(f"context: expected an OperatorContext, got {type(context).__name__}")
+        self.ctx = context
+        s = self.settings
+        n = context.ticks + 1
+        self.pacer = Pacer(context.tick_s, n) if s.paced else None
+        self.timeout_ticks = max(1, int(round(s.timeout_s / context.tick_s)))
+        self.ramp_ticks = max(1, int(round(s.ramp_s / context.tick_s)))
+        hello = wire.hello_payload(context, self.master, {"paced": s.paced, "timeout_s": s.timeout_s,
+                                                          "ramp_s": s.ramp_s, **self.extra_hello})
+        self.first = self.device.connect(hello, s.connect_timeout_s)
+        self.last = self.first
+        self.last_tick = 0
+        self.stop_at: int | None = None
+        self._started = False
+        self._p_shift, self._R_shift = np.zeros(3), np.eye(3)
+        self._x_shift = 0.0
+        self._anchor, self._Ra = np.zeros(3), np.eye(3)
+        self._hf, self._ht = np.zeros(3), np.zeros(3)
+        self._zero3 = np.zeros(3)
+        m = self.master.params.mass_kg
+        self._k, self._b = COUPLING_K_N_PER_M, 2.0 * math.sqrt(COUPLING_K_N_PER_M * m)
+        self._buttons = 0
+
+    def _within_workspace(self, p: Array) -> bool:
+        """The handle's position ``p`` [m] (base frame) within the master's workspace plus the slack."""
+        c = self.ctx
+        assert c is not None
+        w, e = c.workspace_m, WORKSPACE_SLACK_M
+        if c.workspace_shape == "range":
+            return w[0] - e <= p[0] <= w[1] + e
+        if c.workspace_shape == "box":
+            return bool(np.all(np.abs(p) <= np.asarray(w) + e))
+        if c.workspace_shape == "sphere":
+            return float(np.linalg.norm(p)) <= w[0] + e
+        return math.hypot(p[0], p[1]) <= w[0] + e and abs(p[2]) <= w[1] + e
+
+    def _safe_stop(self, k: int, why: str) -> None:
+        if self.stop_at is None:
+            self.stop_at = k
+            self.log.safe_stop_tick = k
+            self.log.safe_stop_reason = why
+            self.log.events.append(f"{k * self.ctx.tick_s:.3f} s: safe stop: {why}" if self.ctx else why)
+
+    def act(self, obs: OperatorObservation) -> Hand | Hand6:
+        c = self.ctx
+        if c is None:
+            raise InputError("act: call reset(context) first")
+        k = obs.tick
+        if self.pacer is not None:
+            self.pacer.wait(k)
+        stop_at = self.stop_at
+        stopping = stop_at is not None
+        scale = 1.0 if stop_at is None else max(0.0, 1.0 - (k - stop_at) / self.ramp_ticks)
+        screen = (wire.SCREEN_SEEN if obs.seen else 0) | (wire.SCREEN_INSERTED if obs.inserted_seen else 0)
+        flags = wire.CMD_SAFE_STOP if stopping else 0
+        if c.one_dof:
+            f = np.array([obs.force_felt_N, 0.0, 0.0]) * scale
+            t = self._zero3
+        else:
+            f, t = obs.force_felt3_N * scale, obs.torque_felt_Nm * scale
+        seq = self.device.send_command(k, f, t, scale, obs.T_peg_hole_seen, screen, flags)
+        if self.settings.paced or stopping:
+            st = self.device.receive()
+        else:
+            st = self.device.receive(wait_for_echo=seq, wait_s=self.settings.answer_timeout_s)
+        if not stopping:
+            self._take(k, st)
+        stop_at = self.stop_at
+        stopping = stop_at is not None
+        if stop_at is not None and k - stop_at >= self.ramp_ticks:
+            self.done, self.status = True, "safe_stop"
+            self.reason = self.log.safe_stop_reason
+        elif k >= c.ticks and not self.done:
+            self.done, self.status = True, "time_out"
+        hand = self._hand(obs, fresh=not stopping and self.last_tick == k)
+        if self.view is not None:
+            self.view.tick(k)
+        return hand
+
+    def _take(self, k: int, st: wire.State | None) -> None:
+        """The tick's sample: checked, taken, or the silence counted (and a safe stop started)."""
+        c = self.ctx
+        assert c is not None
+        refused = False
+        if st is not None:
+            p = self._handle_p(st)
+            if not self._within_workspace(p):
+                self.log.refused_workspace += 1
+                st, refused = None, True
+                if self.log.refused_workspace == 1:
+                    self.log.events.append(f"{k * c.tick_s:.3f} s: a sample put the handle at {np.round(p, 4).tolist()} m, "
+                                           f"outside the workspace by more than {WORKSPACE_SLACK_M:g} m: refused")
+        if st is not None:
+            self.last, self.last_tick = st, k
+            if st.buttons & ~self._buttons:
+                self.log.buttons_pressed += 1
+            self._buttons = st.buttons
+            if st.flags & wire.STATE_FAULT:
+                self._safe_stop(k, "the device reported a fault")
+            elif st.flags & wire.STATE_QUIT:
+                self._safe_stop(k, "the device asked to end the session")
+            return
+        silent = k - self.last_tick
+        self.log.silent_ticks_max = max(self.log.silent_ticks_max, silent)
+        if not self.settings.paced and refused:
+            self._safe_stop(k, "the device's sample put the handle outside the workspace")
+        elif not self.settings.paced:
+            self._safe_stop(k, f"no answer to the command of tick {k} within {self.settings.answer_timeout_s:g} s")
+        elif silent >= self.timeout_ticks:
+            self._safe_stop(k, f"the device fell silent (no valid sample) for {silent * c.tick_s:.3f} s, more than "
+                               f"{self.settings.timeout_s:g} s")
+
+    def _handle_p(self, st: wire.State) -> Array:
+        """Where a sample puts the simulated handle (the engagement's shift applied; before the first
+        tick, the sample's own position)."""
+        if self.ctx is not None and self.ctx.one_dof:
+            return np.array([st.p_m[0] + self._x_shift, 0.0, 0.0])
+        return st.p_m + self._p_shift
+
+    def _hand(self, obs: OperatorObservation, fresh: bool) -> Hand | Hand6:
+        """The coupling to the last good sample (velocity fed forward only when it is this tick's)."""
+        c = self.ctx
+        assert c is not None
+        st = self.last
+        if not self._started:  # engage: the first sample is the handle's present pose
+            self._started = True
+            if c.one_dof:
+                self._x_shift = obs.x_m - float(st.p_m[0])
+            else:
+                self._p_shift[:] = obs.p_m - st.p_m
+                self._R_shift[:] = obs.R_master @ st.R.T
+        k, b = self._k, self._b
+        if c.one_dof:
+            v = float(st.v_m_s[0]) if fresh else 0.0
+            return Hand(b * v - obs.force_felt_N, float(st.p_m[0]) + self._x_shift, k, b)
+        np.add(st.p_m, self._p_shift, out=self._anchor)
+        np.matmul(self._R_shift, st.R, out=self._Ra)
+        if fresh:
+            np.multiply(st.v_m_s, b, out=self._hf)
+            np.multiply(self._R_shift @ st.omega_rad_s, COUPLING_B_ROT, out=self._ht)
+        else:
+            self._hf[:] = 0.0
+            self._ht[:] = 0.0
+        self._hf -= obs.force_felt3_N
+        self._ht -= obs.torque_felt_Nm
+        return Hand6(self._hf, self._ht, self._anchor, self._Ra, k, b, COUPLING_K_ROT, COUPLING_B_ROT)
+
+    # ------------------------------------------------------------------ after the trial
+    def summary(self) -> dict[str, Any]:
+        """The session's real-time figures, the device's counters and the safe stop, for the record."""
+        out: dict[str, Any] = {"device": self.device.describe(), "renders_force": self.device.renders_force,
+                               "paced": self.settings.paced, "timeout_s": self.settings.timeout_s,
+                               "ramp_s": self.settings.ramp_s, "counters": dict(self.device.counters),
+                               "refused_outside_workspace": self.log.refused_workspace,
+                               "silent_ticks_max": self.log.silent_ticks_max,
+                               "safe_stop_s": None if self.log.safe_stop_tick is None or self.ctx is None
+                               else self.log.safe_stop_tick * self.ctx.tick_s,
+                               "safe_stop_reason": self.log.safe_stop_reason, "events": list(self.log.events)}
+        if self.pacer is not None:
+            out["real_time"] = self.pacer.summary().to_dict()
+        rtt = getattr(self.device, "rtt_ns", None)
+        if rtt:
+            a = np.asarray(rtt, dtype=float) * 1e-9
+            out["round_trip_s"] = {"mean": float(a.mean()), "p99": float(np.percentile(a, 99)), "max": float(a.max())}
+        return out

@@ -1,0 +1,87 @@
+"""One live trial: :func:`run_live` runs ``run``'s trial with a :class:`~.session.DeviceOperator`.
+
+The trial is :func:`shared_control.trial.run_trial` itself (same loop, metrics, stability verdict,
+record); only the operator differs. A recording is written after the session, not streamed during
+it (a block of signals and camera images costs tens of milliseconds, which the 1 kHz schedule cannot
+absorb): :class:`DeferredRecorder` opens the file before the loop and writes every row at the end.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from shared_control.live.session import DeviceOperator, LiveSettings
+
+
+class DeferredRecorder:
+    """A :class:`~shared_control.recording.TrialRecorder` that writes the rows after the loop rather than
+    during it; ``before_finish`` (e.g. closing the device's link) runs first, as soon as the loop ends."""
+
+    def __init__(self, inner: Any, before_finish: Any = None) -> None:
+        self.inner = inner
+        self.before_finish = before_finish
+
+    def start(self, loop, progress=None):
+        self.inner.start(loop, None)
+        return progress
+
+    def finish(self, loop, result) -> None:
+        if self.before_finish is not None:
+            self.before_finish()
+        self.inner.finish(loop, result)
+
+    def __getattr__(self, name: str) -> Any:  # camera, recovered, ... of the inner recorder
+        return getattr(self.inner, name)
+
+
+class _Closer:
+    """Calls ``device.close`` once, at the loop's end (before metrics are written) or afterwards."""
+
+    def __init__(self, device: Any) -> None:
+        self.device, self.closed = device, False
+
+    def __call__(self) -> None:
+        if not self.closed:
+            self.closed = True
+            self.device.close()
+
+
+@dataclass
+class LiveResult:
+    """A live trial's :class:`~shared_control.trial.TrialResult` and the session's summary
+    (:meth:`DeviceOperator.summary`: real-time figures, packet counters, safe stop)."""
+
+    result: Any
+    session: dict[str, Any]
+
+    def to_dict(self) -> dict[str, Any]:
+        d = self.result.to_dict()
+        d["live"] = self.session
+        return d
+
+
+def run_live(scenario: Any, device: Any, settings: LiveSettings | None = None, *, recorder: Any = None,
+             progress: Any = None, view: Any = None, extra_hello: dict[str, Any] | None = None) -> LiveResult:
+    """Run ``scenario``'s trial with the master's hand from ``device`` (a
+    :class:`~shared_control.live.session.Device`); ``recorder`` a ``TrialRecorder`` (written after the
+    session); ``view`` an object with ``tick(k)`` (the viewer, :mod:`shared_control.live.view`) called
+    from the operator's tick. The device is closed when the loop ends, whatever happens."""
+    from shared_control.trial import build_components, run_trial
+
+    settings = settings or LiveSettings()
+    op = DeviceOperator(device, settings, None, extra_hello=extra_hello)
+    comp = build_components(scenario, operator=op)
+    op.master = comp.master
+    if view is not None:
+        view.attach(comp.world)
+        op.view = view
+    close = _Closer(device)
+    rec = DeferredRecorder(recorder, close) if recorder is not None else None
+    try:
+        res = run_trial(scenario, components=comp, recorder=rec, progress=progress)
+    finally:
+        close()
+        if view is not None:
+            view.close()
+    return LiveResult(res, op.summary())

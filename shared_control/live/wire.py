@@ -1,0 +1,247 @@
+"""The haptic bridge's wire format, version 1: UDP datagrams between a device adapter and ``live``.
+
+Every datagram is little-endian and starts with one 40-byte header (``struct`` format ``<4sHHQQQQ``)::
+
+    magic      4 bytes  b"SCHB"
+    version    uint16   1 (a receiver refuses any other)
+    type       uint16   1 HELLO (sim -> device), 2 STATE (device -> sim), 3 COMMAND (sim -> device),
+                        4 BYE (either way: the session is over)
+    seq        uint64   the sender's sequence number, +1 per datagram it sends (HELLO is 0)
+    t_ns       uint64   the sender's monotonic clock when it sent the datagram [ns]
+    echo_seq   uint64   the seq of the last datagram received from the other side (2^64-1: none yet)
+    echo_t_ns  uint64   that datagram's t_ns (so the other side measures the round trip on its own clock)
+
+then the body of its type:
+
+- HELLO (sim -> device, once per session, repeated until a STATE echoes seq 0): UTF-8 JSON of the
+  session (:func:`hello_payload`: the master's kind, preset, workspace, force and torque limits, the
+  tick, the scales, the operator's context; an adapter checks its device against it).
+- STATE (device -> sim, 1 kHz, 112 bytes, ``<3d4d3d3dII``): the handle's position ``p`` [m] and
+  orientation as a unit quaternion ``q = (w, x, y, z)`` in the master's base frame (x, y, z the task
+  axes, home at the origin), its velocity [m/s] and angular velocity [rad/s] in that frame, the
+  buttons (bit i: button i pressed) and flags (:data:`STATE_QUIT`: end the session, :data:`STATE_FAULT`:
+  the device reports a fault). A 1-DoF master reads ``p[0]`` and ``v[0]`` (the joystick coordinate).
+- COMMAND (sim -> device, one per tick, 136 bytes, ``<Q3d3dd3d4dII``): the tick, the wrench the
+  device's motors are to render on the hand (force [N], torque [N m], master base frame; already
+  multiplied by ``scale``), ``scale`` (1 in a session, ramping to 0 in a safe stop), what the
+  operator's screen shows (the hole in the peg frame: position [m] and unit quaternion ``(w, x, y, z)``),
+  the screen's flags (:data:`SCREEN_SEEN`, :data:`SCREEN_INSERTED`) and the command's flags
+  (:data:`CMD_SAFE_STOP`, :data:`CMD_END`).
+- BYE: the header alone.
+
+A receiver drops (and counts) a datagram of the wrong size, magic, version or type, with a
+non-finite number, a quaternion whose norm is off 1 by more than :data:`QUAT_NORM_TOL`, a speed
+above :data:`MAX_SPEED_M_S` or an angular speed above :data:`MAX_RATE_RAD_S`; it drops a seq it has
+already seen (duplicate) or one below the newest (out of order). What ``live`` does then is in
+:mod:`shared_control.live.session`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import struct
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from shared_control.errors import InputError
+from shared_control.uncertainty import se3
+
+Array = NDArray[np.float64]
+
+MAGIC = b"SCHB"
+VERSION = 1
+HELLO, STATE, COMMAND, BYE = 1, 2, 3, 4
+TYPE_NAMES = {HELLO: "HELLO", STATE: "STATE", COMMAND: "COMMAND", BYE: "BYE"}
+#: "nothing received yet" in ``echo_seq``.
+NO_SEQ = 2**64 - 1
+
+HEADER = struct.Struct("<4sHHQQQQ")
+STATE_BODY = struct.Struct("<3d4d3d3dII")
+COMMAND_BODY = struct.Struct("<Q3d3dd3d4dII")
+STATE_SIZE = HEADER.size + STATE_BODY.size
+COMMAND_SIZE = HEADER.size + COMMAND_BODY.size
+#: The largest datagram either side sends (a HELLO's JSON stays well below it).
+MAX_DATAGRAM = 8192
+
+STATE_QUIT, STATE_FAULT = 1, 2
+CMD_SAFE_STOP, CMD_END = 1, 2
+SCREEN_SEEN, SCREEN_INSERTED = 1, 2
+
+#: Allowed deviation of a quaternion's norm from 1 (it is then normalised).
+QUAT_NORM_TOL = 1e-3
+#: Plausibility bounds of a handle's speeds: beyond any hand-held device's.
+MAX_SPEED_M_S = 10.0
+MAX_RATE_RAD_S = 100.0
+
+
+class WireError(InputError):
+    """A datagram that does not follow the wire format (the message says which field and why)."""
+
+
+@dataclass(frozen=True)
+class Header:
+    kind: int
+    seq: int
+    t_ns: int
+    echo_seq: int
+    echo_t_ns: int
+
+
+@dataclass(frozen=True)
+class State:
+    """A device's STATE datagram, decoded and checked (SI, master base frame)."""
+
+    header: Header
+    p_m: Array          # (3,)
+    R: Array            # (3, 3)
+    v_m_s: Array        # (3,)
+    omega_rad_s: Array  # (3,)
+    buttons: int
+    flags: int
+
+
+@dataclass(frozen=True)
+class Command:
+    """A COMMAND datagram: the wrench to render and what the screen shows."""
+
+    header: Header
+    tick: int
+    force_N: Array       # (3,)
+    torque_Nm: Array     # (3,)
+    scale: float
+    T_peg_hole_seen: Array  # (4, 4)
+    screen: int
+    flags: int
+
+
+def _header(kind: int, seq: int, t_ns: int, echo_seq: int, echo_t_ns: int) -> bytes:
+    return HEADER.pack(MAGIC, VERSION, kind, seq, t_ns, echo_seq, echo_t_ns)
+
+
+def _quat(R: Array) -> Array:
+    return np.asarray(se3.rotation_to_quaternion(np.asarray(R, dtype=float)), dtype=float)
+
+
+def pack_state(seq: int, t_ns: int, echo_seq: int, echo_t_ns: int, p_m: Array, R: Array, v_m_s: Array,
+               omega_rad_s: Array, buttons: int = 0, flags: int = 0) -> bytes:
+    """A STATE datagram (module docstring); ``R`` (3, 3) is sent as its unit quaternion ``(w, x, y, z)``."""
+    q = _quat(R)
+    return _header(STATE, seq, t_ns, echo_seq, echo_t_ns) + STATE_BODY.pack(
+        *np.asarray(p_m, dtype=float).reshape(3), *q, *np.asarray(v_m_s, dtype=float).reshape(3),
+        *np.asarray(omega_rad_s, dtype=float).reshape(3), int(buttons), int(flags))
+
+
+def pack_command(seq: int, t_ns: int, echo_seq: int, echo_t_ns: int, tick: int, force_N: Array, torque_Nm: Array,
+                 scale: float, T_peg_hole_seen: Array, screen: int = 0, flags: int = 0) -> bytes:
+    """A COMMAND datagram (module docstring)."""
+    T = np.asarray(T_peg_hole_seen, dtype=float)
+    return _header(COMMAND, seq, t_ns, echo_seq, echo_t_ns) + COMMAND_BODY.pack(
+        int(tick), *np.asarray(force_N, dtype=float).reshape(3), *np.asarray(torque_Nm, dtype=float).reshape(3),
+        float(scale), *T[:3, 3], *_quat(T[:3, :3]), int(screen), int(flags))
+
+
+def pack_hello(t_ns: int, echo_seq: int, echo_t_ns: int, session: dict[str, Any]) -> bytes:
+    """A HELLO datagram (seq 0) carrying ``session`` as JSON."""
+    body = json.dumps(session, sort_keys=True).encode()
+    if HEADER.size + len(body) > MAX_DATAGRAM:
+        raise InputError(f"HELLO: {len(body)} bytes of JSON; at most {MAX_DATAGRAM - HEADER.size}")
+    return _header(HELLO, 0, t_ns, echo_seq, echo_t_ns) + body
+
+
+def pack_bye(seq: int, t_ns: int, echo_seq: int = NO_SEQ, echo_t_ns: int = 0) -> bytes:
+    return _header(BYE, seq, t_ns, echo_seq, echo_t_ns)
+
+
+def decode_header(data: bytes) -> Header:
+    """The header of a datagram, checked (magic, version, known type); a :class:`WireError` otherwise."""
+    if len(data) < HEADER.size:
+        raise WireError(f"datagram of {len(data)} bytes: shorter than the {HEADER.size}-byte header")
+    magic, version, kind, seq, t_ns, echo_seq, echo_t_ns = HEADER.unpack_from(data)
+    if magic != MAGIC:
+        raise WireError(f"magic {magic!r}: expected {MAGIC!r}")
+    if version != VERSION:
+        raise WireError(f"version {version}: this side speaks version {VERSION} only")
+    if kind not in TYPE_NAMES:
+        raise WireError(f"type {kind}: allowed {', '.join(f'{k} {n}' for k, n in TYPE_NAMES.items())}")
+    want = {STATE: STATE_SIZE, COMMAND: COMMAND_SIZE, BYE: HEADER.size}.get(kind)
+    if want is not None and len(data) != want:
+        raise WireError(f"{TYPE_NAMES[kind]} of {len(data)} bytes: expected {want}")
+    return Header(kind, seq, t_ns, echo_seq, echo_t_ns)
+
+
+def _rotation(q: tuple[float, ...], what: str) -> Array:
+    n = math.sqrt(sum(x * x for x in q))
+    if not abs(n - 1.0) <= QUAT_NORM_TOL:
+        raise WireError(f"{what}: quaternion norm {n:.6g}; expected 1 within {QUAT_NORM_TOL:g}")
+    w, x, y, z = (c / n for c in q)
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+def decode_state(data: bytes) -> State:
+    """A STATE datagram decoded and checked (module docstring); a :class:`WireError` otherwise."""
+    h = decode_header(data)
+    if h.kind != STATE:
+        raise WireError(f"type {TYPE_NAMES[h.kind]}: expected STATE")
+    vals = STATE_BODY.unpack_from(data, HEADER.size)
+    nums = vals[:13]
+    if not all(math.isfinite(x) for x in nums):
+        raise WireError("STATE: a non-finite number in the pose or the velocities")
+    v, w = np.array(nums[7:10]), np.array(nums[10:13])
+    if float(np.linalg.norm(v)) > MAX_SPEED_M_S:
+        raise WireError(f"STATE: speed {float(np.linalg.norm(v)):.3g} m/s above {MAX_SPEED_M_S:g} m/s")
+    if float(np.linalg.norm(w)) > MAX_RATE_RAD_S:
+        raise WireError(f"STATE: angular speed {float(np.linalg.norm(w)):.3g} rad/s above {MAX_RATE_RAD_S:g} rad/s")
+    return State(h, np.array(nums[:3]), _rotation(nums[3:7], "STATE"), v, w, int(vals[13]), int(vals[14]))
+
+
+def decode_command(data: bytes) -> Command:
+    """A COMMAND datagram decoded and checked; a :class:`WireError` otherwise."""
+    h = decode_header(data)
+    if h.kind != COMMAND:
+        raise WireError(f"type {TYPE_NAMES[h.kind]}: expected COMMAND")
+    vals = COMMAND_BODY.unpack_from(data, HEADER.size)
+    nums = vals[1:15]  # force, torque, scale, screen position, screen quaternion
+    if not all(math.isfinite(x) for x in nums):
+        raise WireError("COMMAND: a non-finite number")
+    T = np.eye(4)
+    T[:3, 3] = nums[7:10]
+    T[:3, :3] = _rotation(nums[10:14], "COMMAND screen")
+    return Command(h, int(vals[0]), np.array(nums[0:3]), np.array(nums[3:6]), float(nums[6]), T, int(vals[15]),
+                   int(vals[16]))
+
+
+def decode_hello(data: bytes) -> dict[str, Any]:
+    """A HELLO's session dict; a :class:`WireError` if it is not one."""
+    h = decode_header(data)
+    if h.kind != HELLO:
+        raise WireError(f"type {TYPE_NAMES[h.kind]}: expected HELLO")
+    try:
+        out = json.loads(data[HEADER.size:].decode())
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise WireError(f"HELLO: the body is not UTF-8 JSON ({exc})") from None
+    if not isinstance(out, dict) or out.get("version") != VERSION:
+        raise WireError(f"HELLO: expected a JSON object with version {VERSION}")
+    return out
+
+
+def hello_payload(context: Any, master: Any, extra: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The HELLO's session: wire version, the operator's context (:class:`OperatorContext`) and the
+    master's preset (name, limits) in SI; ``extra`` keys added (scenario name, pacing, timeouts)."""
+    p = master.params
+    d: dict[str, Any] = {
+        "version": VERSION, "master_kind": context.master_kind, "tick_s": context.tick_s,
+        "time_limit_s": context.time_limit_s, "position_scale": context.position_scale,
+        "force_scale": context.force_scale, "workspace_shape": context.workspace_shape,
+        "workspace_m": list(context.workspace_m), "workspace_margin_m": context.workspace_margin_m,
+        "R_handle_peg": np.asarray(context.R_handle_peg).tolist(), "entry_tolerance_m": context.entry_tolerance_m,
+        "video_lag_s": context.video_lag_s, "master_preset": getattr(p, "name", "custom"),
+        "max_force_N": getattr(p, "max_force_N", None), "max_torque_Nm": getattr(p, "max_torque_Nm", None),
+    }
+    d.update(extra or {})
+    return d
