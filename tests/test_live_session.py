@@ -1,0 +1,219 @@
+"""Live sessions through the bridge's bytes (lock-step, in one process): what the session does with
+duplicate, out-of-order, malformed and out-of-workspace samples and with a device that falls silent.
+
+Each trial is the default scenario cut to a short time limit; the device is the reference adapter's
+simulated device (a sigma.7 model held by the careful_expert profile), stepped once per COMMAND.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import shared_control as sc
+from shared_control.live import wire
+from shared_control.live.adapter import InProcessLink, SimulatedDevice
+from shared_control.live.session import LiveSettings
+from shared_control.live.trial import run_live
+
+LIMIT_S = 1.2
+#: The STATE answering tick k's COMMAND has seq k + 2 (seq 1 acknowledged the HELLO).
+SEQ0 = 2
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    return sc.replace(sc.load_scenario("lab_6dof"), {"scenario.time_limit_s": LIMIT_S})
+
+
+class Logged(SimulatedDevice):
+    """The simulated device, keeping every COMMAND's tick, scale and force."""
+
+    def __init__(self, *a):
+        super().__init__(*a)
+        self.cmds: list[tuple[int, float, np.ndarray]] = []
+
+    def step(self, cmd):
+        if cmd is not None:
+            self.cmds.append((cmd.tick, cmd.scale, cmd.force_N.copy()))
+        super().step(cmd)
+
+
+def _run(scenario, tamper=None, settings=None, device=None):
+    dev = device or Logged("careful_expert", 1)
+    live = run_live(scenario, InProcessLink(dev, tamper), settings or LiveSettings(paced=False))
+    return live, dev
+
+
+@pytest.fixture(scope="module")
+def clean(scenario):
+    return _run(scenario)
+
+
+def test_clean_session_runs_to_the_time_limit(clean):
+    live, dev = clean
+    res = live.result
+    assert res.status == "timeout", res.reason
+    assert res.ticks == int(LIMIT_S * 1000)
+    c = live.session["counters"]
+    assert c["malformed"] == c["duplicate"] == c["out_of_order"] == 0
+    assert c["accepted"] == res.ticks + 1  # one answer per tick, and the acknowledgement of the HELLO
+    assert len(dev.cmds) == res.ticks and all(s == 1.0 for _, s, _ in dev.cmds)
+
+
+def test_the_simulated_master_follows_the_device(clean):
+    """The coupling: the simulated master's encoder pose is the device's within a few micrometres."""
+    live, dev = clean
+    sig = live.result.signals
+    p_sim = sig["p_master"][sig.used - 1]
+    p_dev, _, _, _, _ = dev.state()
+    assert np.linalg.norm(p_sim - p_dev) < 20e-6, (p_sim, p_dev)
+    assert np.abs(sig["p_master"][: sig.used]).max() > 1e-3  # it did move
+
+
+def _same_signals(a, b):
+    sa, sb = a.result.signals, b.result.signals
+    assert sa.used == sb.used
+    for key in ("p_master", "r_master", "p_peg", "f_felt", "f_env"):
+        np.testing.assert_array_equal(sa[key][: sa.used], sb[key][: sb.used], err_msg=key)
+
+
+def test_duplicates_are_dropped_and_change_nothing(scenario, clean):
+    live, _ = _run(scenario, lambda seq, data: [data, data])
+    assert live.session["counters"]["duplicate"] == live.result.ticks
+    _same_signals(live, clean[0])
+
+
+def test_out_of_order_samples_are_dropped_and_change_nothing(scenario, clean):
+    old: list[bytes] = []
+
+    def late(seq, data):
+        old.append(data)
+        return [data] + ([old[-4]] if len(old) > 4 else [])  # a stale sample after each fresh one
+
+    live, _ = _run(scenario, late)
+    assert live.session["counters"]["out_of_order"] == live.result.ticks - 4
+    _same_signals(live, clean[0])
+
+
+def test_malformed_datagrams_beside_good_ones_are_counted_and_change_nothing(scenario, clean):
+    def garble(seq, data):
+        bad = bytearray(data)
+        kind = seq % 3
+        if kind == 0:
+            bad[:4] = b"JUNK"
+        elif kind == 1:
+            bad = bad[:-3]
+        else:
+            bad[40:48] = np.array([np.nan]).tobytes()
+        return [bytes(bad), data]
+
+    live, _ = _run(scenario, garble)
+    assert live.session["counters"]["malformed"] == live.result.ticks
+    _same_signals(live, clean[0])
+
+
+def _check_safe_stop(live, dev, stop_tick, ramp_ticks=200):
+    res, s = live.result, live.session
+    assert res.status == "gave_up" and "safe_stop" in res.reason, res.reason
+    assert s["safe_stop_s"] == pytest.approx(stop_tick * 1e-3)
+    # the wrench sent ramps linearly from 1 to 0 over the ramp, then the trial ends
+    scales = {t: sc_ for t, sc_, _ in dev.cmds}
+    for j in (0, 50, 100, 150, 199):
+        assert scales[stop_tick + j] == pytest.approx(1.0 - j / ramp_ticks)
+    assert res.ticks == stop_tick + ramp_ticks + 1
+    last_f = dev.cmds[-1][2]
+    felt = res.signals["f_felt"][stop_tick]
+    assert np.linalg.norm(last_f) <= 0.01 * max(np.linalg.norm(felt), 1e-9) + 1e-9
+    # the simulated handle and the arm hold: no runaway
+    sig = res.signals
+    pm = sig["p_master"][stop_tick:res.ticks]
+    assert np.ptp(pm, axis=0).max() < 50e-6
+    # the arm settles onto the held setpoint (its impedance lag at the stop, at most a few millimetres)
+    pp = sig["p_peg"][stop_tick:res.ticks]
+    assert np.all(np.isfinite(pp)) and np.ptp(pp, axis=0).max() < 3e-3
+    assert np.ptp(pp[-20:], axis=0).max() < 1e-4
+
+
+def test_a_silent_device_stops_the_session_safely_lockstep(scenario):
+    stop = 600
+
+    def silence(seq, data):
+        return [data] if seq <= stop else []
+
+    live, dev = _run(scenario, silence, LiveSettings(paced=False, answer_timeout_s=0.01))
+    assert "no answer to the command of tick" in live.session["safe_stop_reason"]
+    _check_safe_stop(live, dev, stop - SEQ0 + 1)
+
+
+@pytest.mark.slow
+def test_a_silent_device_stops_the_paced_session_after_the_timeout(scenario):
+    """Paced (wall clock): samples stop after tick 300; the stop comes after 0.1 s of silence (100 ticks)."""
+    last = 300
+
+    def silence(seq, data):
+        return [data] if seq <= last + SEQ0 else []
+
+    live, dev = _run(scenario, silence, LiveSettings(paced=True))
+    assert "fell silent" in live.session["safe_stop_reason"], live.session
+    _check_safe_stop(live, dev, last + 100)
+    assert "real_time" in live.session and live.session["real_time"]["ticks"] == live.result.ticks
+
+
+def test_only_bad_samples_count_as_silence(scenario):
+    stop = 400
+
+    def rot(seq, data):
+        if seq <= stop:
+            return [data]
+        bad = bytearray(data)
+        bad[4:6] = (7).to_bytes(2, "little")  # a version nobody speaks
+        return [bytes(bad)]
+
+    live, dev = _run(scenario, rot, LiveSettings(paced=False, answer_timeout_s=0.01))
+    assert live.session["counters"]["malformed"] > 0
+    _check_safe_stop(live, dev, stop - SEQ0 + 1)
+
+
+def test_a_sample_outside_the_workspace_is_refused(scenario):
+    stop = 500
+
+    def jump(seq, data):
+        if seq <= stop:
+            return [data]
+        st = wire.decode_state(data)
+        return [wire.pack_state(st.header.seq, 0, st.header.echo_seq, 0, st.p_m + [0.0, 0.0, 0.5], st.R, st.v_m_s,
+                                st.omega_rad_s)]
+
+    live, dev = _run(scenario, jump, LiveSettings(paced=False, answer_timeout_s=0.01))
+    assert live.session["refused_outside_workspace"] >= 1
+    assert "outside the workspace" in live.session["safe_stop_reason"]
+    _check_safe_stop(live, dev, stop - SEQ0 + 1)
+
+
+def test_a_device_that_quits_ends_with_a_safe_stop(scenario):
+    stop = 300
+
+    def quit_(seq, data):
+        if seq <= stop:
+            return [data]
+        b = bytearray(data)
+        b[-4:] = wire.STATE_QUIT.to_bytes(4, "little")
+        return [bytes(b)]
+
+    live, dev = _run(scenario, quit_)
+    assert live.session["safe_stop_reason"] == "the device asked to end the session"
+    _check_safe_stop(live, dev, stop - SEQ0 + 1)
+
+
+def test_export_replay_of_a_session_replays(tmp_path, scenario, clean):
+    """The session's master trajectory as a replay file, read back by the replay operator's reader."""
+    from shared_control.commands.run import export_replay
+    from shared_control.operator.replay import read_trajectory
+
+    live, _ = clean
+    f = export_replay(live.result, scenario, tmp_path / "session.csv", 100.0)
+    kind, cols = read_trajectory(f)
+    assert kind == "6dof"
+    sig = live.result.signals
+    np.testing.assert_allclose(cols["x"][:-1], sig["p_master"][: sig.used : 10, 0], atol=1e-7)
