@@ -195,4 +195,5 @@ class UdpLink:
         self.sock.close()
 
     def describe(self) -> str:
-        return f"UDP bridge on {self.address[0]}:{self.address[1]} (wire format v{wire.VERSION}), adapter {self.peer}"
+        who = f"adapter {self.peer[0]}:{self.peer[1]}" if self.peer else "no adapter yet"
+        return f"UDP bridge on {self.address[0]}:{self.address[1]} (wire format v{wire.VERSION}), {who}"

@@ -15,9 +15,11 @@ is an operator whose hand comes from the device's samples, and the loop
    simulated master's pose is the device's (a few ticks of lag: :data:`COUPLING_K_N_PER_M`) whatever it
    renders. The master's own dynamics, limits and encoders still apply.
 
-Indexing: the session engages at the device's pose when it starts (like a clutch): the device's
-displacement from its first sample moves the simulated handle from its home, its rotation turns
-it (``R = R_m0 R_d0^T R_d``), as a replay's ``origin = "start"``.
+The handshake (:meth:`Device.connect`) happens in the first tick's ``act``, so that nothing (the
+recording's start) comes between it and tick 0. Indexing: the session engages at the device's pose
+when it starts (like a clutch): the device's displacement from its first sample moves the simulated
+handle from its home, its rotation turns it (``R = R_m0 R_d0^T R_d``),
+as a replay's ``origin = "start"``.
 
 Safe stop (:data:`TIMEOUT_S`): when no valid sample has arrived for ``timeout_s`` (paced), when the
 answer to a command does not come within ``timeout_s`` (lock-step), when a sample puts the handle
@@ -41,7 +43,7 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from shared_control.errors import InputError
+from shared_control.errors import InputError, SharedControlError
 from shared_control.live import wire
 from shared_control.live.pacer import Pacer
 from shared_control.operator.protocol import OperatorContext, OperatorObservation
@@ -147,6 +149,8 @@ class DeviceOperator:
         self.log = SessionLog()
         self.ctx: OperatorContext | None = None
         self.pacer: Pacer | None = None
+        #: why the device could not be connected (re-raised by :func:`~shared_control.live.trial.run_live`)
+        self.connect_error: SharedControlError | None = None
         #: an optional view with ``tick(k)`` (:mod:`shared_control.live.view`), called after each hand
         self.view: Any = None
 
@@ -162,8 +166,8 @@ class DeviceOperator:
         self.ramp_ticks = max(1, int(round(s.ramp_s / context.tick_s)))
         hello = wire.hello_payload(context, self.master, {"paced": s.paced, "timeout_s": s.timeout_s,
                                                           "ramp_s": s.ramp_s, **self.extra_hello})
-        self.first = self.device.connect(hello, s.connect_timeout_s)
-        self.last = self.first
+        self._hello = hello  # the handshake waits for the first tick: nothing may come between it and tick 0
+        self.last: wire.State | None = None
         self.last_tick = 0
         self.stop_at: int | None = None
         self._started = False
@@ -201,6 +205,12 @@ class DeviceOperator:
         if c is None:
             raise InputError("act: call reset(context) first")
         k = obs.tick
+        if self.last is None:
+            try:
+                self.last = self.device.connect(self._hello, self.settings.connect_timeout_s)
+            except SharedControlError as exc:  # the loop would call it a failed trial: the caller re-raises it
+                self.connect_error = exc
+                raise
         if self.pacer is not None:
             self.pacer.wait(k)
         stop_at = self.stop_at
@@ -275,8 +285,8 @@ class DeviceOperator:
     def _hand(self, obs: OperatorObservation, fresh: bool) -> Hand | Hand6:
         """The coupling to the last good sample (velocity fed forward only when it is this tick's)."""
         c = self.ctx
-        assert c is not None
         st = self.last
+        assert c is not None and st is not None
         if not self._started:  # engage: the first sample is the handle's present pose
             self._started = True
             if c.one_dof:

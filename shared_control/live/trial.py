@@ -84,4 +84,6 @@ def run_live(scenario: Any, device: Any, settings: LiveSettings | None = None, *
         close()
         if view is not None:
             view.close()
+    if op.connect_error is not None:
+        raise op.connect_error
     return LiveResult(res, op.summary())

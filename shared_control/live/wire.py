@@ -21,7 +21,7 @@ then the body of its type:
   axes, home at the origin), its velocity [m/s] and angular velocity [rad/s] in that frame, the
   buttons (bit i: button i pressed) and flags (:data:`STATE_QUIT`: end the session, :data:`STATE_FAULT`:
   the device reports a fault). A 1-DoF master reads ``p[0]`` and ``v[0]`` (the joystick coordinate).
-- COMMAND (sim -> device, one per tick, 136 bytes, ``<Q3d3dd3d4dII``): the tick, the wrench the
+- COMMAND (sim -> device, one per tick, 128 bytes, ``<Q3d3dd3d4dII``): the tick, the wrench the
   device's motors are to render on the hand (force [N], torque [N m], master base frame; already
   multiplied by ``scale``), ``scale`` (1 in a session, ramping to 0 in a safe stop), what the
   operator's screen shows (the hole in the peg frame: position [m] and unit quaternion ``(w, x, y, z)``),
