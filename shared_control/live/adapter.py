@@ -241,7 +241,7 @@ class Adapter:
             if time.monotonic() - t_start > 120.0:
                 self.ended = "no first COMMAND within 120 s"
                 return
-        pacer = Pacer(tick_s, 1 << 22)
+        pacer = Pacer(tick_s, 1 << 22, spin_s=0.0)  # sleep only: the simulated device needs no microsecond timing
         pacer.start()
         k = 0
         stale_ns, exit_ns = int(COMMAND_TIMEOUT_S * 1e9), int(SILENCE_EXIT_S * 1e9)

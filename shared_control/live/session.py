@@ -22,7 +22,7 @@ handle from its home, its rotation turns it (``R = R_m0 R_d0^T R_d``),
 as a replay's ``origin = "start"``.
 
 Safe stop (:data:`TIMEOUT_S`): when no valid sample has arrived for ``timeout_s`` (paced), when the
-answer to a command does not come within ``timeout_s`` (lock-step), when a sample puts the handle
+answer to a command does not come within ``answer_timeout_s`` (lock-step), when a sample puts the handle
 outside the master's workspace by more than :data:`WORKSPACE_SLACK_M`, or when the device flags a
 fault or asks to quit, the simulated handle is held at the last good pose (the coupling anchored
 there, velocity zero), the wrench sent to the device ramps linearly to zero over ``ramp_s``

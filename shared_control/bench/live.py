@@ -1,0 +1,94 @@
+"""Benchmark a paced live session: the reference adapter over loopback UDP, 10 s of the default trial.
+
+Starts ``shared-control device-sim`` (its own process, paced at 1 kHz by its own clock) and runs
+``live SCENARIO --device udp:127.0.0.1:PORT`` paced to the wall clock for ``--seconds`` of trial
+(the scenario's time limit set to it; the trial may succeed earlier), recording it, then verifies the
+recording (``rerun rrd verify``). Reports the real-time factor (simulated time over wall time from
+tick 0's due time), the tick lateness (mean, p99, max), the missed deadlines (ticks started a whole
+tick late or more), the command -> state round trip, the packet counters, and the machine's load
+average and CPU steal over the run, since the lateness is the scheduler's as much as the code's.
+Results go to ``<out>/live.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+COMMAND = "bench live"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("scenario", nargs="?", default="lab_6dof", help="scenario (default: %(default)s)")
+    parser.add_argument("--seconds", type=float, default=10.0, help="trial time to run [s] (default: %(default)s)")
+    parser.add_argument("--seed", type=int, default=1, help="seed of the world and the device's operator (default: %(default)s)")
+    parser.add_argument("--out", default="logs/bench/live", help="folder for the files and live.json (default: %(default)s)")
+    parser.add_argument("--json", action="store_true", help="print the results as JSON")
+
+
+def main(args: argparse.Namespace) -> int:
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    import shared_control as sc
+    from shared_control.bench import StealMeter
+    from shared_control.bench.recording import verify
+    from shared_control.errors import InputError
+    from shared_control.live.link import UdpLink
+    from shared_control.live.session import LiveSettings
+    from shared_control.live.trial import run_live
+    from shared_control.recording import RecordSettings, TrialRecorder
+
+    if not 0 < args.seconds <= 600:
+        raise InputError(f"--seconds {args.seconds}: expected a number of seconds in (0, 600]")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    s = sc.replace(sc.load_scenario(args.scenario), {"scenario.time_limit_s": float(args.seconds)}).with_seed(args.seed)
+    link = UdpLink("127.0.0.1", 0)
+    host, port = link.address
+    root = Path(__file__).resolve().parents[2]
+    env = {**os.environ, "PYTHONPATH": str(root) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    ad = subprocess.Popen([sys.executable, "-m", "shared_control.cli", "device-sim", "--connect", f"{host}:{port}",
+                           "--seed", str(args.seed), "--wait", "120"], env=env, stderr=subprocess.PIPE, text=True)
+    rrd = out / "live.rrd"
+    load0 = os.getloadavg()
+    try:
+        with StealMeter() as steal:
+            live = run_live(s, link, LiveSettings(paced=True), recorder=TrialRecorder(rrd, RecordSettings(images=False)))
+    finally:
+        try:
+            ad.wait(30)
+        except subprocess.TimeoutExpired:  # pragma: no cover
+            ad.kill()
+    load1 = os.getloadavg()
+    ok, text = verify(rrd)
+    sess = live.session
+    res = {"scenario": s.name, "seconds": args.seconds, "seed": args.seed, "status": live.result.status,
+           "reason": live.result.reason, "ticks": live.result.ticks, **sess.get("real_time", {}),
+           "round_trip_s": sess.get("round_trip_s"), "counters": sess["counters"],
+           "safe_stop_reason": sess["safe_stop_reason"], "recording": str(rrd), "recording_verifies": ok,
+           "load_average_1min": [load0[0], load1[0]], "cpu_steal_fraction": steal.fraction,
+           "cores": os.cpu_count(), "adapter": (ad.stderr.read() if ad.stderr else "").strip().splitlines()[-1:]}
+    (out / "live.json").write_text(json.dumps(res, indent=1))
+    if args.json:
+        print(json.dumps(res, indent=1))
+        return 0
+    print(f"bench live {s.name}: {res['ticks']} ticks ({res['status']}), seed {args.seed}, adapter device-sim over "
+          f"loopback UDP, paced")
+    print(f"  real-time factor   {res.get('real_time_factor', 0):.4f}")
+    print(f"  tick lateness      mean {1e6 * res.get('lateness_mean_s', 0):.0f} us, p99 "
+          f"{1e6 * res.get('lateness_p99_s', 0):.0f} us, max {1e3 * res.get('lateness_max_s', 0):.2f} ms")
+    print(f"  missed deadlines   {res.get('missed_deadlines', 0)} of {res['ticks']}")
+    if res["round_trip_s"]:
+        r = res["round_trip_s"]
+        print(f"  round trip         mean {1e3 * r['mean']:.2f} ms, p99 {1e3 * r['p99']:.2f} ms (command -> state)")
+    print("  packets            " + ", ".join(f"{k} {v}" for k, v in res["counters"].items()))
+    if res["safe_stop_reason"]:
+        print(f"  safe stop          {res['safe_stop_reason']}")
+    print(f"  machine            load average {load0[0]:.1f} -> {load1[0]:.1f} on {os.cpu_count()} cores, CPU steal "
+          f"{'-' if steal.fraction is None else f'{100 * steal.fraction:.1f} %'}")
+    print(f"  recording          {rrd} (rerun rrd verify: {'ok' if ok else 'FAIL: ' + text[-200:]})")
+    print(f"results: {out / 'live.json'}")
+    return 0
