@@ -217,3 +217,26 @@ def test_export_replay_of_a_session_replays(tmp_path, scenario, clean):
     assert kind == "6dof"
     sig = live.result.signals
     np.testing.assert_allclose(cols["x"][:-1], sig["p_master"][: sig.used : 10, 0], atol=1e-7)
+
+
+def test_an_exported_session_replays_under_other_gains(tmp_path, scenario, clean):
+    """A session's trajectory, replayed by a replay profile with fixed guidance, drives the master along it."""
+    from shared_control.commands.run import export_replay
+
+    live, _ = clean
+    csv = export_replay(live.result, scenario, tmp_path / "session.csv", 100.0)
+    prof = tmp_path / "session.toml"
+    prof.write_text('[operator]\nstrategy = "replay"\n\n[arm]\nmass_kg = 1.0\ndamping_Ns_per_m = 15.0\n'
+                    'stiffness_N_per_m = 600.0\ninertia_kgm2 = 8.0e-4\nrot_damping_Nms_per_rad = 0.05\n'
+                    'rot_stiffness_Nm_per_rad = 3.0\nmax_force_N = 30.0\n\n'
+                    f'[replay]\nfile = "{csv.name}"\norigin = "start"\n')
+    res = sc.run_trial(scenario, gains="fixed", operator=prof)
+    a, b = live.result.signals, res.signals
+    n = min(a.used, b.used)
+    assert n > 1000
+    # the replay holds the handle with the arm's spring (600 N/m) about the recorded pose, so the other
+    # guidance pushes it millimetres off a path that spans centimetres; it follows, it does not copy
+    span = np.ptp(a["p_master"][:n], axis=0).max()
+    err = np.linalg.norm(a["p_master"][:n] - b["p_master"][:n], axis=1)
+    assert span > 5e-3
+    assert err.max() < 0.5 * span and np.median(err) < 0.1 * span, (span, err.max(), np.median(err))
