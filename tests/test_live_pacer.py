@@ -1,0 +1,79 @@
+"""The pacer's accounting on a fake clock, and the rate-control devices' integration and workspace."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from shared_control.live import local
+from shared_control.live.pacer import Pacer
+
+
+class FakeClock:
+    """perf_counter_ns that advances only by sleeps and by a fixed cost per reading."""
+
+    def __init__(self, step_ns: int = 1000):
+        self.t, self.step = 0, step_ns
+
+    def ns(self) -> int:
+        self.t += self.step
+        return self.t
+
+    def sleep(self, s: float) -> None:
+        self.t += int(s * 1e9) + 50_000  # the scheduler wakes 50 us late
+
+
+def test_lateness_and_catch_up(monkeypatch):
+    clock = FakeClock()
+    monkeypatch.setattr(time, "perf_counter_ns", clock.ns)
+    monkeypatch.setattr(time, "sleep", clock.sleep)
+    p = Pacer(1e-3, 10)
+    p.start()
+    late = [p.wait(0), p.wait(1)]
+    clock.t += 3_500_000  # tick 1's work takes 3.5 ms: ticks 2..4 start late, none is skipped
+    late += [p.wait(k) for k in range(2, 10)]
+    assert all(x >= 0 for x in late)
+    assert late[2] > 2_000_000 and late[3] > 1_000_000 and late[4] > 0
+    assert max(late[6:]) < 10_000  # back on schedule: the spin ends within a clock reading or so
+    s = p.summary()
+    assert s.ticks == 10 and s.missed == 2  # ticks 2 and 3 started a whole tick late or more
+    assert s.max_s == pytest.approx(late[2] * 1e-9)
+    assert s.real_time_factor == pytest.approx(1.0, abs=0.01)
+
+
+class Still(local.RateDevice):
+    kind = "test"
+
+    def start(self) -> None:  # no input thread: the test sets the rates
+        pass
+
+    def describe(self) -> str:
+        return "test"
+
+
+def test_rate_control_integrates_and_stays_in_the_workspace():
+    d = Still()
+    st = d.connect({"tick_s": 1e-3, "workspace_shape": "cylinder", "workspace_m": [0.095, 0.065],
+                    "workspace_margin_m": 0.002}, 1.0)
+    np.testing.assert_array_equal(st.p_m, 0.0)
+    d.set_rate(0, 0.02, None)   # +x at 20 mm/s
+    d.set_rate(5, 0.3, None)    # about z at 0.3 rad/s
+    for _ in range(100):
+        st = d.receive()
+    np.testing.assert_allclose(st.p_m, [0.002, 0.0, 0.0], atol=1e-12)
+    ang = np.arctan2(st.R[1, 0], st.R[0, 0])
+    assert ang == pytest.approx(0.03, abs=1e-9)
+    for _ in range(10_000):  # 20 cm more: held 2 mm inside the 95 mm radius
+        st = d.receive()
+    assert np.hypot(*st.p_m[:2]) == pytest.approx(0.093, abs=1e-12)
+    assert st.header.seq == 1 + 100 + 10_000
+
+
+def test_keyboard_rates_expire():
+    d = Still()
+    d.connect({"tick_s": 1e-3, "workspace_shape": "box", "workspace_m": [0.1, 0.1, 0.1]}, 1.0)
+    d.set_rate(2, -0.02, hold_s=0.0)  # a key's hold already over: no motion
+    time.sleep(0.001)
+    assert np.all(d.receive().p_m == 0.0)
