@@ -13,7 +13,9 @@ is an operator whose hand comes from the device's samples, and the loop
    virtual coupling (Colgate, Stanley & Brown 1995, IROS) to the device's pose, with the device's
    velocity fed forward (damping relative to it) and the motor's last wrench cancelled, so that the
    simulated master's pose is the device's (a few ticks of lag: :data:`COUPLING_K_N_PER_M`) whatever it
-   renders. The master's own dynamics, limits and encoders still apply.
+   renders. The master's own dynamics, limits and encoders still apply. A tick without a new sample
+   (paced: network jitter) moves the last one on at its velocity, for up to
+   :data:`MAX_EXTRAPOLATE_TICKS` ticks, then holds it.
 
 The handshake (:meth:`Device.connect`) happens in the first tick's ``act``, so that nothing (the
 recording's start) comes between it and tick 0. Indexing: the session engages at the device's pose
@@ -57,6 +59,9 @@ TIMEOUT_S = 0.1
 RAMP_S = 0.2
 #: How far outside the master's workspace a sample may put the handle before it is refused [m].
 WORKSPACE_SLACK_M = 0.01
+#: A paced sample older than this many ticks is held at rest rather than moved on at its velocity
+#: (network jitter leaves a tick without a sample now and then; a longer gap is silence).
+MAX_EXTRAPOLATE_TICKS = 5
 #: Virtual coupling of the simulated master to the device: translation ``k`` [N/m] with critical
 #: damping for the master's mass (``b = 2 sqrt(k m)``; for the sigma.7's 0.5 kg, 1000 N s/m, a time
 #: constant of 1 ms, integrated exactly by the master), rotation a spring sampled per tick over a
@@ -237,7 +242,8 @@ class DeviceOperator:
             self.reason = self.log.safe_stop_reason
         elif k >= c.ticks and not self.done:
             self.done, self.status = True, "time_out"
-        hand = self._hand(obs, fresh=not stopping and self.last_tick == k)
+        age = k - self.last_tick
+        hand = self._hand(obs, age if not stopping and age <= MAX_EXTRAPOLATE_TICKS else None)
         if self.view is not None:
             self.view.tick(k)
         return hand
@@ -282,8 +288,10 @@ class DeviceOperator:
             return np.array([st.p_m[0] + self._x_shift, 0.0, 0.0])
         return st.p_m + self._p_shift
 
-    def _hand(self, obs: OperatorObservation, fresh: bool) -> Hand | Hand6:
-        """The coupling to the last good sample (velocity fed forward only when it is this tick's)."""
+    def _hand(self, obs: OperatorObservation, age: int | None) -> Hand | Hand6:
+        """The coupling to the last good sample, ``age`` ticks old: its position moved on at its velocity
+        over those ticks and the velocity fed forward; ``None`` (a safe stop, or a sample older than
+        :data:`MAX_EXTRAPOLATE_TICKS`): held, at rest."""
         c = self.ctx
         st = self.last
         assert c is not None and st is not None
@@ -296,11 +304,14 @@ class DeviceOperator:
                 self._R_shift[:] = obs.R_master @ st.R.T
         k, b = self._k, self._b
         if c.one_dof:
-            v = float(st.v_m_s[0]) if fresh else 0.0
-            return Hand(b * v - obs.force_felt_N, float(st.p_m[0]) + self._x_shift, k, b)
+            v = float(st.v_m_s[0]) if age is not None else 0.0
+            x = float(st.p_m[0]) + self._x_shift + (v * age * c.tick_s if age else 0.0)
+            return Hand(b * v - obs.force_felt_N, x, k, b)
         np.add(st.p_m, self._p_shift, out=self._anchor)
+        if age:  # a sample missed this tick (paced): moved on at its velocity
+            self._anchor += st.v_m_s * (age * c.tick_s)
         np.matmul(self._R_shift, st.R, out=self._Ra)
-        if fresh:
+        if age is not None:
             np.multiply(st.v_m_s, b, out=self._hf)
             np.multiply(self._R_shift @ st.omega_rad_s, COUPLING_B_ROT, out=self._ht)
         else:
