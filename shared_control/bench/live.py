@@ -6,7 +6,8 @@ Starts ``shared-control device-sim`` (its own process, paced at 1 kHz by its own
 recording (``rerun rrd verify``). Reports the real-time factor (simulated time over wall time from
 tick 0's due time), the tick lateness (mean, p99, max), the missed deadlines (ticks started a whole
 tick late or more), the command -> state round trip, the packet counters, and the machine's load
-average and CPU steal over the run, since the lateness is the scheduler's as much as the code's.
+average and CPU steal over the run, and first the pacer alone with 60 us of work per tick (no trial,
+no adapter), since the lateness is the scheduler's as much as the code's.
 Results go to ``<out>/live.json``.
 """
 
@@ -28,6 +29,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=1, help="seed of the world and the device's operator (default: %(default)s)")
     parser.add_argument("--out", default="logs/bench/live", help="folder for the files and live.json (default: %(default)s)")
     parser.add_argument("--json", action="store_true", help="print the results as JSON")
+
+
+def pacer_alone(seconds: float, work_s: float = 60e-6):
+    """The pacer with a fixed ``work_s`` of spinning per tick instead of a trial: what the scheduler
+    alone leaves of the schedule on this machine now (:class:`~shared_control.live.pacer.Lateness`)."""
+    import time
+
+    from shared_control.live.pacer import Pacer
+
+    n = int(round(seconds * 1000))
+    p = Pacer(1e-3, n)
+    p.start()
+    for k in range(n):
+        p.wait(k)
+        end = time.perf_counter_ns() + int(work_s * 1e9)
+        while time.perf_counter_ns() < end:
+            pass
+    return p.summary()
 
 
 def main(args: argparse.Namespace) -> int:
@@ -53,6 +72,7 @@ def main(args: argparse.Namespace) -> int:
     ad = subprocess.Popen([sys.executable, "-m", "shared_control.cli", "device-sim", "--connect", f"{host}:{port}",
                            "--seed", str(args.seed), "--wait", "120"], env=env, stderr=subprocess.PIPE, text=True)
     rrd = out / "live.rrd"
+    base = pacer_alone(min(args.seconds, 10.0))
     load0 = os.getloadavg()
     try:
         with StealMeter() as steal:
@@ -70,7 +90,8 @@ def main(args: argparse.Namespace) -> int:
            "round_trip_s": sess.get("round_trip_s"), "counters": sess["counters"],
            "safe_stop_reason": sess["safe_stop_reason"], "recording": str(rrd), "recording_verifies": ok,
            "load_average_1min": [load0[0], load1[0]], "cpu_steal_fraction": steal.fraction,
-           "cores": os.cpu_count(), "adapter": (ad.stderr.read() if ad.stderr else "").strip().splitlines()[-1:]}
+           "cores": os.cpu_count(), "pacer_alone_60us": base.to_dict(),
+           "adapter": (ad.stderr.read() if ad.stderr else "").strip().splitlines()[-1:]}
     (out / "live.json").write_text(json.dumps(res, indent=1))
     if args.json:
         print(json.dumps(res, indent=1))
@@ -87,6 +108,7 @@ def main(args: argparse.Namespace) -> int:
     print("  packets            " + ", ".join(f"{k} {v}" for k, v in res["counters"].items()))
     if res["safe_stop_reason"]:
         print(f"  safe stop          {res['safe_stop_reason']}")
+    print(f"  pacer alone        {base.line()[len('real time: '):]} (60 us of work per tick, no trial)")
     print(f"  machine            load average {load0[0]:.1f} -> {load1[0]:.1f} on {os.cpu_count()} cores, CPU steal "
           f"{'-' if steal.fraction is None else f'{100 * steal.fraction:.1f} %'}")
     print(f"  recording          {rrd} (rerun rrd verify: {'ok' if ok else 'FAIL: ' + text[-200:]})")
