@@ -154,7 +154,7 @@ def test_a_silent_device_stops_the_paced_session_after_the_timeout(scenario):
     def silence(seq, data):
         return [data] if seq <= last + SEQ0 else []
 
-    live, dev = _run(scenario, silence, LiveSettings(paced=True))
+    live, dev = _run(scenario, silence, LiveSettings(paced=True, max_behind_s=1e9))  # a loaded machine may lag
     assert "fell silent" in live.session["safe_stop_reason"], live.session
     _check_safe_stop(live, dev, last + 100)
     assert "real_time" in live.session and live.session["real_time"]["ticks"] == live.result.ticks
@@ -240,3 +240,19 @@ def test_an_exported_session_replays_under_other_gains(tmp_path, scenario, clean
     err = np.linalg.norm(a["p_master"][:n] - b["p_master"][:n], axis=1)
     assert span > 5e-3
     assert err.max() < 0.5 * span and np.median(err) < 0.1 * span, (span, err.max(), np.median(err))
+
+
+@pytest.mark.slow
+def test_a_simulation_that_falls_behind_the_wall_clock_stops_safely(scenario):
+    """Paced: a 0.4 s stall (here in the device's answer) puts the next tick 0.4 s behind its time."""
+    import time
+
+    def stall(seq, data):
+        if seq == 300:
+            time.sleep(0.4)
+        return [data]
+
+    live, dev = _run(scenario, stall, LiveSettings(paced=True, timeout_s=10.0))
+    assert "behind the wall clock (more than 0.25 s)" in live.session["safe_stop_reason"], live.session
+    assert live.result.status == "gave_up"
+    assert live.session["real_time"]["lateness_max_s"] > 0.25

@@ -2,7 +2,8 @@
 
 Starts ``shared-control device-sim`` (its own process, paced at 1 kHz by its own clock) and runs
 ``live SCENARIO --device udp:127.0.0.1:PORT`` paced to the wall clock for ``--seconds`` of trial
-(the scenario's time limit set to it; the trial may succeed earlier), recording it, then verifies the
+(the scenario's time limit set to it; the trial may succeed earlier; no safe stop for falling
+behind the wall clock, so that the lateness is measured whatever it is), recording it, then verifies the
 recording (``rerun rrd verify``). Reports the real-time factor (simulated time over wall time from
 tick 0's due time), the tick lateness (mean, p99, max), the missed deadlines (ticks started a whole
 tick late or more), the command -> state round trip, the packet counters, and the machine's load
@@ -76,7 +77,7 @@ def main(args: argparse.Namespace) -> int:
     load0 = os.getloadavg()
     try:
         with StealMeter() as steal:
-            live = run_live(s, link, LiveSettings(paced=True), recorder=TrialRecorder(rrd, RecordSettings(images=False)))
+            live = run_live(s, link, LiveSettings(paced=True, max_behind_s=1e9), recorder=TrialRecorder(rrd, RecordSettings(images=False)))
     finally:
         try:
             ad.wait(30)

@@ -11,13 +11,14 @@ SCENARIO and --gains as for ``run``. --device says where the master's motion com
                     adapter, a simulated device held by a scripted operator)
 
 The trial is run's, paced to the wall clock at its 1 kHz tick (--lockstep: one device answer per tick,
-as fast as both sides go, deterministic over loopback). The session stops safely (the wrench sent to
-the device ramps to zero over --ramp seconds while the arm holds, then the trial ends "gave_up") when
-no valid sample arrived for --timeout seconds, a sample leaves the workspace, or the device flags a
-fault or quits. At the end: the metrics, the tick lateness (mean, p99, max), the missed deadlines, the
-real-time factor and the packet counters; the JSON record (its "live" key holds the session) and the
-Rerun recording (written after the session) under --out; --export-replay FILE the master's trajectory
-as a replay CSV, so the session can be replayed under other gains (`run --operator` with a replay profile).
+as fast as both sides go, deterministic over loopback). The session stops safely (the wrench sent to the
+device ramps to zero over --ramp seconds while the arm holds, then the trial ends "gave_up") when no
+valid sample arrived for --timeout seconds, a sample leaves the workspace, the device flags a fault or
+quits, or the simulation falls more than --max-behind seconds behind the wall clock. At the end: the
+metrics, the tick lateness (mean, p99, max), the missed deadlines, the real-time factor and the packet
+counters; the JSON record (its "live" key holds the session) and the Rerun recording (written after the
+session) under --out; --export-replay FILE the master's trajectory as a replay CSV, so the session can
+be replayed under other gains (`run --operator` with a replay profile).
 
 --view mujoco opens MuJoCo's viewer on the scene (needs a display; without one it says so and the
 session goes on with the recording); --view none (the default) shows nothing live.
@@ -54,6 +55,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="device silence before a safe stop [s] (default: %(default)s)")
     parser.add_argument("--ramp", type=float, default=0.2, metavar="S",
                         help="the safe stop's ramp of the rendered wrench to zero [s] (default: %(default)s)")
+    parser.add_argument("--max-behind", type=float, default=0.25, metavar="S",
+                        help="a tick starting this far behind the wall clock stops the session safely [s] "
+                        "(default: %(default)s)")
     parser.add_argument("--connect-timeout", type=float, default=30.0, metavar="S",
                         help="how long to wait for the device [s] (default: %(default)s)")
     parser.add_argument("--view", choices=VIEWS, default="none", help="live view (default: %(default)s)")
@@ -103,7 +107,7 @@ def main(args: argparse.Namespace) -> int:
     if args.record is not None and args.record != "none" and not str(args.record).endswith(".rrd"):
         raise ScenarioError(f"--record {args.record}: expected 'none' or a path ending in .rrd")
     settings = LiveSettings(paced=not args.lockstep, timeout_s=args.timeout, ramp_s=args.ramp,
-                            connect_timeout_s=args.connect_timeout)
+                            connect_timeout_s=args.connect_timeout, max_behind_s=args.max_behind)
     from shared_control.checks import check_writable_file, check_writable_folder
     from shared_control.clock import whole_ticks
     from shared_control.errors import InputError

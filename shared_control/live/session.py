@@ -26,7 +26,8 @@ as a replay's ``origin = "start"``.
 Safe stop (:data:`TIMEOUT_S`): when no valid sample has arrived for ``timeout_s`` (paced), when the
 answer to a command does not come within ``answer_timeout_s`` (lock-step), when a sample puts the handle
 outside the master's workspace by more than :data:`WORKSPACE_SLACK_M`, or when the device flags a
-fault or asks to quit, the simulated handle is held at the last good pose (the coupling anchored
+fault or asks to quit, or (paced) a tick starts more than :data:`MAX_BEHIND_S` behind its time,
+the simulated handle is held at the last good pose (the coupling anchored
 there, velocity zero), the wrench sent to the device ramps linearly to zero over ``ramp_s``
 (guidance and feedback alike), and then the operator is done: the trial ends ``gave_up`` with the
 reason (``safe stop: the device fell silent for ...``). The arm holds meanwhile: its setpoint is the
@@ -59,6 +60,8 @@ TIMEOUT_S = 0.1
 RAMP_S = 0.2
 #: How far outside the master's workspace a sample may put the handle before it is refused [m].
 WORKSPACE_SLACK_M = 0.01
+#: A paced tick starting this much behind its time starts a safe stop [s].
+MAX_BEHIND_S = 0.25
 #: A paced sample older than this many ticks is held at rest rather than moved on at its velocity
 #: (network jitter leaves a tick without a sample now and then; a longer gap is silence).
 MAX_EXTRAPOLATE_TICKS = 5
@@ -88,16 +91,18 @@ class LiveSettings:
     fast as both sides go: for tests and replays), the silence ``timeout_s`` and the safe stop's
     ``ramp_s`` [s], the time to wait for the device to connect [s], and in lock-step the wall time
     to wait for the answer to a command before the safe stop (``answer_timeout_s``: generous, since a
-    lock-step session's speed is no promise)."""
+    lock-step session's speed is no promise), and how far (paced) a tick may start behind its time
+    before the safe stop (``max_behind_s``: the device would render forces of motions that long past)."""
 
     paced: bool = True
     timeout_s: float = TIMEOUT_S
     ramp_s: float = RAMP_S
     connect_timeout_s: float = 30.0
     answer_timeout_s: float = 5.0
+    max_behind_s: float = MAX_BEHIND_S
 
     def __post_init__(self) -> None:
-        for key in ("timeout_s", "ramp_s", "connect_timeout_s", "answer_timeout_s"):
+        for key in ("timeout_s", "ramp_s", "connect_timeout_s", "answer_timeout_s", "max_behind_s"):
             v = getattr(self, key)
             if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0):
                 raise InputError(f"{key}: expected a number of seconds > 0, got {v!r}")
@@ -217,7 +222,11 @@ class DeviceOperator:
                 self.connect_error = exc
                 raise
         if self.pacer is not None:
-            self.pacer.wait(k)
+            late_s = self.pacer.wait(k) * 1e-9
+            if late_s > self.settings.max_behind_s and self.stop_at is None:
+                self._safe_stop(k, f"the simulation fell {late_s:.3f} s behind the wall clock (more than "
+                                   f"{self.settings.max_behind_s:g} s): this machine cannot run the trial in real "
+                                   "time now")
         stop_at = self.stop_at
         stopping = stop_at is not None
         scale = 1.0 if stop_at is None else max(0.0, 1.0 - (k - stop_at) / self.ramp_ticks)
