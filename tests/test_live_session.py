@@ -13,6 +13,7 @@ import pytest
 import shared_control as sc
 from shared_control.live import wire
 from shared_control.live.adapter import InProcessLink, SimulatedDevice
+from shared_control.live.local import RateDevice
 from shared_control.live.session import LiveSettings
 from shared_control.live.trial import run_live
 
@@ -256,3 +257,27 @@ def test_a_simulation_that_falls_behind_the_wall_clock_stops_safely(scenario):
     assert "behind the wall clock (more than 0.25 s)" in live.session["safe_stop_reason"], live.session
     assert live.result.status == "gave_up"
     assert live.session["real_time"]["lateness_max_s"] > 0.25
+
+
+class _Drift(RateDevice):
+    """A rate-control device commanding +x at 5 mm/s (the keyboard's logic without a terminal)."""
+
+    kind = "test"
+
+    def start(self) -> None:
+        self.set_rate(0, 0.005, None)
+
+    def describe(self) -> str:
+        return "drift"
+
+
+@pytest.mark.parametrize("name", ["lab_6dof", "interact_joystick"])
+def test_a_rate_device_drives_either_master(name):
+    """Lock-step for determinism: 1 s at 5 mm/s moves the simulated handle 5 mm along x (6-DoF handle,
+    1-DoF joystick coordinate), to within the coupling's lag."""
+    s = sc.replace(sc.load_scenario(name), {"scenario.time_limit_s": 1.0})
+    live = run_live(s, _Drift(), LiveSettings(paced=False))
+    sig = live.result.signals
+    dx = sig["p_master"][sig.used - 1, 0] - sig["p_master"][0, 0]
+    assert dx == pytest.approx(0.005, abs=1e-4)
+    assert not live.session["renders_force"]
