@@ -63,10 +63,11 @@ def test_live_lockstep_over_udp_records_and_exports(tmp_path, capsys):
 def test_no_device_is_exit_2(tmp_path, capsys):
     port = _free_port()
     code = main(["live", "lab_6dof", "--device", f"udp:127.0.0.1:{port}", "--connect-timeout", "0.3", "--out",
-                 str(tmp_path), "--record", "none"])
+                 str(tmp_path), "--no-images"])
     assert code == 2
     err = capsys.readouterr().err
     assert "no STATE datagram arrived within 0.3 s" in err and "device-sim --connect" in err
+    assert list(tmp_path.iterdir()) == []  # no record, no recording of a session that never started
 
 
 @pytest.mark.parametrize("device, match", [("spacemouse", "no spacenavd socket"), ("keyboard", "not a terminal"),

@@ -9,6 +9,7 @@ absorb): :class:`DeferredRecorder` opens the file before the loop and writes eve
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from shared_control.live.session import DeviceOperator, LiveSettings
@@ -84,6 +85,9 @@ def run_live(scenario: Any, device: Any, settings: LiveSettings | None = None, *
         close()
         if view is not None:
             view.close()
-    if op.connect_error is not None:
+    if op.connect_error is not None:  # no session: nothing of it is kept
+        path = getattr(recorder, "path", None)
+        if path is not None:
+            Path(path).unlink(missing_ok=True)
         raise op.connect_error
     return LiveResult(res, op.summary())
