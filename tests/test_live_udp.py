@@ -55,6 +55,7 @@ def test_live_lockstep_over_udp_records_and_exports(tmp_path, capsys):
     rec = json.loads(next(tmp_path.glob("short-*-live-udp-*.json")).read_text())
     assert rec["ticks"] == 1500 and rec["live"]["counters"]["accepted"] == 1501
     assert rec["live"]["counters"]["malformed"] == 0 and rec["live"]["safe_stop_reason"] == ""
+    assert rec["operator"]["profile"].startswith("live: UDP bridge")
     ok, text = verify(Path(rec["recording"]))
     assert ok, text
     assert (tmp_path / "session.csv").read_text().count("\n") > 100

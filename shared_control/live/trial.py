@@ -57,7 +57,10 @@ class LiveResult:
     session: dict[str, Any]
 
     def to_dict(self) -> dict[str, Any]:
+        """The trial's record with the session under ``"live"``; the operator is the device (the
+        scenario's profile, which the trial record would name, drove nothing)."""
         d = self.result.to_dict()
+        d["operator"] = {**d.get("operator", {}), "profile": f"live: {self.session.get('device', '')}"}
         d["live"] = self.session
         return d
 
