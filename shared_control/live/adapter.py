@@ -17,7 +17,7 @@ the screen the COMMANDs carry and feels the wrench they command. It
 3. stops at a BYE, or when no COMMAND came for :data:`SILENCE_EXIT_S`.
 
 A real device's adapter replaces :class:`SimulatedDevice` by the SDK's calls, once per tick:
-read the handle's pose and velocity (Force Dimension ``dhdGetPosition`` / ``drdGetPositionAndOrientationFrame``
+read the handle's pose and velocity (Force Dimension ``drdGetPositionAndOrientation``
 and ``dhdGetLinearVelocity``; OpenHaptics ``hdGetDoublev(HD_CURRENT_TRANSFORM)`` and
 ``HD_CURRENT_VELOCITY`` in a scheduler callback; Haply's Inverse3 ``device.end_effector_force(...)``
 returns the position and velocity), convert to metres, the task axes and the home at the origin,
