@@ -54,7 +54,8 @@ SIGNAL_UNITS: dict[str, str | tuple[str, ...]] = {
     "cov": tuple(f"{a} {b}" if a != b else f"{a}^2" for a in _POSE for b in _POSE),  # row-major (6, 6), hole frame
     "est_valid": "", "est_err": _POSE, "nees": "", "stiffness": _STIFF, "qpos": "rad", "R_peg": "",
     "T_world_hole_est": tuple("m" if c == 3 and r < 3 else "" for r in range(4) for c in range(4)),  # row-major (4, 4)
-    "vision": "", "energy": ("J", "J", "J", "J", ""),
+    "vision": "", "energy": ("J", "J", "J", "J", ""), "f_fb_link": "N", "energy_slave": ("J", "J", ""),
+    "drift": _POSE,
 }
 
 

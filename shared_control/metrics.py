@@ -45,6 +45,24 @@ Hidden wrench (after Smisek et al. 2015, "Haptic guidance can hide forces")
     (``sum h / sum |F_e|``: 1 when all of it is hidden), ``hidden_torque_peak_Nm``,
     ``hidden_torque_mean_Nm``, ``hidden_torque_impulse_Nms``.
 
+    *Decomposition.* The master's force is ``F_felt = r (F_link + F_g)``: ``F_link`` the feedback as the link
+    delivers it (``s_f`` times the wrist sensor's reading, delayed, signal ``f_fb_link``), ``F_g`` the
+    guidance, ``r`` in [0, 1] the share the passivity controller and the master's force saturation leave
+    (one factor for both parts). With ``H(F)`` the hidden force above with ``F`` in place of ``F_felt``,
+    the hidden force splits along the data flow, link -> passivity -> guidance::
+
+        h_link = H(F_link)                      what delay, scaling and sensing leave
+        h_pass = H(r F_link) - H(F_link)        what the passivity controller (and saturation) masks
+        h_guid = H(r F_link + r F_g) - H(r F_link) = h - H(r F_link)    what guidance masks
+
+    so ``h = h_link + h_pass + h_guid`` on every tick (telescoping; each term may be negative: guidance
+    pushing the hand against the wall makes ``h_guid < 0``). Reported as means over the contact ticks,
+    ``hidden_link_mean_N``, ``hidden_passivity_mean_N``, ``hidden_guidance_mean_N`` (summing to
+    ``hidden_mean_N``), and as shares of the environment's impulse, ``hidden_link_impulse_ratio``,
+    ``hidden_passivity_impulse_ratio`` (the *passivity masking*: the share of the environment force the
+    passivity controller removes) and ``hidden_guidance_impulse_ratio`` (summing to
+    ``hidden_impulse_ratio``).
+
     The measure is one-sided, as Smisek's: it counts environment force the hand does not feel and
     scores guidance felt where no wall pushes as 0. The other side is the *phantom force*: the rest of
     the mismatch ``F_felt - F_e`` once the hidden part is taken out,
@@ -150,6 +168,20 @@ def hidden_force(f_env: np.ndarray, f_felt: np.ndarray, contact: np.ndarray, for
     nvec = fe[c] / mag[c, None]
     out[c] = np.clip(np.einsum("ij,ij->i", fe[c] - np.asarray(f_felt, dtype=float)[c], nvec), 0.0, mag[c])
     return out
+
+
+def hidden_parts(f_env: np.ndarray, f_felt: np.ndarray, f_link: np.ndarray, f_fb: np.ndarray, contact: np.ndarray,
+                 force_scale: float, hidden: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The hidden force split ``(h_link, h_pass, h_guid)``, each (n,) [N, master units] (module docstring:
+    *Decomposition*), ``h_link + h_pass + h_guid = h``.
+
+    ``f_link`` (n, 3) the feedback as the link delivers it (signal ``f_fb_link``), ``f_fb`` (n, 3) the
+    feedback as rendered (``r f_link``, signal ``f_fb``), ``f_felt`` (n, 3) the master's whole force;
+    ``hidden`` the :func:`hidden_force` of ``f_env`` and ``f_felt`` (computed if not given)."""
+    h = hidden_force(f_env, f_felt, contact, force_scale) if hidden is None else hidden
+    h_link = hidden_force(f_env, f_link, contact, force_scale)
+    h_fb = hidden_force(f_env, f_fb, contact, force_scale)
+    return h_link, h_fb - h_link, h - h_fb
 
 
 def _lagged(x: np.ndarray, lag: int) -> np.ndarray:
@@ -286,6 +318,9 @@ def compute_metrics(sig: Signals, scenario: Scenario, success_tick: int | None, 
     out["hidden_fraction"] = float((h[cs] > 0.5 * fem[cs]).mean()) if ncs else 0.0
     tot = float(fem[cs].sum())
     out["hidden_impulse_ratio"] = float(h[cs].sum() / tot) if tot > 0 else 0.0
+    for name, part in zip(("link", "passivity", "guidance"), hidden_parts(fs_l, felt, sig["f_fb_link"], sig["f_fb"], cs, sf, h)):
+        out[f"hidden_{name}_mean_N"] = float(part[cs].mean()) if ncs else 0.0
+        out[f"hidden_{name}_impulse_ratio"] = float(part[cs].sum() / tot) if tot > 0 else 0.0
     st = TORQUE_SCALE
     h_t = hidden_force(ws_l[:, 3:], sig["t_felt"], cs, st)
     out["hidden_torque_peak_Nm"] = float(h_t.max())

@@ -35,7 +35,9 @@ name. Tables and what they become:
                  ``mass_kg`` and ``damping_Ns_per_m`` overrides, ``tick_s`` (must equal the
                  physics step), ``x0_m`` (the joystick's start position).
 ``[coupling]``   ``architecture`` (the trial implements "position_force"), ``passivity``
-                 ("none" | "tdpa"), ``position_scale``, ``force_scale``.
+                 ("none" | "tdpa" | "tdpn"), ``position_scale``, ``force_scale``.
+                 ``drift_time_s`` (TDPN only, default 0.1 s): how fast the slave's setpoint closes its
+                 drift from the received one, within the energy budget.
 ``[channel]``    ``delay_s``, ``period_s``, ``jitter_s``, Gilbert-Elliott loss keys, for both
                  directions, ``[channel.forward]`` / ``[channel.backward]`` override one.
 ``[operator]``   ``profile``: a profile name in the top-level ``operators/`` folder or a path
@@ -97,6 +99,9 @@ from shared_control.teleop.channel import ChannelConfig
 GAIN_MODES = ("none", "fixed", "precision", "thesis", "p_within", "arbitration", "poe")
 ARCHITECTURES = ("position_position", "position_force", "wave", "virtual_wall")
 PASSIVITY = ("none", "tdpa")
+#: The trial's passivity controls: ``tdpn``, the two-port time-domain passivity network with position-drift
+#: compensation (:mod:`shared_control.teleop.passivity`), exists in the trial only (no linear model).
+TRIAL_PASSIVITY = (*PASSIVITY, "tdpn")
 _TABLES = ("scenario", "world", "arm", "camera", "perception", "estimate_bias", "guidance", "master",
            "coupling", "channel", "operator", "calibration")
 _ANALYSIS_ONLY = ("hand", "slave", "environment")
@@ -150,6 +155,8 @@ class CouplingConfig:
     passivity: str = "none"
     position_scale: float = 1.0
     force_scale: float = 1.0
+    #: TDPN only: time constant [s] with which the slave's setpoint closes its drift from the received one
+    drift_time_s: float = 0.1
     forward: ChannelConfig = field(default_factory=ChannelConfig)
     backward: ChannelConfig = field(default_factory=ChannelConfig)
 
@@ -573,7 +580,10 @@ def parse_teleop_sections(data: dict[str, Any], source: str = "<scenario>") -> T
 
 def _teleop(src: str, data: dict[str, Any], tick_s: float) -> tuple[MasterConfig, CouplingConfig]:
     master_t = _table(src, "master", data, ("preset", "mass_kg", "damping_Ns_per_m", "tick_s", "x0_m"))
-    coupling_t = _table(src, "coupling", data, ("architecture", "passivity", "position_scale", "force_scale"))
+    coupling_t = _table(src, "coupling", data, ("architecture", "passivity", "position_scale", "force_scale",
+                                                "drift_time_s"))
+    passivity = _string(src, "coupling.passivity", coupling_t.pop("passivity", "none"), TRIAL_PASSIVITY)
+    drift_time_s = _number(src, "coupling.drift_time_s", coupling_t.pop("drift_time_s", 0.1), lo=tick_s, hi=10.0)
     if "tick_s" in master_t and _number(src, "master.tick_s", master_t["tick_s"]) != tick_s:
         raise _fail(src, "master.tick_s", master_t["tick_s"], f"must equal the physics step {tick_s:g} s")
     tele_in = {"master": {k: v for k, v in master_t.items() if k != "x0_m"}, "coupling": dict(coupling_t)}
@@ -603,8 +613,12 @@ def _teleop(src: str, data: dict[str, Any], tick_s: float) -> tuple[MasterConfig
     lo, hi = getattr(params, "range_m", (-math.inf, math.inf))
     if m.kind == "1dof" and not lo <= m.x0_m <= hi:
         raise _fail(src, "master.x0_m", m.x0_m, f"expected a start inside the joystick's range [{lo:g}, {hi:g}] m")
+    if passivity == "tdpn" and m.kind == "1dof":
+        raise _fail(src, "coupling.passivity", passivity, "tdpn needs a 6-DoF master (sigma7, omega6); the joystick has "
+                    "none or tdpa")
     c = tele.coupling
-    return m, CouplingConfig(architecture=c.architecture, passivity=c.passivity, position_scale=c.position_scale,
+    return m, CouplingConfig(architecture=c.architecture, passivity=passivity, drift_time_s=drift_time_s,
+                             position_scale=c.position_scale,
                              force_scale=c.force_scale, forward=tele.forward, backward=tele.backward)
 
 

@@ -107,9 +107,9 @@ def _precision(A: dict, rows: Array, ctx: Context) -> Array:
     return precision_fraction(A["cov"][rows], ctx.tolerance)[:, None]
 
 
-def _norm(sl: slice) -> Callable:
+def _norm(sl: slice, key: str = "est_err") -> Callable:
     def f(A: dict, rows: Array, ctx: Context) -> Array:
-        return np.linalg.norm(A["est_err"][rows][:, sl], axis=1)[:, None]
+        return np.linalg.norm(A[key][rows][:, sl], axis=1)[:, None]
     return f
 
 
@@ -147,7 +147,13 @@ SERIES: tuple[Series, ...] = (
                                         Part("master port out", "J", ("",), _col("energy", slice(1, 2))),
                                         Part("master dissipated", "J", ("",), _col("energy", slice(2, 3))),
                                         Part("slave port in", "J", ("",), _col("energy", slice(3, 4))),
-                                        Part("TDPA active", "0/1", ("",), _col("energy", slice(4, 5)))), "passivity"),
+                                        Part("TDPA active", "0/1", ("",), _col("energy", slice(4, 5))),
+                                        Part("slave port out", "J", ("",), _col("energy_slave", slice(0, 1))),
+                                        Part("slave dissipated", "J", ("",), _col("energy_slave", slice(1, 2))),
+                                        Part("slave PC active", "0/1", ("",), _col("energy_slave", slice(2, 3)))),
+           "passivity"),
+    Series("signals/passivity/drift", (Part("|setpoint drift|", "m", ("",), _norm(slice(0, 3), "drift")),),
+           "passivity"),
 )
 
 

@@ -63,6 +63,17 @@ CHANNEL = np.dtype([
 PORT = np.dtype([("tick", f8), ("E_in", f8), ("E_out", f8), ("dissipated", f8), ("active", f8),
                  ("last_f", f8), ("last_work", f8)])
 
+#: The slave port of the two-port passivity network (``SlavePort6``, TDPN): its books [J, master units]
+#: (``E_in``, ``E_out``, ``dissipated``, ``active``), the setpoint it loads (``p_u``, ``R_u``), the setpoint last
+#: received (``p_r``, ``R_r``), the drift ``p_r - p_u`` and ``log(R_r R_u^T)`` [m, rad], the energy scale of the
+#: force and torque (``kf = s_f / s_p``, ``kt = s_t``), the drift closure per tick ``gamma = T / drift_time_s``,
+#: whether it has a setpoint yet.
+SLAVE6 = np.dtype([
+    ("E_in", f8), ("E_out", f8), ("dissipated", f8), ("active", f8), ("p_u", f8, 3), ("R_u", f8, (3, 3)),
+    ("p_r", f8, 3), ("R_r", f8, (3, 3)), ("drift", f8, 3), ("drift_rot", f8, 3), ("kf", f8), ("kt", f8),
+    ("gamma", f8), ("started", f8),
+])
+
 #: The 6-DoF master-slave mapping (``Mapping6``): the clutch's reference pair, the frame alignment
 #: ``R_tm``, the scales, the clutch, and the last setpoint.
 MAP6 = np.dtype([
@@ -375,6 +386,132 @@ def port_observe_input(e, power_in):  # pragma: no cover - compiled
     """Count the power flowing into the network at a port without a controller (``EnergyPort.observe_input``)."""
     if power_in > 0.0:
         e.E_in += power_in * e.tick
+
+
+@njit(cache=True)
+def _book(e, w, allowed):  # pragma: no cover - compiled
+    """Book the work ``w`` [J] a step would do on the network at a port (input if negative) within
+    ``allowed``; returns the factor in [0, 1] the step is scaled by to stay within it."""
+    if w <= 0.0:
+        e.E_in -= w
+        return 1.0
+    if w <= allowed:
+        e.E_out += w
+        return 1.0
+    a = max(allowed, 0.0) / w
+    e.E_out += a * w
+    return a
+
+
+@njit(cache=True)
+def slave6_step(e, p_r, R_r, f_s, t_s, budget):  # pragma: no cover - compiled
+    """One tick of the TDPN's slave port (``SlavePort6``): the setpoint ``e.p_u``, ``e.R_u`` to load for the
+    received one ``p_r`` (3,), ``R_r`` (3, 3), given the wrist sensor's force ``f_s`` and torque ``t_s`` (the
+    reading sent back) and the master port's input energy received ``budget`` [J]. Returns the factor
+    ``alpha`` in [0, 1] the received increment was scaled by (1: the controller did not act).
+
+    First the received increment ``dp = p_r - p_r_last`` (rotation: ``log(R_r R_r_last^T)``, world frame),
+    whose work on the network is ``W = -(kf f_s . dp + kt t_s . dphi)``: booked as input when negative,
+    as output within ``budget - E_out``, else scaled to what is left (``alpha``) and the rest booked as
+    dissipated. Then the drift compensation ``gamma (p_r_last - p_u)`` (rotation alike), booked the same
+    way from what the budget has left, never dissipating: scaled down, it is done later."""
+    if e.started == 0.0:
+        for i in range(3):
+            e.p_u[i] = p_r[i]
+            e.p_r[i] = p_r[i]
+            for j in range(3):
+                e.R_u[i, j] = R_r[i, j]
+                e.R_r[i, j] = R_r[i, j]
+        e.started = 1.0
+    E = np.empty((3, 3))
+    dr = np.empty(3)
+    mat3_mul(R_r, e.R_r.T, E)
+    rotation_log(E, dr)  # the received rotation's increment, world frame
+    dp = np.empty(3)
+    w = 0.0
+    for i in range(3):
+        dp[i] = p_r[i] - e.p_r[i]
+        w -= e.kf * f_s[i] * dp[i] + e.kt * t_s[i] * dr[i]
+    out0 = e.E_out
+    alpha = _book(e, w, budget - e.E_out)
+    e.active = 1.0 if alpha < 1.0 else 0.0
+    if alpha < 1.0:
+        e.dissipated += (1.0 - alpha) * w
+    g = e.gamma
+    w2 = 0.0
+    for i in range(3):
+        w2 -= g * (e.kf * f_s[i] * e.drift[i] + e.kt * t_s[i] * e.drift_rot[i])
+    beta = _book(e, w2, budget - e.E_out) if g > 0.0 else 0.0
+    if e.E_out < out0:  # pragma: no cover - _book never lowers E_out
+        e.E_out = out0
+    for i in range(3):
+        e.p_u[i] += alpha * dp[i] + beta * g * e.drift[i]
+        dr[i] = alpha * dr[i] + beta * g * e.drift_rot[i]
+    Q = np.empty((3, 3))
+    rotvec_exp_into(dr[0], dr[1], dr[2], Q)
+    mat3_mul(Q, e.R_u, E)
+    e.R_u[:, :] = E
+    for i in range(3):
+        e.p_r[i] = p_r[i]
+        e.drift[i] = p_r[i] - e.p_u[i]
+        for j in range(3):
+            e.R_r[i, j] = R_r[i, j]
+    mat3_mul(R_r, e.R_u.T, E)
+    rotation_log(E, e.drift_rot)
+    return alpha
+
+
+@njit(cache=True)
+def port_scale_exact(e, a, b, budget):  # pragma: no cover - compiled
+    """Factor ``s`` in [0, 1] for this tick's output whose exact work over the tick is ``W(s) = a s + b s^2``
+    (``b >= 0``: the output's own effect on the device within the tick), the largest with
+    ``W(s) <= max(budget - E_out, 0)`` when ``W(1)`` exceeds it; the books as :func:`port_scale` keeps them."""
+    work = a + b
+    if work <= 0.0:
+        e.E_in -= work
+        e.active = 0.0
+        e.last_work = work
+        return 1.0
+    allowed = budget - e.E_out
+    if work <= allowed:
+        e.E_out += work
+        e.active = 0.0
+        e.last_work = work
+        return 1.0
+    A = max(allowed, 0.0)
+    q = math.sqrt(a * a + 4.0 * b * A)  # the positive root of b s^2 + a s - A, in its stable form
+    s = 2.0 * A / (a + q) if a > 0.0 else ((q - a) / (2.0 * b) if b > 0.0 else 1.0)
+    s = min(max(s, 0.0), 1.0)
+    w = a * s + b * s * s
+    e.active = 1.0
+    if w > 0.0:
+        e.E_out += w
+    else:
+        e.E_in -= w
+    e.dissipated += work - w
+    e.last_work = w
+    return s
+
+
+@njit(cache=True)
+def master6_work_terms(m, f, t):  # pragma: no cover - compiled
+    """``(a, b)`` of the exact work ``W(s) = a s + b s^2`` the wrench ``s (f, t)`` does on the 6-DoF master
+    ``m`` over its next step (``master6_step`` before saturation and the workspace's and angles' stops):
+    the displacement ``(C0 - 1) x + C1 v + C4 (s f + f_hand + k p_anchor)`` per axis and the rotation
+    ``Cr1 w + Cr4 (s t + t_hand + k_rot log(R_anchor R^T))``."""
+    h, C, Cr = m.hand, m.lin, m.rot
+    a, b = 0.0, 0.0
+    phi = np.zeros(3)
+    if h.k_rot > 0.0:
+        E = np.empty((3, 3))
+        mat3_mul(h.R, m.R.T, E)
+        rotation_log(E, phi)
+    for i in range(3):
+        a += f[i] * ((C[0] - 1.0) * m.p[i] + C[1] * m.v[i] + C[4] * (h.f[i] + h.k * h.p[i]))
+        b += C[4] * f[i] * f[i]
+        a += t[i] * (Cr[1] * m.w[i] + Cr[4] * (h.t[i] + h.k_rot * phi[i]))
+        b += Cr[4] * t[i] * t[i]
+    return a, b
 
 
 # ------------------------------------------------------------------------------------------ mapping

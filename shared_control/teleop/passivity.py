@@ -18,6 +18,30 @@ closed form is ``F' = F budget / (P T)``: a force of the same sign and smaller s
 For a one-port (a virtual wall, no delay) the budget is the port's own input energy (the PO/PC of
 Hannaford & Ryu 2002).
 
+The two-port time-domain passivity network (TDPN; Ryu, Kwon & Hannaford 2004, IEEE T-RA 20(1),
+"Stable teleoperation with time-domain passivity control"; Artigas, Ryu, Preusche & Hirzinger 2011,
+IROS, "Network representation and passivity of delayed teleoperation systems"). The network is the
+channel with its scales between two ports, both counted in master units:
+
+- the master port ``(F_m, v_m)``: the motor's wrench on the handle and its twist (impedance
+  causality: the network outputs the force), ``P_m = F_m . v_m + tau_m . w_m``;
+- the slave port ``(F_s, v_d)``: the setpoint the slave's impedance controller tracks and the wrench
+  the slave sends back (the wrist sensor's reading; admittance causality: the network outputs the
+  setpoint's motion), ``P_s = -(s_f / s_p) F_s . v_d - s_t tau_s . w_d``. Without delay the two sum to
+  zero: a lossless scaled link (the arm, its controller and the board are the slave's termination,
+  the master device and the hand the master's).
+
+Each port's input energy travels to the other side in the packets, and each port has its controller:
+``E_out_m(k) <= E_in_s(k - D)`` and ``E_out_s(k) <= E_in_m(k - D)``, so the network's output never
+exceeds its input. The master's controller scales the wrench (:meth:`EnergyPort.scale_exact`: on the
+exact work the scaled wrench does over the master's next step, so the books hold without the
+prediction's leak); the slave's (:class:`SlavePort6`) scales the setpoint's received increment, the
+admittance form of the controller, and leaves the setpoint behind the received one: a drift. Position-
+drift compensation (after Chawda & O'Malley 2015, IEEE/ASME T-Mech 20(1), "Position synchronization in
+bilateral teleoperation under time-varying communication delays"): each tick the setpoint also moves
+``gamma = T / drift_time_s`` of the drift toward the received one, paid from what the budget has left
+after the received increment, so compensation never makes the port active.
+
 Wave variables (Niemeyer & Slotine 1991, IEEE JOE 16(1); 2004, IJRR 23(9)), wave impedance ``b``::
 
     u = (F + b xdot) / sqrt(2 b)  (forward),  v = (F - b xdot) / sqrt(2 b)  (return)
@@ -37,7 +61,7 @@ from shared_control.errors import InputError
 from shared_control.record import RecordBlock
 from shared_control.teleop import _kernels as K
 
-PASSIVITY_METHODS = ("none", "tdpa", "wave")
+PASSIVITY_METHODS = ("none", "tdpa", "tdpn", "wave")
 
 
 class EnergyPort(RecordBlock):
@@ -82,6 +106,14 @@ class EnergyPort(RecordBlock):
         """
         return K.port_scale(self.rec, float(power_W), float(budget_in_J))
 
+    def scale_exact(self, a: float, b: float, budget_in_J: float) -> float:
+        """Factor in [0, 1] for this tick's output whose exact work over the tick is ``W(s) = a s + b s^2``
+        (``b >= 0``; e.g. :func:`~shared_control.teleop._kernels.master6_work_terms`): 1 if ``W(1)`` is
+        within the budget, else the largest ``s`` with ``W(s) <= max(budget - E_out, 0)``."""
+        if not (b >= 0 and math.isfinite(a) and math.isfinite(b)):
+            raise InputError(f"scale_exact: expected finite a and b >= 0, got a={a!r}, b={b!r}")
+        return K.port_scale_exact(self.rec, float(a), float(b), float(budget_in_J))
+
     def control(self, force: float, velocity: float, budget_in_J: float) -> float:
         """The force to apply this tick, given the energy the other side has put in (``budget_in_J``)."""
         f = force * K.port_scale(self.rec, float(force * velocity), float(budget_in_J))
@@ -92,6 +124,47 @@ class EnergyPort(RecordBlock):
         """Count power flowing *into* the network at a port that has no controller (e.g. the slave
         side of a position-force loop): only the positive part is added to ``energy_in_J``."""
         K.port_observe_input(self.rec, float(power_in_W))
+
+
+class SlavePort6(RecordBlock):
+    """The TDPN's slave port on a 6-DoF setpoint (module docstring), books in J (master units).
+
+    ``force_energy_scale`` is ``s_f / s_p``, ``torque_energy_scale`` the torque scale ``s_t`` (the mapping
+    turns rotations 1:1), ``drift_time_s`` the drift compensation's time constant. The state is one record
+    (``SLAVE6`` of :mod:`shared_control.teleop._kernels`), run by the compiled step the trial's tick calls.
+    """
+
+    DTYPE = K.SLAVE6
+
+    def __init__(self, tick_s: float, force_energy_scale: float, torque_energy_scale: float,
+                 drift_time_s: float) -> None:
+        for name, v in (("tick_s", tick_s), ("force_energy_scale", force_energy_scale), ("drift_time_s", drift_time_s)):
+            if not (v > 0 and math.isfinite(v)):
+                raise InputError(f"{name}: expected a finite number > 0, got {v!r}")
+        if not (torque_energy_scale >= 0 and math.isfinite(torque_energy_scale)):
+            raise InputError(f"torque_energy_scale: expected a finite number >= 0, got {torque_energy_scale!r}")
+        self._new_record()
+        self.rec["kf"], self.rec["kt"] = float(force_energy_scale), float(torque_energy_scale)
+        self.rec["gamma"] = min(1.0, float(tick_s) / float(drift_time_s))
+
+    energy_in_J = property(lambda self: float(self.rec["E_in"]), doc="Energy into the network at this port [J].")
+    energy_out_J = property(lambda self: float(self.rec["E_out"]), doc="Energy out of the network at this port [J].")
+    dissipated_J = property(lambda self: float(self.rec["dissipated"]), doc="Energy the controller dissipated [J].")
+    active = property(lambda self: bool(self.rec["active"]), doc="The controller scaled the last increment.")
+    drift_m = property(lambda self: self.rec["drift"].copy(), doc="Received less loaded setpoint position (3,) [m].")
+    position_m = property(lambda self: self.rec["p_u"].copy(), doc="The setpoint position to load (3,) [m].")
+    rotation = property(lambda self: self.rec["R_u"].copy(), doc="The setpoint rotation to load (3, 3).")
+
+    def step(self, p_received, R_received, force_N, torque_Nm, budget_in_J: float) -> float:
+        """The setpoint to load for the received one (world frame), given the slave's reading sent back
+        and the master port's input energy received; returns the increment's factor in [0, 1]."""
+        import numpy as np
+
+        p = np.ascontiguousarray(p_received, dtype=float).reshape(3)
+        R = np.ascontiguousarray(R_received, dtype=float).reshape(3, 3)
+        f = np.ascontiguousarray(force_N, dtype=float).reshape(3)
+        t = np.ascontiguousarray(torque_Nm, dtype=float).reshape(3)
+        return float(K.slave6_step(self.rec, p, R, f, t, float(budget_in_J)))
 
 
 class WaveMaster:

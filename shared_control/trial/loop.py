@@ -31,7 +31,7 @@ from shared_control.scenario import Scenario
 from shared_control.sensing.ft_sensor import MINI45_SI_145_5, FTSensor
 from shared_control.teleop.channel import Channel
 from shared_control.teleop.mapping import Mapping6
-from shared_control.teleop.passivity import EnergyPort
+from shared_control.teleop.passivity import EnergyPort, SlavePort6
 from shared_control.trial import one, six
 from shared_control.trial import tick as TT
 from shared_control.trial.signals import CONTACT_MIN_N, FINITE_CHECK_TICKS, SIGNALS, Signals
@@ -142,7 +142,11 @@ class TrialLoop:
         video_cfg = dataclasses.replace(c.backward, period_s=s.video_period_s)
         self.video = Channel(video_cfg, self.tick_s, 17, g["video"], np.concatenate([self._T_peg_hole().ravel(), [0.0]]))
         self.port_m, self.port_s = EnergyPort(self.tick_s), EnergyPort(self.tick_s)
-        self.tdpa = c.passivity == "tdpa"
+        #: the passivity control's code in the tick (0 none, ``TT.PC_TDPA``, ``TT.PC_TDPN``)
+        self.tdpa = {"tdpa": TT.PC_TDPA, "tdpn": TT.PC_TDPN}.get(c.passivity, 0)
+        if self.tdpa == TT.PC_TDPN:  # the TDPN's slave port, its record in the loop record
+            self.pc_s = SlavePort6(self.tick_s, self.sf / self.sp, TORQUE_SCALE, c.drift_time_s)
+            self.pc_s.bind(self.state["pc_s"])
         b = np.asarray(s.estimate_bias, dtype=float)
         self.bias_T = se3.exp(b) if np.any(b != 0.0) else None
         self.obs = OperatorObservation()

@@ -34,6 +34,7 @@ SIGNALS: dict[str, tuple[int, ...]] = {
     "f_felt": (3,),           # force of the master's motor on the hand, task axes, master units [N]
     "f_fb": (3,),             # its feedback part (after saturation / TDPA, same factor) [N]
     "f_guid": (3,),           # its guidance part [N]
+    "f_fb_link": (3,),        # the feedback as the link delivers it, before TDPA and saturation (s_f x the wrist reading) [N]
     "t_felt": (3,),           # torque of a 6-DoF master's motor on the hand, task axes [Nm]
     "t_fb": (3,),             # its feedback part (the wrist sensor's torque; after saturation / TDPA) [Nm]
     "t_guid": (3,),           # its guidance part [Nm]
@@ -57,6 +58,8 @@ SIGNALS: dict[str, tuple[int, ...]] = {
     "T_world_hole_est": (4, 4),  # estimated hole in the world, T_world_peg T_peg_hole_est (held; NaN before the first)
     "vision": (4,),           # at a camera frame's tick: [1, found, dropped, matching score]; zeros elsewhere
     "energy": (5,),           # TDPA only: master port in, out, dissipated, slave port in [J], master controller active
+    "energy_slave": (3,),     # TDPA only: slave port out, dissipated [J] (TDPN; 0 with force-only TDPA), its controller active
+    "drift": (6,),            # TDPN only: received setpoint less loaded one, p_r - p_u and log(R_r R_u^T), world [m, rad]
 }
 
 #: One row of :class:`Signals`: a structured dtype with one field per entry of :data:`SIGNALS` (the loop's

@@ -61,7 +61,8 @@ READS = np.dtype([("T_peg", f8, (4, 4)), ("ft", f8, 6), ("cmd", f8, 6), ("twist"
 
 #: What the tick needs of the world and the scenario, constant over the trial: the hole's axis and
 #: offset (depth = z . p_tip - d), the depth goal, the rotation tolerance of pose checks, the taskboard
-#: sensor (force and torque addresses, site, weight, centre of mass), the scales, TDPA on, the index
+#: sensor (force and torque addresses, site, weight, centre of mass), the scales, the passivity control
+#: (``tdpa``: 0 none, :data:`PC_TDPA`, :data:`PC_TDPN`), the index
 #: of a channel's uniforms past which it must be refilled (its block less the 3 a packet may draw,
 #: and one to spare), the finite-state check's period in ticks.
 CONSTS = np.dtype([
@@ -70,19 +71,24 @@ CONSTS = np.dtype([
     ("refill_at", i8), ("check_every", i8),
 ])
 
+#: ``CONSTS.tdpa``: the master port's controller only (force-only TDPA), or the two-port network (TDPN:
+#: the master port's controller and the slave port's on the setpoint, :class:`~shared_control.teleop.passivity.SlavePort6`).
+PC_TDPA, PC_TDPN = 1, 2
+
 #: The slave's setpoint as the world loads it: pose (4, 4) and twist (6,), world frame.
 SETPOINT = np.dtype([("T", f8, (4, 4)), ("twist", f8, 6)])
 
 #: The 6-DoF loop: every block's record (the wrist and taskboard F/T sensors among them), the world's
 #: reads, the setpoint, the packets, the master side's TDPA books (last force and torque, position and
-#: rotation, for the exact work), the operator's observation.
+#: rotation, for the exact work), the operator's observation, the TDPN's slave port and the setpoint packet it
+#: passes on (``sp_u``).
 LOOP6 = np.dtype([
     ("master", TK.MASTER6), ("mapping", TK.MAP6), ("fwd", TK.CHANNEL), ("bwd", TK.CHANNEL),
     ("port_m", TK.PORT), ("port_s", TK.PORT), ("guidance", GK.GUIDANCE), ("wrist", FS.FT_SENSOR),
     ("board", FS.FT_SENSOR), ("reads", READS), ("setpoint", SETPOINT), ("out", f8, FWD6), ("back", f8, BACK),
     ("f_last", f8, 3), ("x_last", f8, 3), ("t_last", f8, 3), ("R_last", f8, (3, 3)),
     ("obs_p", f8, 3), ("obs_R", f8, (3, 3)), ("obs_v", f8, 3), ("obs_w", f8, 3), ("obs_f", f8, 3),
-    ("obs_t", f8, 3), ("c", CONSTS),
+    ("obs_t", f8, 3), ("c", CONSTS), ("pc_s", TK.SLAVE6), ("sp_u", f8, FWD6),
 ])
 
 #: The 1-DoF loop: as :data:`LOOP6` with the joystick, the alignment (the reference pose whose z axis
@@ -156,6 +162,31 @@ def slave_port_books(r, port_s):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
+def slave_side6(st, held):  # pragma: no cover - compiled
+    """The TDPN's slave port on the received packet ``held`` (:data:`FWD6`): the setpoint the slave loads
+    (``SlavePort6.step`` on the wrist sensor's reading and the master port's input energy carried in the
+    packet), its twist scaled by the same factor, into ``st.sp_u``; the port's books mirrored into
+    ``st.port_s`` (so the packet back carries its input energy). Returns ``st.sp_u``."""
+    u, e = st.sp_u, st.pc_s
+    u[:] = held
+    R = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            R[i, j] = held[FWD6_R + 3 * i + j]
+    y = st.wrist.out
+    a = TK.slave6_step(e, held[FWD6_P:FWD6_P + 3], R, y[0:3], y[3:6], held[FWD6_E])
+    for i in range(3):
+        u[FWD6_P + i] = e.p_u[i]
+        for j in range(3):
+            u[FWD6_R + 3 * i + j] = e.R_u[i, j]
+    for i in range(6):
+        u[FWD6_V + i] *= a
+    ps = st.port_s
+    ps.E_in, ps.E_out, ps.dissipated, ps.active = e.E_in, e.E_out, e.dissipated, e.active
+    return u
+
+
+@njit(cache=True)
 def send_back(k, st, bwd, axial, axis):  # pragma: no cover - compiled
     """The packet back ``[F/T force, guidance wrench, slave port's E_in, axis, F/T torque]`` (:data:`BACK`)
     over channel s->m, the wrist sensor's reading; ``axial`` replaces ``f_x`` of the guidance wrench when
@@ -215,6 +246,7 @@ def record_common(row, st, qpos):  # pragma: no cover - compiled
         pm, ps = st.port_m, st.port_s
         row.energy[0], row.energy[1], row.energy[2] = pm.E_in, pm.E_out, pm.dissipated
         row.energy[3], row.energy[4] = ps.E_in, pm.active
+        row.energy_slave[0], row.energy_slave[1], row.energy_slave[2] = ps.E_out, ps.dissipated, ps.active
     for i in range(qpos.size):
         row.qpos[i] = qpos[i]
 
@@ -245,6 +277,8 @@ def outgoing6(k, st, fwd, P):  # pragma: no cover - compiled
     o[FWD6_E] = st.port_m.E_in
     ring, send_ticks, u, held = fwd
     TK.channel_transfer(st.fwd, ring, send_ticks, u, k, o, held)
+    if st.c.tdpa == PC_TDPN:  # the slave port's controller on the setpoint
+        return setpoint_from(st.setpoint, slave_side6(st, held), st.c.tol, P)
     return setpoint_from(st.setpoint, held, st.c.tol, P)
 
 
@@ -254,7 +288,9 @@ def master_side6(k, st, held):  # pragma: no cover - compiled
     ``t = s_t t_back + s_f t_guid`` (``s_t`` the mapping's torque scale); with TDPA the exact work of the
     last tick's wrench over the displacement and the rotation ``log(R R_last^T)`` it made
     (``EnergyPort.correct_work``) and this tick's scale of the whole wrench from its power
-    ``f . v + t . w`` (``EnergyPort.scale``); the master's step (which saturates force and torque).
+    ``f . v + t . w`` (``EnergyPort.scale``), with the TDPN the scale on the exact work of the scaled wrench
+    over the master's next step (``EnergyPort.scale_exact``, ``master6_work_terms``), both within the slave
+    port's input energy the packet carries; the master's step (which saturates force and torque).
     Returns ``(f_fb, f_g, t_fb, t_g)``, the parts before TDPA and saturation."""
     m, sf, s_t = st.master, st.c.sf, st.mapping.st
     f_fb = np.empty(3)
@@ -284,10 +320,14 @@ def master_side6(k, st, held):  # pragma: no cover - compiled
             TK.port_correct_work(st.port_m, w)
         st.x_last[:] = m.p
         st.R_last[:, :] = m.R
-        p = 0.0
-        for i in range(3):
-            p += f[i] * m.v[i] + t[i] * m.w[i]
-        s = TK.port_scale(st.port_m, p, held[BACK_E])
+        if st.c.tdpa == PC_TDPN:  # the exact work of the scaled wrench over the master's next step
+            a, bq = TK.master6_work_terms(m, f, t)
+            s = TK.port_scale_exact(st.port_m, a, bq, held[BACK_E])
+        else:
+            p = 0.0
+            for i in range(3):
+                p += f[i] * m.v[i] + t[i] * m.w[i]
+            s = TK.port_scale(st.port_m, p, held[BACK_E])
         for i in range(3):
             f[i] *= s
             t[i] *= s
@@ -336,7 +376,7 @@ def tick6(k, st6, fwd, bwd, world, sens, rows, hand_f, hand_t, hand_p, hand_R, h
     sense(st, sens)                                                           # the F/T sensors
     if not GK.tick(st.guidance, st.reads.T_peg, st.reads.twist, c.tol):       # guidance
         return F_WRENCH
-    if c.tdpa:
+    if c.tdpa == PC_TDPA:
         slave_port_books(st.reads, st.port_s)                                 # slave port's books
     held = send_back(k, st, bwd, 0.0, None)                                   # packet back, channel s->m
     TK.master6_set_hand(st.master, hand_f, hand_t, hand_p, hand_R, hand_k_rot)
@@ -346,6 +386,7 @@ def tick6(k, st6, fwd, bwd, world, sens, rows, hand_f, hand_t, hand_p, hand_R, h
     r = rendered_share(m.f, f_fb + f_g)                                       # TDPA's and saturation's share
     rt = rendered_share(m.t, t_fb + t_g)
     for i in range(3):
+        row.f_fb_link[i] = f_fb[i]
         row.f_fb[i] = r * f_fb[i]
         row.f_guid[i] = r * f_g[i]
         row.t_fb[i] = rt * t_fb[i]
@@ -358,6 +399,10 @@ def tick6(k, st6, fwd, bwd, world, sens, rows, hand_f, hand_t, hand_p, hand_R, h
         row.f_hand[i] = m.f_hand[i]
     SK.rotation_log(m.R, row.r_master)
     record_common(row, st, qpos)
+    if c.tdpa == PC_TDPN:
+        for i in range(3):
+            row.drift[i] = st.pc_s.drift[i]
+            row.drift[3 + i] = st.pc_s.drift_rot[i]
     flags = uniforms_flags(st)
     if k % c.check_every == 0 and not (math.isfinite(st.reads.depth) and math.isfinite(m.p[0])
                                        and math.isfinite(m.p[1]) and math.isfinite(m.p[2])):
@@ -473,6 +518,7 @@ def tick1(k, st1, fwd, bwd, world, sens, rows, h_force, h_anchor, h_stiffness, h
         z = held[BACK_AXIS + i]
         row.f_felt[i] = j.f * z
         row.f_fb[i] = (r * f_fb) * z
+        row.f_fb_link[i] = f_fb * z
         row.f_guid[i] = (r * f_g) * z
         row.axis[i] = z
     row.f_hand[0], row.v_master[0], row.p_master[0] = j.f_hand, j.v, j.x
