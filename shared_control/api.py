@@ -48,14 +48,13 @@ _STIFF = ("N/m", "N/m", "N/m", "N m/rad", "N m/rad", "N m/rad")
 SIGNAL_UNITS: dict[str, str | tuple[str, ...]] = {
     "depth_m": "m", "p_peg": "m", "f_env": "N", "contact": "", "t_env": "N m", "f_ft": "N", "t_ft": "N m",
     "w_env_sensed": _WRENCH, "w_ft_sensed": _WRENCH, "ft_force_over": "", "slave_power": "W",
-    "f_felt": "N", "f_fb": "N", "f_guid": "N", "t_felt": "N m", "t_fb": "N m", "t_guid": "N m",
+    "f_felt": "N", "f_fb": "N", "f_guid": "N", "f_fb_link": "N", "t_felt": "N m", "t_fb": "N m", "t_guid": "N m",
     "f_guid_slave": _WRENCH, "axis": "", "f_hand": "N", "v_master": "m/s",
     "w_master": "rad/s", "p_master": "m", "r_master": "rad", "gain_diag": _STIFF, "gain_scale": "",
     "cov": tuple(f"{a} {b}" if a != b else f"{a}^2" for a in _POSE for b in _POSE),  # row-major (6, 6), hole frame
     "est_valid": "", "est_err": _POSE, "nees": "", "stiffness": _STIFF, "qpos": "rad", "R_peg": "",
     "T_world_hole_est": tuple("m" if c == 3 and r < 3 else "" for r in range(4) for c in range(4)),  # row-major (4, 4)
-    "vision": "", "energy": ("J", "J", "J", "J", ""), "f_fb_link": "N", "energy_slave": ("J", "J", ""),
-    "drift": _POSE,
+    "vision": "", "energy": ("J", "J", "J", "J", ""), "energy_slave": ("J", "J", ""), "drift": _POSE,
 }
 
 
