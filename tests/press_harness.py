@@ -139,5 +139,27 @@ def main() -> None:
           f"final {1e3 * d[-1]:.4f} mm")
 
 
+def interact_noise() -> None:
+    """The INTERACT golden trial (``interact``, precision, careful_expert, seed 1) with and without TDPA,
+    with the default F/T sensors and with noiseless, driftless ones: task time, hidden-force split, how
+    often TDPA acted. ``PYTHONPATH=. python tests/press_harness.py interact``"""
+    from shared_control.sensing.ft_sensor import MINI45_SI_145_5
+
+    sc = load_scenario("interact").with_gains("precision").with_operator("operators/careful_expert.toml")
+    quiet = dataclasses.replace(MINI45_SI_145_5, noise_sd=np.zeros(6), drift=np.zeros(6))
+    for name, spec in (("default sensors", None), ("noiseless sensors", quiet)):
+        for pc in ("tdpa", "none"):
+            s2 = dataclasses.replace(sc, coupling=dataclasses.replace(sc.coupling, passivity=pc))
+            r = run_trial(s2, components=build_components(s2, ft_sensor=spec))
+            m = r.metrics
+            act = float(r.signals["energy"][:, 4].mean()) if pc == "tdpa" else 0.0
+            print(f"{name}, {pc}: {r.status} at {m['task_time_s']} s, hidden ratio {m['hidden_impulse_ratio']:.3f} = "
+                  f"link {m['hidden_link_impulse_ratio']:.3f} + passivity {m['hidden_passivity_impulse_ratio']:.3f} + "
+                  f"guidance {m['hidden_guidance_impulse_ratio']:.3f}; TDPA active on {100 * act:.1f} % of the ticks",
+                  flush=True)
+
+
 if __name__ == "__main__":
-    main()
+    import sys
+
+    interact_noise() if sys.argv[1:] == ["interact"] else main()

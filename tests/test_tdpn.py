@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 from press_harness import press_figures, press_scenario, run_press
 
 from shared_control.errors import InputError, ScenarioError
-from shared_control.metrics import hidden_force, hidden_parts
+from shared_control.metrics import ENERGY_LIMIT_J, hidden_force, hidden_parts
 from shared_control.scenario import load_scenario
 from shared_control.teleop import _kernels as K
 from shared_control.teleop.masters import Hand6, Impedance6Dof, load_presets
@@ -178,7 +178,14 @@ def test_the_tdpn_trial_on_the_unstable_link_is_not_flagged(tmp_path):
     # control unstable (flagged there): with the TDPN it stays passive and is not flagged
     from test_trial_stability import _continuous_operator, _delayed
 
-    res = run_trial(_delayed("tdpn"), operator_path=_continuous_operator(tmp_path))
+    sc = _delayed("tdpn")
+    res = run_trial(sc, operator_path=_continuous_operator(tmp_path))
     m = res.metrics
     assert m["unstable"] == 0.0 and res.status != "failed" and m["over_rating_s"] == 0.0
-    assert m["energy_generated_J"] < 0.05
+    # the energy the metric counts (channel plus the slave's controller) stays as small as force-only TDPA's
+    assert m["energy_generated_J"] < 0.25 * ENERGY_LIMIT_J
+    # and the TDPN's own books (the channel's two ports) are passive (rows as in press_figures)
+    e, es = res.signals["energy"], res.signals["energy_slave"]
+    D = round(sc.coupling.backward.delay_s / sc.tick_s)
+    assert np.min(e[:len(e) - D, 3] - e[D:, 1]) >= -1e-3 * e[-1, 1]
+    assert np.min(e[:len(e) - D - 1, 0] - es[D + 1:, 0]) >= -1e-12
