@@ -26,7 +26,7 @@ from shared_control.scenario import Scenario, load_scenario  # noqa: E402
 from shared_control.teleop.masters import Hand6  # noqa: E402
 from shared_control.trial import TrialResult, build_components, run_trial  # noqa: E402
 
-#: The hand's grip (the issue's 1-DoF feasibility model) and the press's geometry.
+#: The hand's grip (as in a 1-DoF feasibility model of the press) and the press's geometry.
 HAND_K, HAND_B = 350.0, 15.0
 #: The peg tip starts 20 mm above the board, beside the hole (a flat press on the board).
 START_OFFSET_M = (0.03, 0.0, 0.0)
