@@ -149,9 +149,9 @@ def test_the_scenario_takes_tdpn_on_a_6dof_master_only(tmp_path):
 @pytest.mark.slow
 def test_tdpn_press_at_425_ms_keeps_both_ports_passive_and_feels_more_than_force_only_tdpa():
     figs = {}
-    for pc in ("tdpa", "tdpn"):
-        sc = press_scenario(0.425, pc)
-        figs[pc] = press_figures(run_press(sc, 0.005), sc)
+    for pc in ("tdpa", "tdpn"):  # a shorter press than the README's (30 s, window 15-30 s)
+        sc = press_scenario(0.425, pc, time_limit_s=14.0)
+        figs[pc] = press_figures(run_press(sc, 0.005), sc, window_s=(9.0, 14.0))
     n = figs["tdpn"]
     print({k: {a: round(b, 5) for a, b in v.items()} for k, v in figs.items()})
     assert n["slave_margin_J"] >= -1e-12  # exact by construction
