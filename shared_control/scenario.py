@@ -36,7 +36,7 @@ name. Tables and what they become:
                  physics step), ``x0_m`` (the joystick's start position).
 ``[coupling]``   ``architecture`` (the trial implements "position_force"), ``passivity``
                  ("none" | "tdpa" | "tdpn"), ``position_scale``, ``force_scale``.
-                 ``drift_time_s`` (TDPN only, default 0.1 s): how fast the slave's setpoint closes its
+                 ``drift_time_s`` (TDPN only, default 0.02 s): how fast the slave's setpoint closes its
                  drift from the received one, within the energy budget.
 ``[channel]``    ``delay_s``, ``period_s``, ``jitter_s``, Gilbert-Elliott loss keys, for both
                  directions, ``[channel.forward]`` / ``[channel.backward]`` override one.
@@ -156,7 +156,7 @@ class CouplingConfig:
     position_scale: float = 1.0
     force_scale: float = 1.0
     #: TDPN only: time constant [s] with which the slave's setpoint closes its drift from the received one
-    drift_time_s: float = 0.1
+    drift_time_s: float = 0.02
     forward: ChannelConfig = field(default_factory=ChannelConfig)
     backward: ChannelConfig = field(default_factory=ChannelConfig)
 
@@ -583,7 +583,7 @@ def _teleop(src: str, data: dict[str, Any], tick_s: float) -> tuple[MasterConfig
     coupling_t = _table(src, "coupling", data, ("architecture", "passivity", "position_scale", "force_scale",
                                                 "drift_time_s"))
     passivity = _string(src, "coupling.passivity", coupling_t.pop("passivity", "none"), TRIAL_PASSIVITY)
-    drift_time_s = _number(src, "coupling.drift_time_s", coupling_t.pop("drift_time_s", 0.1), lo=tick_s, hi=10.0)
+    drift_time_s = _number(src, "coupling.drift_time_s", coupling_t.pop("drift_time_s", 0.02), lo=tick_s, hi=10.0)
     if "tick_s" in master_t and _number(src, "master.tick_s", master_t["tick_s"]) != tick_s:
         raise _fail(src, "master.tick_s", master_t["tick_s"], f"must equal the physics step {tick_s:g} s")
     tele_in = {"master": {k: v for k, v in master_t.items() if k != "x0_m"}, "coupling": dict(coupling_t)}

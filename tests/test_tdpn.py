@@ -135,7 +135,7 @@ def test_the_trials_hidden_force_parts_sum_to_the_hidden_force():
 
 def test_the_scenario_takes_tdpn_on_a_6dof_master_only(tmp_path):
     base = load_scenario("lab_6dof")
-    assert base.coupling.drift_time_s == 0.1
+    assert base.coupling.drift_time_s == 0.02
     text = "[master]\npreset = \"interact\"\n[coupling]\npassivity = \"tdpn\"\n"
     path = tmp_path / "joy.toml"
     path.write_text(text)
