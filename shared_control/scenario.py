@@ -34,8 +34,13 @@ name. Tables and what they become:
 ``[master]``     ``preset`` ("sigma7", "omega6": 6-DoF; "interact": the 1-DoF joystick), optional
                  ``mass_kg`` and ``damping_Ns_per_m`` overrides, ``tick_s`` (must equal the
                  physics step), ``x0_m`` (the joystick's start position).
-``[coupling]``   ``architecture`` (the trial implements "position_force"), ``passivity``
-                 ("none" | "tdpa"), ``position_scale``, ``force_scale``.
+``[coupling]``   ``architecture`` ("position_force" (default), "position_position", "four_channel",
+                 "wave", "model_mediated": :mod:`shared_control.teleop.architectures`), ``passivity``
+                 ("none" | "tdpa"), ``position_scale``, ``force_scale``; the architecture's keys
+                 ``kp_N_per_m``, ``kd_Ns_per_m`` (P-P, 4-channel: the master's PD), ``wave_impedance_Ns_per_m``,
+                 ``wave_filter_hz``, ``wave_drift_per_s``, ``four_channel_c2``, ``four_channel_c3``,
+                 ``mmt_stiffness_N_per_m``, ``mmt_trust`` ("covariance" | "full"), ``mmt_tolerance_m``,
+                 ``mmt_contact_N`` (:class:`~shared_control.teleop.architectures.ArchitectureConfig`).
 ``[channel]``    ``delay_s``, ``period_s``, ``jitter_s``, Gilbert-Elliott loss keys, for both
                  directions, ``[channel.forward]`` / ``[channel.backward]`` override one.
 ``[operator]``   ``profile``: a profile name in the top-level ``operators/`` folder or a path
@@ -91,6 +96,7 @@ from shared_control.errors import InputError, ScenarioError, SharedControlError
 from shared_control.paths import OPERATORS_DIR, SCENARIOS_DIR, operators_dir, resolve_scenario  # noqa: F401  (re-exported)
 from shared_control.sim.controller import DEFAULT_STIFFNESS, DEFAULT_STIFFNESS_RATE
 from shared_control.sim.params import CameraIntrinsics, CameraPath, ContactSettings, Scene, Taskboard
+from shared_control.teleop.architectures import SCENARIO_KEYS, TRIAL_ARCHITECTURES, ArchitectureConfig
 from shared_control.teleop.channel import ChannelConfig
 
 #: The guidance policies' names; a gain mode is a policy spec NAME[@G][~F] (shared_control.guidance.policies).
@@ -152,6 +158,12 @@ class CouplingConfig:
     force_scale: float = 1.0
     forward: ChannelConfig = field(default_factory=ChannelConfig)
     backward: ChannelConfig = field(default_factory=ChannelConfig)
+    #: the architecture's parameters (its ``architecture`` the same as above)
+    arch: ArchitectureConfig = field(default_factory=ArchitectureConfig)
+
+
+#: The trial's ``[coupling]`` keys of the architecture, and the ArchitectureConfig field each sets.
+_ARCH_KEYS = {key: name for name, key in SCENARIO_KEYS.items()}
 
 
 # ------------------------------------------------------------------ the linearised loop's sections
@@ -284,6 +296,8 @@ class Scenario:
         d.pop("data_json")
         if not self.calibration.any():  # no procedure: the resolved scenario (and digest) as before [calibration]
             d.pop("calibration")
+        if self.coupling.arch == ArchitectureConfig():  # position-force: the resolved scenario as before
+            d["coupling"].pop("arch")
         if self.perception.source == "camera":  # the default source: the resolved scenario (and digest) as before it
             d["perception"].pop("source")
         d["master"]["kind"] = self.master.kind
@@ -573,18 +587,28 @@ def parse_teleop_sections(data: dict[str, Any], source: str = "<scenario>") -> T
 
 def _teleop(src: str, data: dict[str, Any], tick_s: float) -> tuple[MasterConfig, CouplingConfig]:
     master_t = _table(src, "master", data, ("preset", "mass_kg", "damping_Ns_per_m", "tick_s", "x0_m"))
-    coupling_t = _table(src, "coupling", data, ("architecture", "passivity", "position_scale", "force_scale"))
+    coupling_t = _table(src, "coupling", data, ("architecture", "passivity", "position_scale", "force_scale",
+                                                *_ARCH_KEYS))
+    arch_t = {k: coupling_t.pop(k) for k in list(coupling_t) if k in _ARCH_KEYS}
+    arch_name = coupling_t.pop("architecture", "position_force")
+    if arch_name not in TRIAL_ARCHITECTURES:
+        raise _fail(src, "coupling.architecture", arch_name, f"allowed in a trial: {', '.join(TRIAL_ARCHITECTURES)}")
     if "tick_s" in master_t and _number(src, "master.tick_s", master_t["tick_s"]) != tick_s:
         raise _fail(src, "master.tick_s", master_t["tick_s"], f"must equal the physics step {tick_s:g} s")
     tele_in = {"master": {k: v for k, v in master_t.items() if k != "x0_m"}, "coupling": dict(coupling_t)}
-    tele_in["coupling"].setdefault("architecture", "position_force")
+    tele_in["coupling"]["architecture"] = "position_force"  # the trial's own architectures: arch below
     if "channel" in data:
         tele_in["channel"] = data["channel"]
     tele = parse_teleop_sections(tele_in, src)
-    if tele.coupling.architecture != "position_force":
-        raise _fail(src, "coupling.architecture", tele.coupling.architecture,
-                    "the trial against the MuJoCo arm implements position_force only (the other architectures are "
-                    "for `shared-control analyze`)")
+    kw: dict[str, Any] = {}
+    for key, value in arch_t.items():
+        name = _ARCH_KEYS[key]
+        kw[name] = (_string(src, f"coupling.{key}", value) if name == "mmt_trust"
+                    else _number(src, f"coupling.{key}", value))
+    try:
+        arch = ArchitectureConfig(architecture=arch_name, **kw)
+    except SharedControlError as exc:
+        raise ScenarioError(f"{src}: [coupling]: {exc}") from None
     if abs(tele.master.tick_s - tick_s) > 1e-12:
         raise _fail(src, "master.tick_s", tele.master.tick_s, f"must equal the physics step {tick_s:g} s")
     preset = master_t.get("preset", "sigma7")
@@ -604,8 +628,8 @@ def _teleop(src: str, data: dict[str, Any], tick_s: float) -> tuple[MasterConfig
     if m.kind == "1dof" and not lo <= m.x0_m <= hi:
         raise _fail(src, "master.x0_m", m.x0_m, f"expected a start inside the joystick's range [{lo:g}, {hi:g}] m")
     c = tele.coupling
-    return m, CouplingConfig(architecture=c.architecture, passivity=c.passivity, position_scale=c.position_scale,
-                             force_scale=c.force_scale, forward=tele.forward, backward=tele.backward)
+    return m, CouplingConfig(architecture=arch_name, passivity=c.passivity, position_scale=c.position_scale,
+                             force_scale=c.force_scale, forward=tele.forward, backward=tele.backward, arch=arch)
 
 
 def _video_period(src: str, data: dict[str, Any], tick_s: float) -> float:

@@ -29,6 +29,7 @@ from shared_control.errors import SharedControlError
 from shared_control.operator.motion import min_jerk
 from shared_control.scenario import Scenario
 from shared_control.sensing.ft_sensor import MINI45_SI_145_5, FTSensor
+from shared_control.teleop import architectures as AR
 from shared_control.teleop.channel import Channel
 from shared_control.teleop.mapping import Mapping6
 from shared_control.teleop.passivity import EnergyPort
@@ -120,7 +121,8 @@ class TrialLoop:
                                   position_scale=self.sp, force_scale=self.sf, workspace_shape="range",
                                   workspace_m=tuple(p.range_m), **self._operator_knows(s))
             self.x0 = float(m.position_measured)
-            self.fwd = Channel(c.forward, self.tick_s, 3, g["channel_forward"], np.array([self.x0, 0.0, 0.0]))
+            self.fwd = Channel(c.forward, self.tick_s, TT.FWD1, g["channel_forward"],
+                               np.array([self.x0] + [0.0] * (TT.FWD1 - 1)))
         else:
             p = m.params
             self.mapping = Mapping6(self.sp, self.sf, TORQUE_SCALE)
@@ -131,11 +133,13 @@ class TrialLoop:
                                   workspace_m=tuple(p.workspace_m),
                                   R_handle_peg=handle_peg_rotation(Rm, self.mapping.R_tm, T0[:3, :3]),
                                   **self._operator_knows(s))
-            init = np.concatenate([T0[:3, 3], T0[:3, :3].ravel(), np.zeros(7)])
-            self.fwd = Channel(c.forward, self.tick_s, 19, g["channel_forward"], init)
+            init = np.concatenate([T0[:3, 3], T0[:3, :3].ravel(), np.zeros(TT.FWD6 - 12)])
+            self.fwd = Channel(c.forward, self.tick_s, TT.FWD6, g["channel_forward"], init)
         z0 = T0[:3, 2].copy()
         back0 = np.zeros(TT.BACK)
         back0[TT.BACK_AXIS:TT.BACK_AXIS + 3] = z0
+        back0[TT.BACK_XS:TT.BACK_XS + 3] = T0[:3, 3]
+        back0[TT.BACK_M + 3] = 1.0  # no model wall yet (model_mediated renders the delayed force)
         self.bwd = Channel(c.backward, self.tick_s, TT.BACK, g["channel_backward"], back0)
         import dataclasses
 
@@ -310,6 +314,13 @@ class TrialLoop:
         return self.timed_out()
 
     # ------------------------------------------------------------------------------------------ shared steps
+    def fill_arch(self, rec: np.void) -> None:
+        """The architecture's record (:data:`~shared_control.teleop.architectures.ARCH`) into ``rec``."""
+        s = self.scenario
+        tb = s.scene.taskboard
+        AR.fill(rec, s.coupling.arch, self.T_start[:3, 3], self.arm_stiffness, self.tick_s, float(tb.depth_m),
+                0.5 * float(tb.clearance_m) + float(tb.chamfer_m))
+
     def fill_consts(self, c: np.void) -> None:
         """The tick's constants (:data:`~shared_control.trial.tick.CONSTS`) into ``c``."""
         T_hole = self.T_world_hole_true
@@ -374,6 +385,9 @@ class TrialLoop:
         self.guidance.take(est, T_peg)
         if est is not None:
             self._record_estimate(k, est, T_peg)
+            if self.scenario.coupling.architecture == "model_mediated":  # the slave's model takes it too
+                AR.take_estimate(self.state[0]["arch"], self.scenario.coupling.arch, T_peg @ est.T_peg_hole_est,
+                                 est.cov_hole, bool(est.valid))
 
     def handle_flags(self, k: int, fl: int, outgoing, fwd: tuple, P: Array) -> int:
         """What a compiled tick's flags ask of Python (``F_*`` of :mod:`.tick`): the guidance's error

@@ -26,6 +26,7 @@ class Side1:
         st = loop.state
         r = st[0]
         loop.fill_consts(r["c"])
+        loop.fill_arch(r["arch"])
         r["setpoint"]["T"] = r["T_ref"] = r["T_start"] = loop.T_start
         r["k_set"] = loop.arm_stiffness
         r["x0"], r["k_axial"] = loop.x0, float(s.arm.stiffness[2])

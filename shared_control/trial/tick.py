@@ -42,14 +42,17 @@ from shared_control.guidance import _kernels as GK
 from shared_control.sensing import ft_sensor as FS
 from shared_control.sim import _kernels as SK
 from shared_control.teleop import _kernels as TK
+from shared_control.teleop import architectures as AR
 from shared_control.trial.signals import ROW  # noqa: F401 (the rows' dtype)
 
 f8, i8 = np.float64, np.int64
 
 # ---- the packets' fields (module docstring): offsets and lengths
-FWD6_P, FWD6_R, FWD6_V, FWD6_W, FWD6_E, FWD6 = 0, 3, 12, 15, 18, 19  # p (3), R (9), v (3), w (3), E_in
-FWD1_X, FWD1_V, FWD1_E, FWD1 = 0, 1, 2, 3                           # x, v, E_in
-BACK_F, BACK_G, BACK_E, BACK_AXIS, BACK_T, BACK = 0, 3, 9, 10, 13, 16  # f (3), guidance (6), E_in, axis (3), t (3)
+FWD6_P, FWD6_R, FWD6_V, FWD6_W, FWD6_E = 0, 3, 12, 15, 18    # p (3), R (9), v (3), w (3), E_in
+FWD6_U, FWD6_FH, FWD6 = 19, 22, 25                            # the architecture's: wave u (3), hand force (3)
+FWD1_X, FWD1_V, FWD1_E, FWD1_U, FWD1_FH, FWD1 = 0, 1, 2, 3, 4, 5  # x, v, E_in, wave u, hand force
+BACK_F, BACK_G, BACK_E, BACK_AXIS, BACK_T = 0, 3, 9, 10, 13   # f (3), guidance (6), E_in, axis (3), t (3)
+BACK_XS, BACK_VS, BACK_WS, BACK_M, BACK = 16, 19, 22, 25, 30  # the architecture's: tip p, v, wave w, model (5)
 #: The 1-DoF alignment's stiffness is handed to the world every this many ticks (10 ms).
 ALIGN_EVERY = 10
 
@@ -82,7 +85,7 @@ LOOP6 = np.dtype([
     ("board", FS.FT_SENSOR), ("reads", READS), ("setpoint", SETPOINT), ("out", f8, FWD6), ("back", f8, BACK),
     ("f_last", f8, 3), ("x_last", f8, 3), ("t_last", f8, 3), ("R_last", f8, (3, 3)),
     ("obs_p", f8, 3), ("obs_R", f8, (3, 3)), ("obs_v", f8, 3), ("obs_w", f8, 3), ("obs_f", f8, 3),
-    ("obs_t", f8, 3), ("c", CONSTS),
+    ("obs_t", f8, 3), ("c", CONSTS), ("arch", AR.ARCH), ("pkt", f8, FWD6),
 ])
 
 #: The 1-DoF loop: as :data:`LOOP6` with the joystick, the alignment (the reference pose whose z axis
@@ -96,7 +99,7 @@ LOOP1 = np.dtype([
     ("out", f8, FWD1), ("back", f8, BACK), ("f_last", f8), ("x_last", f8), ("T_ref", f8, (4, 4)),
     ("k_align", f8, 6), ("k_set", f8, 6), ("x0", f8), ("T_start", f8, (4, 4)), ("k_axial", f8),
     ("floor", f8, 6), ("k_nom", f8, 6), ("f_guid_max", f8), ("guided", i8), ("obs_x", f8), ("obs_v", f8),
-    ("obs_f", f8), ("c", CONSTS),
+    ("obs_f", f8), ("c", CONSTS), ("arch", AR.ARCH),
 ])
 
 # ---- the tick's flags (0: go on)
@@ -167,6 +170,13 @@ def send_back(k, st, bwd, axial, axis):  # pragma: no cover - compiled
     for i in range(6):
         b[BACK_G + i] = g.w_world[i]
     b[BACK_E] = st.port_s.E_in
+    if st.arch.kind != AR.PF:  # the architecture's fields: the tip's position and velocity, wave, model
+        r = st.reads
+        for i in range(3):
+            b[BACK_XS + i] = r.T_peg[i, 3]
+            b[BACK_VS + i] = r.twist[i]
+            b[BACK_WS + i] = st.arch.w_s[i]
+        AR.slave_model(st.arch, r.T_peg[:3, 3], y[:3], b[BACK_M:BACK_M + 5])
     if axis is not None:
         b[BACK_G] = axial
         for i in range(3):
@@ -243,9 +253,41 @@ def outgoing6(k, st, fwd, P):  # pragma: no cover - compiled
         o[FWD6_V + i] = st.c.sp * m.v[i]
         o[FWD6_W + i] = m.w[i]
     o[FWD6_E] = st.port_m.E_in
+    if st.arch.kind != AR.PF:
+        arch_forward6(st, o)
     ring, send_ticks, u, held = fwd
     TK.channel_transfer(st.fwd, ring, send_ticks, u, k, o, held)
+    if st.arch.kind != AR.PF:
+        return setpoint_from(st.setpoint, arch_slave6(st, held), st.c.tol, P)
     return setpoint_from(st.setpoint, held, st.c.tol, P)
+
+
+@njit(cache=True)
+def arch_forward6(st, o):  # pragma: no cover - compiled
+    """The architecture's fields of the packet out (:data:`FWD6`): the wave ``u`` the master side made,
+    the hand's force in the task frame scaled to the slave, ``R_tm f_hand / s_f``."""
+    fh = np.empty(3)
+    TK.mat3_vec(st.mapping.R_tm, st.master.f_hand, fh)
+    for i in range(3):
+        o[FWD6_U + i] = st.arch.u_m[i]
+        o[FWD6_FH + i] = fh[i] / st.c.sf
+    return o
+
+
+@njit(cache=True)
+def arch_slave6(st, held):  # pragma: no cover - compiled
+    """The packet ``held`` with its setpoint's translation and velocity replaced by the architecture's
+    (:func:`shared_control.teleop.architectures.slave_setpoint`), in the scratch ``st.pkt``."""
+    q = st.pkt
+    q[:] = held
+    p = np.empty(3)
+    v = np.empty(3)
+    AR.slave_setpoint(st.arch, held[FWD6_P:FWD6_P + 3], held[FWD6_V:FWD6_V + 3], held[FWD6_U:FWD6_U + 3],
+                      held[FWD6_FH:FWD6_FH + 3], st.wrist.out[:3], p, v)
+    for i in range(3):
+        q[FWD6_P + i] = p[i]
+        q[FWD6_V + i] = v[i]
+    return q
 
 
 @njit(cache=True)
@@ -263,8 +305,12 @@ def master_side6(k, st, held):  # pragma: no cover - compiled
     t_g = np.empty(3)
     f = np.empty(3)
     t = np.empty(3)
+    if st.arch.kind == AR.PF:
+        for i in range(3):
+            f_fb[i] = sf * held[BACK_F + i]
+    else:
+        arch_feedback6(st, held, f_fb)
     for i in range(3):
-        f_fb[i] = sf * held[BACK_F + i]
         f_g[i] = sf * held[BACK_G + i]
         t_fb[i] = s_t * held[BACK_T + i]
         t_g[i] = sf * held[BACK_G + 3 + i]
@@ -295,6 +341,22 @@ def master_side6(k, st, held):  # pragma: no cover - compiled
     st.f_last[:] = f
     st.t_last[:] = t
     return f_fb, f_g, t_fb, t_g
+
+
+@njit(cache=True)
+def arch_feedback6(st, held, f_fb):  # pragma: no cover - compiled
+    """The architecture's force on the master ``f_fb = s_f R_tm^T F`` (3,), ``F`` from
+    :func:`shared_control.teleop.architectures.master_force` at the master's mapped pose ``mapping.p_t``
+    and velocity ``s_p R_tm v_m``."""
+    m, a = st.master, st.mapping
+    v = np.empty(3)
+    TK.mat3_vec(a.R_tm, m.v, v)
+    for i in range(3):
+        v[i] *= st.c.sp
+    F = np.empty(3)
+    AR.master_force(st.arch, a.p_t, v, held, BACK_F, BACK_XS, BACK_VS, BACK_WS, BACK_M, F)
+    for i in range(3):
+        f_fb[i] = st.c.sf * (a.R_tm[0, i] * F[0] + a.R_tm[1, i] * F[1] + a.R_tm[2, i] * F[2])
 
 
 @njit(cache=True)
@@ -384,14 +446,21 @@ def outgoing1(k, st, fwd, P):  # pragma: no cover - compiled
     """
     o = st.out
     o[FWD1_X], o[FWD1_V], o[FWD1_E] = st.obs_x, st.obs_v, st.port_m.E_in
+    a = st.arch
+    if a.kind != AR.PF:
+        o[FWD1_U], o[FWD1_FH] = a.u1, st.joystick.f_hand / st.c.sf
     ring, send_ticks, u, held = fwd
     TK.channel_transfer(st.fwd, ring, send_ticks, u, k, o, held)
     T_ref, T, tw, sp = st.T_ref, st.setpoint.T, st.setpoint.twist, st.c.sp
     ds = 0.0
     for i in range(3):
         ds += T_ref[i, 2] * (st.T_start[i, 3] - T_ref[i, 3])
-    ds += sp * (held[FWD1_X] - st.x0)
-    vs = sp * held[FWD1_V]
+    if a.kind == AR.WAVE or a.kind == AR.FOUR:
+        q, vs = arch_slave1(st, held)
+        ds += q
+    else:
+        ds += sp * (held[FWD1_X] - st.x0)
+        vs = sp * held[FWD1_V]
     for i in range(3):
         z = T_ref[i, 2]
         for j in range(3):
@@ -400,6 +469,50 @@ def outgoing1(k, st, fwd, P):  # pragma: no cover - compiled
         tw[i] = vs * z
         tw[3 + i] = 0.0
     return SK.load_setpoint(T, tw, st.c.tol, P)
+
+
+@njit(cache=True)
+def arch_slave1(st, held):  # pragma: no cover - compiled
+    """The 1-DoF slave's axial setpoint ``(q, v)`` from the architecture
+    (:func:`shared_control.teleop.architectures.slave_setpoint` on vectors along the reference's axis
+    ``z`` through the start, the wrist force projected on ``z``): ``q = z . (p - p_start)``, ``v = z . v``."""
+    sp, z = st.c.sp, st.T_ref[:3, 2]
+    x_md, v_md, u_d, fh_d, f_e, p, v = (np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3),
+                                        np.empty(3), np.empty(3))
+    fz = z[0] * st.wrist.out[0] + z[1] * st.wrist.out[1] + z[2] * st.wrist.out[2]
+    for i in range(3):
+        x_md[i] = st.T_start[i, 3] + sp * (held[FWD1_X] - st.x0) * z[i]
+        v_md[i] = sp * held[FWD1_V] * z[i]
+        u_d[i] = held[FWD1_U] * z[i]
+        fh_d[i] = held[FWD1_FH] * z[i]
+        f_e[i] = fz * z[i]
+    AR.slave_setpoint(st.arch, x_md, v_md, u_d, fh_d, f_e, p, v)
+    q, vq = 0.0, 0.0
+    for i in range(3):
+        q += z[i] * (p[i] - st.T_start[i, 3])
+        vq += z[i] * v[i]
+    return q, vq
+
+
+@njit(cache=True)
+def arch_feedback1(st, held):  # pragma: no cover - compiled
+    """The joystick's architecture force ``s_f z . F`` along the packet's axis ``z``: ``F`` from
+    :func:`shared_control.teleop.architectures.master_force` at ``p_start + s_p (x_enc - x0) z``, velocity
+    ``s_p v z``; the wave going out ``u1 = z . u``."""
+    j, sp, a = st.joystick, st.c.sp, st.arch
+    x = TK.joystick_measured(j)
+    xm, vm, F = np.empty(3), np.empty(3), np.empty(3)
+    for i in range(3):
+        z = held[BACK_AXIS + i]
+        xm[i] = st.T_start[i, 3] + sp * (x - st.x0) * z
+        vm[i] = sp * j.v * z
+    AR.master_force(a, xm, vm, held, BACK_F, BACK_XS, BACK_VS, BACK_WS, BACK_M, F)
+    f, u1 = 0.0, 0.0
+    for i in range(3):
+        f += held[BACK_AXIS + i] * F[i]
+        u1 += held[BACK_AXIS + i] * a.u_m[i]
+    a.u1 = u1
+    return st.c.sf * f
 
 
 @njit(cache=True)
@@ -455,7 +568,10 @@ def tick1(k, st1, fwd, bwd, world, sens, rows, h_force, h_anchor, h_stiffness, h
     held = send_back(k, st, bwd, g_ax, st.T_ref[:, 2])                        # packet back, channel s->m
     sf, j = c.sf, st.joystick                                                 # the joystick side
     a, fb = BACK_AXIS, BACK_F
-    f_fb = sf * (held[a] * held[fb] + held[a + 1] * held[fb + 1] + held[a + 2] * held[fb + 2])
+    if st.arch.kind == AR.PF:
+        f_fb = sf * (held[a] * held[fb] + held[a + 1] * held[fb + 1] + held[a + 2] * held[fb + 2])
+    else:
+        f_fb = arch_feedback1(st, held)
     f_g = sf * held[BACK_G]  # the axial guidance
     f = f_fb + f_g
     if c.tdpa:

@@ -1,0 +1,268 @@
+"""The bilateral architectures of the trial's compiled tick, in the task frame (the slave's coordinates).
+
+Every architecture shares the slave: the MuJoCo arm's Cartesian impedance ``K_s`` (the ``[arm]``
+stiffness) tracks a setpoint. What changes is what the packets carry, how the setpoint is made from
+the forward packet and what the master renders from the backward one. Positions and velocities are
+the task frame's (a 6-DoF master mapped by ``p_t = p_t0 + s_p R_tm (p_m - p_m0)``, ``v_t = s_p R_tm v_m``;
+the joystick's ``p_t = p_start + s_p (x - x0) z`` on the hole's axis ``z``); the force ``F`` below is
+the task-frame force the master renders, sent to the handle as ``s_f R_tm^T F`` (plus guidance). The
+subscript ``d`` marks what arrived over the channel (``T`` one way). Rotation keeps the
+position-force coupling in every architecture (the delayed master rotation as the slave's, the
+scaled wrist torque back); these laws act on the three translations.
+
+- ``position_force`` (kind 0)::
+
+      setpoint = x_m,d                      F = F_e,d        (F_e the wrist sensor: environment on peg)
+
+- ``position_position`` (kind 1), a PD on both sides (Lawrence 1993 "PP"; Hokayem & Spong 2006): the
+  slave's PD is the arm's impedance, the master's ``k_p``, ``k_d`` [N/m, N s/m] on the slave scale::
+
+      setpoint = x_m,d                      F = k_p (x_s,d - x_m) + k_d (v_s,d - v_m)
+
+- ``four_channel`` (kind 2), Lawrence (1993), with ``C1`` the arm's impedance, ``C4`` the master's
+  PD as in P-P, ``C2 = c_2`` the force channel to the master and ``C3 = c_3`` the hand's force
+  (``F_h``, the handle's force sensor, scaled by ``1/s_f``) fed forward to the slave. The arm takes
+  ``C3`` as a setpoint offset, ``K_s^-1 c_3 F_h,d`` (per axis, so the impedance adds ``c_3 F_h,d``)::
+
+      setpoint = x_m,d + c_3 K_s^-1 F_h,d   F = c_2 F_e,d + k_p (x_s,d - x_m) + k_d (v_s,d - v_m)
+
+- ``wave`` (kind 3), wave variables of impedance ``b`` [N s/m] (Niemeyer & Slotine 1991, 2004)::
+
+      master:  F_m = b v_m - sqrt(2b) w_d        u = sqrt(2b) v_m - w_d          F = -F_m
+      slave:   u_f += a (u_d - u_f)               (wave filter, a = 1 - exp(-2 pi f_c T); a = 1 off)
+               v_sd = (sqrt(2b) u_f - F_s) / b + lambda (x_m,d - x_sd)     x_sd += v_sd T
+               w = u_f - sqrt(2/b) F_s                                      setpoint = (x_sd, v_sd)
+
+  ``F_s = -F_e`` the slave's force on the environment; ``u`` goes forward, ``w`` back. The filter
+  (Niemeyer & Slotine 2004, section 4) damps the wave reflections; ``lambda`` [1/s] pulls the slave's
+  integrated setpoint towards the delayed master position against the drift that lost packets and
+  the sampled transform leave (a position correction that gives up strict passivity, Chopra et
+  al. 2006); ``lambda = 0`` keeps the pure wave transform.
+
+- ``model_mediated`` (kind 4), model-mediated teleoperation (Mitra & Niemeyer 2008; Xu, Cizmeci &
+  Steinbach 2016): the slave builds a local model of the contact, a wall of normal ``n`` (the
+  estimated hole's z axis, into the hole) at ``n . x = w``, and sends it back; the master renders it
+  against its own, undelayed position, so the delay leaves the haptic loop::
+
+      F_model = -k_w max(0, n . x_m - w) n         F = alpha F_model + (1 - alpha) F_e,d
+
+  The slave's model: ``w`` is the taskboard's surface in the estimate (``n . p_hole``) when the tip
+  is off the hole's estimated axis by more than the entry tolerance, the hole's bottom when on it;
+  once the wrist sensor sees a contact (``-n . F_e > f_c``) the wall sits at the tip (``w = n . p_tip``,
+  measured; kept after lifting off, dropped when the tip goes past it without a contact). ``alpha``,
+  the trust in the model, is 1 for a measured wall; for the estimate's wall it is the guidance's
+  precision law asked of the model along ``n`` (:mod:`shared_control.guidance.policies`, ``precision``:
+  ``1 / (1 + sigma_n^2 / tol^2)``, ``sigma_n^2 = n^T Sigma_t n`` of the estimate's covariance in the
+  hole frame, ``tol`` the model's tolerance), or 1 (``trust = "full"``). ``k_w`` defaults to the
+  arm's stiffness along the axis: pressing the rigid board, the slave's force is ``K_s`` times the
+  setpoint's penetration, which is what the model renders, so a static press is transparent.
+
+The per-tick state is the record :data:`ARCH`, a field of the trial's loop record; the kernels below
+act on it at the packets' seams of :mod:`shared_control.trial.tick`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from shared_control.errors import InputError
+
+f8, i8 = np.float64, np.int64
+
+#: The architectures a trial implements, in the order of their kind number in :data:`ARCH`.
+TRIAL_ARCHITECTURES = ("position_force", "position_position", "four_channel", "wave", "model_mediated")
+PF, PP, FOUR, WAVE, MMT = 0, 1, 2, 3, 4
+MMT_TRUST = ("covariance", "full")
+#: The scenario's ``[coupling]`` key of each :class:`ArchitectureConfig` field.
+SCENARIO_KEYS = {"kp": "kp_N_per_m", "kd": "kd_Ns_per_m", "wave_impedance": "wave_impedance_Ns_per_m",
+                 "wave_filter_hz": "wave_filter_hz", "wave_drift_per_s": "wave_drift_per_s",
+                 "c2": "four_channel_c2", "c3": "four_channel_c3", "mmt_stiffness": "mmt_stiffness_N_per_m",
+                 "mmt_trust": "mmt_trust", "mmt_tolerance_m": "mmt_tolerance_m", "mmt_contact_N": "mmt_contact_N"}
+
+#: The architecture's record: kind and parameters, the wave's slave state (integrated setpoint, its
+#: velocity, the filtered wave, the wave going back) and the master's wave going out, the estimate the
+#: slave holds (hole pose in the world, trust along its axis), the measured wall.
+ARCH = np.dtype([
+    ("kind", i8), ("kp", f8), ("kd", f8), ("b", f8), ("lam", f8), ("filt", f8), ("c2", f8), ("c3", f8),
+    ("k_s", f8, 3), ("k_w", f8), ("f_contact", f8), ("entry_tol", f8), ("hole_depth", f8), ("dt", f8),
+    ("x_sd", f8, 3), ("v_sd", f8, 3), ("u_f", f8, 3), ("w_s", f8, 3), ("u_m", f8, 3), ("u1", f8),
+    ("T_hole", f8, (4, 4)), ("has_est", i8), ("alpha_est", f8), ("w_meas", f8), ("have_meas", i8),
+])
+
+
+def _number(name: str, value: float, *, lo: float = 0.0, positive: bool = False) -> float:
+    if not (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)) \
+            or value < lo or (positive and value <= 0.0):
+        raise InputError(f"coupling.{SCENARIO_KEYS[name]}: expected a finite number {'> 0' if positive else f'>= {lo:g}'}, "
+                         f"got {value!r}")
+    return float(value)
+
+
+@dataclass(frozen=True)
+class ArchitectureConfig:
+    """The trial's architecture and its parameters (``[coupling]``; equations in the module docstring).
+
+    ``kp`` [N/m], ``kd`` [N s/m]: the master's PD of P-P and 4-channel, on the slave's scale;
+    ``wave_impedance`` ``b`` [N s/m]; ``wave_filter_hz`` the wave filter's cut-off (0: none);
+    ``wave_drift_per_s`` ``lambda``; ``c2``, ``c3`` the 4-channel's force channels [-];
+    ``mmt_stiffness`` ``k_w`` [N/m] (0: the arm's axial stiffness); ``mmt_trust`` "covariance" or
+    "full"; ``mmt_tolerance_m`` the precision law's tolerance; ``mmt_contact_N`` ``f_c``.
+    """
+
+    architecture: str = "position_force"
+    kp: float = 300.0
+    kd: float = 20.0
+    wave_impedance: float = 100.0
+    wave_filter_hz: float = 0.0
+    wave_drift_per_s: float = 0.0
+    c2: float = 1.0
+    c3: float = 1.0
+    mmt_stiffness: float = 0.0
+    mmt_trust: str = "covariance"
+    mmt_tolerance_m: float = 1e-3
+    mmt_contact_N: float = 0.5
+
+    def __post_init__(self) -> None:
+        if self.architecture not in TRIAL_ARCHITECTURES:
+            raise InputError(f"coupling.architecture: {self.architecture!r} is not a trial architecture; allowed: "
+                             f"{', '.join(TRIAL_ARCHITECTURES)}")
+        if self.mmt_trust not in MMT_TRUST:
+            raise InputError(f"coupling.mmt_trust: {self.mmt_trust!r}; allowed: {', '.join(MMT_TRUST)}")
+        for name in ("kp", "kd", "wave_filter_hz", "wave_drift_per_s", "c2", "c3", "mmt_stiffness"):
+            _number(name, getattr(self, name))
+        for name in ("wave_impedance", "mmt_tolerance_m", "mmt_contact_N"):
+            _number(name, getattr(self, name), positive=True)
+
+    @property
+    def kind(self) -> int:
+        return TRIAL_ARCHITECTURES.index(self.architecture)
+
+
+def fill(rec: np.void, cfg: ArchitectureConfig, p_start, arm_stiffness, tick_s: float, hole_depth_m: float,
+         entry_tol_m: float) -> None:
+    """The record ``rec`` (:data:`ARCH`) for a trial starting with the tip at ``p_start`` (3,) [m, world]."""
+    rec["kind"], rec["kp"], rec["kd"], rec["b"] = cfg.kind, cfg.kp, cfg.kd, cfg.wave_impedance
+    rec["lam"], rec["c2"], rec["c3"] = cfg.wave_drift_per_s, cfg.c2, cfg.c3
+    fc = cfg.wave_filter_hz
+    rec["filt"] = 1.0 - math.exp(-2.0 * math.pi * fc * tick_s) if fc > 0.0 else 1.0
+    k = np.asarray(arm_stiffness, dtype=float)[:3]
+    rec["k_s"] = k
+    rec["k_w"] = cfg.mmt_stiffness if cfg.mmt_stiffness > 0.0 else float(k[2])
+    rec["f_contact"], rec["entry_tol"], rec["hole_depth"], rec["dt"] = cfg.mmt_contact_N, entry_tol_m, hole_depth_m, tick_s
+    rec["x_sd"] = np.asarray(p_start, dtype=float)
+    rec["alpha_est"] = 1.0
+
+
+def take_estimate(rec: np.void, cfg: ArchitectureConfig, T_world_hole_est, cov_hole, valid: bool) -> None:
+    """The slave's estimate for the model: the hole's pose in the world (4, 4) and the trust
+    ``1 / (1 + Sigma_zz / tol^2)`` from the covariance (6, 6) [hole frame, m^2 / rad^2] (the precision
+    policy's law along the hole's axis; 1 with ``trust = "full"``)."""
+    if not valid:
+        return
+    rec["T_hole"] = T_world_hole_est
+    rec["has_est"] = 1
+    if cfg.mmt_trust == "full":
+        rec["alpha_est"] = 1.0
+    else:
+        rec["alpha_est"] = 1.0 / (1.0 + float(cov_hole[2, 2]) / cfg.mmt_tolerance_m ** 2)
+
+
+# ------------------------------------------------------------------------------------------ kernels
+@njit(cache=True)
+def master_force(a, x_m, v_m, held, f_at, xs_at, vs_at, ws_at, model_at, out):  # pragma: no cover - compiled
+    """The task-frame force ``F`` (3,) the master renders (module docstring) from its task-frame position
+    ``x_m`` and velocity ``v_m`` and the packet ``held``, whose fields start at ``f_at`` (the wrist force),
+    ``xs_at``, ``vs_at`` (the slave tip's position and velocity), ``ws_at`` (the wave back) and
+    ``model_at`` (the model: ``n`` (3), ``w``, ``alpha``); the wave's ``u`` going out into ``a.u_m``."""
+    kind = a.kind
+    if kind == PF:
+        for i in range(3):
+            out[i] = held[f_at + i]
+    elif kind in (PP, FOUR):
+        c2 = a.c2 if kind == FOUR else 0.0
+        for i in range(3):
+            out[i] = (c2 * held[f_at + i] + a.kp * (held[xs_at + i] - x_m[i])
+                      + a.kd * (held[vs_at + i] - v_m[i]))
+    elif kind == WAVE:
+        r = math.sqrt(2.0 * a.b)
+        for i in range(3):
+            wd = held[ws_at + i]
+            out[i] = -(a.b * v_m[i] - r * wd)
+            a.u_m[i] = r * v_m[i] - wd
+    else:
+        pen = -held[model_at + 3]
+        for i in range(3):
+            pen += held[model_at + i] * x_m[i]
+        al = held[model_at + 4]
+        fm = -a.k_w * pen if pen > 0.0 else 0.0
+        for i in range(3):
+            out[i] = al * fm * held[model_at + i] + (1.0 - al) * held[f_at + i]
+
+
+@njit(cache=True)
+def slave_setpoint(a, x_md, v_md, u_d, fh_d, f_e, p_out, v_out):  # pragma: no cover - compiled
+    """The slave's setpoint position ``p_out`` and velocity ``v_out`` (3,) from the delayed master's mapped
+    position ``x_md``, velocity ``v_md``, wave ``u_d`` and hand force ``fh_d`` (task frame), and this
+    tick's wrist force ``f_e`` (environment on peg); the wave's state and return wave ``a.w_s``."""
+    kind = a.kind
+    if kind == WAVE:
+        b = a.b
+        r = math.sqrt(2.0 * b)
+        for i in range(3):
+            a.u_f[i] += a.filt * (u_d[i] - a.u_f[i])
+            f_s = -f_e[i]
+            v = (r * a.u_f[i] - f_s) / b + a.lam * (x_md[i] - a.x_sd[i])
+            a.x_sd[i] += v * a.dt
+            a.v_sd[i] = v
+            a.w_s[i] = a.u_f[i] - math.sqrt(2.0 / b) * f_s
+            p_out[i] = a.x_sd[i]
+            v_out[i] = v
+    elif kind == FOUR:
+        for i in range(3):
+            p_out[i] = x_md[i] + a.c3 * fh_d[i] / a.k_s[i]
+            v_out[i] = v_md[i]
+    else:
+        for i in range(3):
+            p_out[i] = x_md[i]
+            v_out[i] = v_md[i]
+
+
+@njit(cache=True)
+def slave_model(a, p_tip, f_e, out):  # pragma: no cover - compiled
+    """The model-mediated slave's wall ``[n (3), w, alpha]`` into ``out`` (5,) (module docstring), from the
+    tip's position ``p_tip`` (3,) and this tick's wrist force ``f_e`` (3,); nothing without an estimate."""
+    if a.kind != MMT or a.has_est == 0:
+        for i in range(3):
+            out[i] = 0.0
+        out[3], out[4] = 1.0, 0.0  # no wall: no model force, the delayed force rendered
+        return
+    T = a.T_hole
+    dn, fn, lat2, w0 = 0.0, 0.0, 0.0, 0.0
+    for i in range(3):
+        n = T[i, 2]
+        dn += n * p_tip[i]
+        fn -= n * f_e[i]
+        w0 += n * T[i, 3]
+        out[i] = n
+    for i in range(3):
+        d = p_tip[i] - T[i, 3]
+        proj = 0.0
+        for j in range(3):
+            proj += T[j, 2] * (p_tip[j] - T[j, 3])
+        d -= proj * T[i, 2]
+        lat2 += d * d
+    if fn > a.f_contact:
+        a.w_meas = dn
+        a.have_meas = 1
+    elif a.have_meas == 1 and dn > a.w_meas + 5e-4:
+        a.have_meas = 0  # past the measured wall without a contact: the wall is gone (the hole)
+    if a.have_meas == 1:
+        out[3], out[4] = a.w_meas, 1.0
+    else:
+        on_axis = lat2 < a.entry_tol * a.entry_tol
+        out[3] = w0 + a.hole_depth if on_axis else w0
+        out[4] = a.alpha_est

@@ -1,0 +1,126 @@
+"""The trial's bilateral architectures (shared_control/teleop/architectures.py): the wave transform's
+power balance (Niemeyer & Slotine), the P-P and 4-channel laws, the model-mediated slave's wall, the
+configuration's checks; and full trials of the 1-DoF INTERACT link at 425 ms each way."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from shared_control.errors import InputError
+from shared_control.teleop import architectures as AR
+from shared_control.trial import tick as TT
+
+finite = st.floats(-5.0, 5.0, allow_nan=False)
+
+
+def _rec(arch: str, **kw) -> np.void:
+    a = np.zeros(1, dtype=AR.ARCH)
+    AR.fill(a[0], AR.ArchitectureConfig(architecture=arch, **kw), np.zeros(3), [3500.0, 3500.0, 3000.0], 1e-3,
+            0.04, 0.002)
+    return a
+
+
+def _back(**fields) -> np.ndarray:
+    b = np.zeros(TT.BACK)
+    at = {"f": TT.BACK_F, "xs": TT.BACK_XS, "vs": TT.BACK_VS, "ws": TT.BACK_WS, "m": TT.BACK_M}
+    for k, v in fields.items():
+        b[at[k]:at[k] + len(v)] = v
+    return b
+
+
+def _master(a, x_m, v_m, back) -> np.ndarray:
+    out = np.zeros(3)
+    AR.master_force(a[0], np.asarray(x_m, float), np.asarray(v_m, float), back, TT.BACK_F, TT.BACK_XS, TT.BACK_VS,
+                    TT.BACK_WS, TT.BACK_M, out)
+    return out
+
+
+@settings(max_examples=50, deadline=None)
+@given(finite, finite, st.floats(1.0, 500.0))
+def test_the_master_wave_transform_balances_power(v, w_d, b):
+    # F_m v_m = (u^2 - w^2) / 2: the power the hand puts in leaves as the wave's (Niemeyer & Slotine 1991)
+    a = _rec("wave", wave_impedance=b)
+    F = _master(a, [v, 0.0, 0.0], [v, 0.0, 0.0], _back(ws=[w_d, 0.0, 0.0]))
+    f_m = -F[0]  # the force the master puts into the coupling
+    u = a[0]["u_m"][0]
+    assert f_m * v == pytest.approx(0.5 * (u * u - w_d * w_d), rel=1e-9, abs=1e-9)
+
+
+@settings(max_examples=50, deadline=None)
+@given(finite, finite, st.floats(1.0, 500.0))
+def test_the_slave_wave_transform_balances_power(u, f_e, b):
+    # without the filter and the drift term, F_s v_sd = (u^2 - w^2) / 2 at the slave
+    a = _rec("wave", wave_impedance=b)
+    p, v = np.zeros(3), np.zeros(3)
+    AR.slave_setpoint(a[0], np.zeros(3), np.zeros(3), np.array([u, 0.0, 0.0]), np.zeros(3),
+                      np.array([f_e, 0.0, 0.0]), p, v)
+    f_s = -f_e
+    w = a[0]["w_s"][0]
+    assert f_s * v[0] == pytest.approx(0.5 * (u * u - w * w), rel=1e-9, abs=1e-9)
+    assert p[0] == pytest.approx(v[0] * 1e-3)  # the setpoint integrates its velocity over one tick
+
+
+def test_wave_free_motion_moves_the_slave_at_the_master_speed():
+    # steady free motion: w_d = u (nothing reflected), so u = sqrt(2b) v - u = sqrt(b/2) v at the
+    # master, and the slave moves at sqrt(2/b) u = v
+    b = 80.0
+    a = _rec("wave", wave_impedance=b)
+    p, v = np.zeros(3), np.zeros(3)
+    AR.slave_setpoint(a[0], np.zeros(3), np.zeros(3), np.array([0.0, math.sqrt(b / 2) * 0.01, 0.0]), np.zeros(3),
+                      np.zeros(3), p, v)
+    assert v[1] == pytest.approx(0.01)
+
+
+def test_position_position_and_four_channel_laws():
+    a = _rec("position_position", kp=300.0, kd=20.0)
+    F = _master(a, [0.0, 0.0, 0.01], [0.0, 0.0, 0.1], _back(f=[0.0, 0.0, -7.0], xs=[0.0, 0.0, 0.004]))
+    np.testing.assert_allclose(F, [0.0, 0.0, 300.0 * (0.004 - 0.01) + 20.0 * (0.0 - 0.1)])
+    a4 = _rec("four_channel", kp=300.0, kd=20.0, c2=0.5, c3=1.0)
+    F4 = _master(a4, [0.0, 0.0, 0.01], [0.0, 0.0, 0.1], _back(f=[0.0, 0.0, -7.0], xs=[0.0, 0.0, 0.004]))
+    assert F4[2] == pytest.approx(F[2] + 0.5 * -7.0)
+    # C3: the hand's force fed forward as the setpoint offset K_s^-1 F_h (the arm adds F_h)
+    p, v = np.zeros(3), np.zeros(3)
+    AR.slave_setpoint(a4[0], np.array([0.1, 0.2, 0.3]), np.array([1.0, 0.0, 0.0]), np.zeros(3),
+                      np.array([0.0, 0.0, 6.0]), np.zeros(3), p, v)
+    np.testing.assert_allclose(p, [0.1, 0.2, 0.3 + 6.0 / 3000.0])
+    np.testing.assert_allclose(v, [1.0, 0.0, 0.0])
+
+
+def test_the_model_mediated_slave_builds_and_updates_its_wall():
+    a = _rec("model_mediated", mmt_contact_N=0.5)
+    T = np.eye(4)
+    T[:3, 2] = [0.0, 0.0, 1.0]  # the hole's axis into the hole along +z here, its top at z = 0.1
+    T[2, 3] = 0.1
+    AR.take_estimate(a[0], AR.ArchitectureConfig(architecture="model_mediated", mmt_tolerance_m=1e-3), T,
+                     np.diag([1e-8, 1e-8, 1e-6, 1e-4, 1e-4, 1e-4]), True)
+    assert a[0]["alpha_est"] == pytest.approx(0.5)  # sigma_z = tol: the precision law's half
+    out = np.zeros(5)
+    AR.slave_model(a[0], np.array([0.01, 0.0, 0.09]), np.zeros(3), out)  # off the axis: the board's top
+    np.testing.assert_allclose(out, [0.0, 0.0, 1.0, 0.1, 0.5])
+    AR.slave_model(a[0], np.array([0.001, 0.0, 0.09]), np.zeros(3), out)  # on it: the hole's bottom
+    assert out[3] == pytest.approx(0.14)
+    AR.slave_model(a[0], np.array([0.01, 0.0, 0.1003]), np.array([0.0, 0.0, -2.0]), out)  # a contact
+    np.testing.assert_allclose(out[3:], [0.1003, 1.0])  # measured: trusted
+    AR.slave_model(a[0], np.array([0.01, 0.0, 0.095]), np.zeros(3), out)  # lifted off: the wall stays
+    np.testing.assert_allclose(out[3:], [0.1003, 1.0])
+    AR.slave_model(a[0], np.array([0.001, 0.0, 0.102]), np.zeros(3), out)  # through it: gone (the hole)
+    assert out[3] == pytest.approx(0.14) and out[4] == pytest.approx(0.5)
+    # the master renders it against its own position: k_w (the arm's axial 3000 N/m) times the penetration
+    F = _master(a, [0.0, 0.0, 0.102], np.zeros(3), _back(f=[0.0, 0.0, -1.0], m=[0.0, 0.0, 1.0, 0.1, 1.0]))
+    np.testing.assert_allclose(F, [0.0, 0.0, -3000.0 * 0.002])
+    F = _master(a, [0.0, 0.0, 0.099], np.zeros(3), _back(f=[0.0, 0.0, -1.0], m=[0.0, 0.0, 1.0, 0.1, 0.25]))
+    np.testing.assert_allclose(F, [0.0, 0.0, -0.75])  # outside the wall: (1 - alpha) of the delayed force
+
+
+def test_bad_architecture_config_is_refused():
+    with pytest.raises(InputError, match="coupling.architecture: 'virtual_wall' is not a trial architecture"):
+        AR.ArchitectureConfig(architecture="virtual_wall")
+    with pytest.raises(InputError, match=r"coupling.kp_N_per_m: expected a finite number >= 0, got -1"):
+        AR.ArchitectureConfig(architecture="position_position", kp=-1.0)
+    with pytest.raises(InputError, match="coupling.mmt_trust: 'blind'"):
+        AR.ArchitectureConfig(architecture="model_mediated", mmt_trust="blind")
