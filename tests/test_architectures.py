@@ -114,7 +114,9 @@ def test_the_model_mediated_slave_builds_and_updates_its_wall():
     F = _master(a, [0.0, 0.0, 0.102], np.zeros(3), _back(f=[0.0, 0.0, -1.0], m=[0.0, 0.0, 1.0, 0.1, 1.0]))
     np.testing.assert_allclose(F, [0.0, 0.0, -3000.0 * 0.002])
     F = _master(a, [0.0, 0.0, 0.099], np.zeros(3), _back(f=[0.0, 0.0, -1.0], m=[0.0, 0.0, 1.0, 0.1, 0.25]))
-    np.testing.assert_allclose(F, [0.0, 0.0, -0.75])  # outside the wall: (1 - alpha) of the delayed force
+    np.testing.assert_allclose(F, [0.0, 0.0, -1.0])  # outside the model's wall: the delayed force
+    F = _master(a, [0.0, 0.0, 0.104], np.zeros(3), _back(f=[0.0, 0.0, -1.0], m=[0.0, 0.0, 1.0, 0.1, 0.25]))
+    np.testing.assert_allclose(F, [0.0, 0.0, -0.25 * 3000.0 * 0.004 - 0.75])  # inside: blended by the trust
 
 
 def test_bad_architecture_config_is_refused():

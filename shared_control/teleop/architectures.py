@@ -44,7 +44,9 @@ scaled wrist torque back); these laws act on the three translations.
   estimated hole's z axis, into the hole) at ``n . x = w``, and sends it back; the master renders it
   against its own, undelayed position, so the delay leaves the haptic loop::
 
-      F_model = -k_w max(0, n . x_m - w) n         F = alpha F_model + (1 - alpha) F_e,d
+      F_model = -k_w (n . x_m - w) n
+      F = alpha F_model + (1 - alpha) F_e,d     where the model has the master in contact (n . x_m > w)
+      F = F_e,d                                 elsewhere (position-force: an unmodelled contact is felt late)
 
   The slave's model: ``w`` is the taskboard's surface in the estimate (``n . p_hole``) when the tip
   is off the hole's estimated axis by more than the entry tolerance, the hole's bottom when on it;
@@ -197,7 +199,7 @@ def master_force(a, x_m, v_m, held, f_at, xs_at, vs_at, ws_at, model_at, out):  
         pen = -held[model_at + 3]
         for i in range(3):
             pen += held[model_at + i] * x_m[i]
-        al = held[model_at + 4]
+        al = held[model_at + 4] if pen > 0.0 else 0.0
         fm = -a.k_w * pen if pen > 0.0 else 0.0
         for i in range(3):
             out[i] = al * fm * held[model_at + i] + (1.0 - al) * held[f_at + i]
