@@ -60,7 +60,9 @@ The teleoperation tables are validated by :func:`parse_teleop_sections`, the sam
                    mass_kg, damping_Ns_per_m, tick_s (default 0.001)
     [hand]         stiffness_N_per_m, damping_Ns_per_m           (the operator's grip, default 0)
     [coupling]     architecture = "position_position" | "position_force" | "wave" | "virtual_wall"
+                   | "four_channel"
                    kp_N_per_m, kd_Ns_per_m, force_gain, wave_impedance_Ns_per_m,
+                   four_channel_c2, four_channel_c3 (four_channel's force channels),
                    passivity = "none" | "tdpa", position_scale, force_scale,
                    computation_delay_ticks (virtual_wall only)
     [channel]      delay_s, period_s, jitter_s, loss_good, loss_bad, p_good_to_bad, p_bad_to_good
@@ -101,7 +103,7 @@ from shared_control.teleop.channel import ChannelConfig
 
 #: The guidance policies' names; a gain mode is a policy spec NAME[@G][~F] (shared_control.guidance.policies).
 GAIN_MODES = ("none", "fixed", "precision", "thesis", "p_within", "arbitration", "poe")
-ARCHITECTURES = ("position_position", "position_force", "wave", "virtual_wall")
+ARCHITECTURES = ("position_position", "position_force", "wave", "virtual_wall", "four_channel")
 PASSIVITY = ("none", "tdpa")
 _TABLES = ("scenario", "world", "arm", "camera", "perception", "estimate_bias", "guidance", "master",
            "coupling", "channel", "operator", "calibration")
@@ -198,6 +200,8 @@ class CouplingSection:
     position_scale: float = 1.0
     force_scale: float = 1.0
     computation_delay_ticks: int = 0
+    four_channel_c2: float = 1.0
+    four_channel_c3: float = 1.0
 
 
 @dataclass(frozen=True)

@@ -83,8 +83,8 @@ def test_scenario_sections_are_validated(tmp_path):
         load_teleop_scenario(_write(tmp_path, "[coupling]\nkp = 10\n"))
     with pytest.raises(ScenarioError, match=r"unknown section \[guidance\]; allowed: master, hand, coupling, channel"):
         load_teleop_scenario(_write(tmp_path, "[guidance]\ngain = 1\n"))
-    with pytest.raises(ScenarioError, match=r"coupling.architecture = 'four_channel': unknown; allowed: position_position"):
-        load_teleop_scenario(_write(tmp_path, "[coupling]\narchitecture = 'four_channel'\n"))
+    with pytest.raises(ScenarioError, match=r"coupling.architecture = 'model_mediated': unknown; allowed: position_position"):
+        load_teleop_scenario(_write(tmp_path, "[coupling]\narchitecture = 'model_mediated'\n"))
     with pytest.raises(ScenarioError, match=r"master.mass_kg = 'heavy': expected a finite number"):
         load_teleop_scenario(_write(tmp_path, "[master]\nmass_kg = 'heavy'\n"))
     with pytest.raises(ScenarioError, match=r"channel.forward.delay_s: 0.0025 s is not a whole number of ticks of 0.001 s"):

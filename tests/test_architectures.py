@@ -126,3 +126,21 @@ def test_bad_architecture_config_is_refused():
         AR.ArchitectureConfig(architecture="position_position", kp=-1.0)
     with pytest.raises(InputError, match="coupling.mmt_trust: 'blind'"):
         AR.ArchitectureConfig(architecture="model_mediated", mmt_trust="blind")
+
+
+def test_the_four_channel_linear_model_reduces_to_position_position():
+    # C2 = C3 = 0 is P-P: the same loop gain, sampled poles and hybrid matrix; with C2 = 1 against the
+    # 1e4 N/m wall the loop is unstable at zero delay, as position-force's is (continuous and sampled)
+    from shared_control.analysis.loop import W_GRID, LinearLoop
+    from shared_control.scenario import load_teleop_scenario
+
+    pp = LinearLoop.from_scenario(load_teleop_scenario("scenarios/analysis-pp-stiff.toml"))
+    four = pp.with_(architecture="four_channel", c2=0.0, c3=0.0)
+    np.testing.assert_allclose(four.loop_gain(W_GRID), pp.loop_gain(W_GRID), rtol=1e-12)
+    assert four.discrete_spectral_radius(5, 5) == pytest.approx(pp.discrete_spectral_radius(5, 5), rel=1e-12)
+    for a, b in zip(four.hybrid(W_GRID), pp.hybrid(W_GRID)):
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9 * np.max(np.abs(b)))
+    assert pp.critical_round_trip_s() / 2 == pytest.approx(7.35e-3, abs=0.01e-3)
+    with_force = pp.with_(architecture="four_channel", c2=1.0, c3=1.0)
+    assert np.max(with_force.continuous_poles().real) > 0.0
+    assert with_force.discrete_spectral_radius(0, 0) > 1.0

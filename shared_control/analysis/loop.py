@@ -9,6 +9,8 @@ forces by ``s_f`` back. With ``C(s) = k_p + k_d s``::
     P_m(s) = m_m s^2 + (b_m + b_h) s + k_h          P_s(s) = m_s s^2 + (b_s + b_e) s + k_e
     position-position:  G_m = s_f C / (P_m + s_f s_p C)     G_s = s_p C / (P_s + C)
     position-force:     G_m = -s_f k_f (k_e + b_e s) / P_m  G_s as above
+    four-channel:       G_m = s_f (C - c_2 Z_e) / (P_m + s_f s_p C)
+                        G_s = (s_p C - c_3 Z_h / s_f) / (P_s + C)   Z_e = k_e + b_e s, Z_h = k_h + b_h s
     x_m = G_m e^{-s T_b} x_s,   x_s = G_s e^{-s T_f} x_m,   loop  L(s) = G_m G_s e^{-s (T_f + T_b)}
 
 The loop is stable iff ``1 - L`` has no right-half-plane zero; margins come from the exact delay in
@@ -25,7 +27,12 @@ Hybrid matrix (velocity/force, hand and environment excluded, ``C' = C / s``,
 absolute stability (Llewellyn 1952; Adams & Hannaford 1999) needs ``Re h11 >= 0``, ``Re h22 >= 0`` and
 ``eta = (2 Re h11 Re h22 - Re(h12 h21)) / |h12 h21| >= 1`` at every frequency; the transmitted
 impedance is ``Z_t = (h11 + det(H) Z_e) / (1 + h22 Z_e)`` against ``Z_e = k_e / s + b_e``
-(transparency: ``Z_t = s_f s_p Z_e``; Lawrence 1993).
+(transparency: ``Z_t = s_f s_p Z_e``; Lawrence 1993). The four-channel's (``C_2 = c_2``, ``C_3 = c_3``,
+the hand's force ``F_h`` fed forward, ``a = Z_s + C'``, ``g = c_3 e^{-s T_f} / s_f``,
+``D = 1 + s_f C' e^{-s T_b} g / a``)::
+
+    h11 = (Z_m + s_f s_p C' - s_f s_p C'^2 e^{-s(T_f+T_b)} / a) / D    h12 = s_f e^{-s T_b} (C'/a + c_2) / D
+    h21 = -(C' s_p e^{-s T_f} + g h11) / a                              h22 = (1 - g h12) / a
 
 The virtual wall (Colgate & Schenkel 1997): a spring ``K`` and damper ``B`` rendered on the master
 at the tick ``T`` (backward-difference velocity) is passive if ``b > K T / 2 + |B|``, i.e.
@@ -71,17 +78,21 @@ class LinearLoop:
     delay_bwd_s: float
     tick_s: float
     architecture: str = "position_position"
+    c2: float = 1.0
+    c3: float = 1.0
 
     @classmethod
     def from_scenario(cls, sc: TeleopScenario) -> LinearLoop:
         c = sc.coupling
-        if c.architecture not in ("position_position", "position_force"):
-            raise InputError(f"coupling.architecture: the linear loop covers position_position and position_force, got {c.architecture!r}")
+        if c.architecture not in ("position_position", "position_force", "four_channel"):
+            raise InputError("coupling.architecture: the linear loop covers position_position, position_force and "
+                             f"four_channel, got {c.architecture!r}")
         return cls(
             sc.master.mass_kg, sc.master.damping_Ns_per_m, sc.hand.stiffness_N_per_m, sc.hand.damping_Ns_per_m,
             sc.slave.mass_kg, sc.slave.damping_Ns_per_m, sc.environment.stiffness_N_per_m,
             sc.environment.damping_Ns_per_m, c.kp_N_per_m, c.kd_Ns_per_m, c.force_gain, c.position_scale,
             c.force_scale, sc.forward.delay_s, sc.backward.delay_s, sc.master.tick_s, c.architecture,
+            c.four_channel_c2, c.four_channel_c3,
         )
 
     def with_(self, **kw: float) -> LinearLoop:
@@ -99,6 +110,10 @@ class LinearLoop:
         Gs = self.s_p * C / (Ps + C)
         if self.architecture == "position_position":
             Gm = self.s_f * C / (Pm + self.s_f * self.s_p * C)
+        elif self.architecture == "four_channel":
+            Ze, Zh = self.k_e + self.b_e * s, self.k_h + self.b_h * s
+            Gm = self.s_f * (C - self.c2 * Ze) / (Pm + self.s_f * self.s_p * C)
+            Gs = (self.s_p * C - self.c3 * Zh / self.s_f) / (Ps + C)
         else:
             Gm = -self.s_f * self.force_gain * (self.k_e + self.b_e * s) / Pm
         return Gm * Gs
@@ -164,6 +179,9 @@ class LinearLoop:
         Fs = self.kp * (rem_f[0] - e[2]) + self.kd * (rem_f[1] - e[3])
         if self.architecture == "position_position":
             Fm = -self.force_gain * (self.kp * (sig_f[0] - rem_b[0]) + self.kd * (sig_f[1] - rem_b[1]))
+        elif self.architecture == "four_channel":  # C2 back; C3: the hand's force -(k_h x_m + b_h v_m), delayed
+            Fm = -(self.kp * (sig_f[0] - rem_b[0]) + self.kd * (sig_f[1] - rem_b[1])) - self.c2 * rem_b[2]
+            Fs = Fs - self.c3 / self.s_f * (self.k_h * rem_f[0] + self.b_h * rem_f[1]) / self.s_p
         else:
             Fm = -self.force_gain * rem_b[2]
         Fm = self.s_f * Fm
@@ -199,6 +217,13 @@ class LinearLoop:
         df, db = np.exp(-s * self.delay_fwd_s), np.exp(-s * self.delay_bwd_s)
         h21 = -Cp * self.s_p * df / (Zs + Cp)
         h22 = 1.0 / (Zs + Cp)
+        if self.architecture == "four_channel":
+            a = Zs + Cp
+            g = self.c3 * df / self.s_f
+            D = 1.0 + self.s_f * Cp * db * g / a
+            h11 = (Zm + self.s_f * self.s_p * Cp - self.s_f * self.s_p * Cp * Cp * db * df / a) / D
+            h12 = self.s_f * db * (Cp / a + self.c2) / D
+            return h11, h12, -(Cp * self.s_p * df + g * h11) / a, (1.0 - g * h12) / a
         if self.architecture == "position_position":
             h12 = self.s_f * Cp * db / (Zs + Cp)
             h11 = Zm + self.s_f * self.s_p * Cp - self.s_f * Cp * db * Cp * self.s_p * df / (Zs + Cp)
@@ -250,6 +275,9 @@ class LinearLoop:
         Fs = np.array([kp * sp, kd * sp, -kp, -kd])
         if self.architecture == "position_position":
             Fm = -sf * kf * np.array([kp * sp, kd * sp, -kp, -kd])
+        elif self.architecture == "four_channel":
+            Fm = -sf * (np.array([kp * sp, kd * sp, -kp, -kd]) + self.c2 * np.array([0, 0, self.k_e, self.b_e]))
+            Fs = Fs - self.c3 / sf * np.array([self.k_h, self.b_h, 0.0, 0.0])
         else:
             Fm = -sf * kf * np.array([0, 0, self.k_e, self.b_e])
         A = np.zeros((4, 4))

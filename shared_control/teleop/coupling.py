@@ -15,8 +15,10 @@ back scaled by it on the way to the master). ``force on the master`` is what the
       F_slave  = kp (x_m_remote - x_s) + kd (v_m_remote - v_s)       (slave impedance control)
       F_master = -force_gain F_env_remote                              (F_env: slave on environment)
 
-The four-channel architecture of Lawrence (1993) is not implemented: with the world's slave
-controller owning the slave-side impedance, its C2/C3 feed-forward channels have no clean home yet.
+These are the 1-DoF model's laws (:mod:`shared_control.teleop.bilateral1d`, ``analyze --simulate``).
+The trial against the MuJoCo arm has its own: position-force, position-position, Lawrence's
+4-channel (its ``C3`` channel a setpoint offset of the arm's impedance), wave variables and
+model-mediated teleoperation, in :mod:`shared_control.teleop.architectures`.
 """
 
 from __future__ import annotations
