@@ -144,3 +144,17 @@ def test_the_four_channel_linear_model_reduces_to_position_position():
     with_force = pp.with_(architecture="four_channel", c2=1.0, c3=1.0)
     assert np.max(with_force.continuous_poles().real) > 0.0
     assert with_force.discrete_spectral_radius(0, 0) > 1.0
+
+
+@pytest.mark.slow
+def test_a_model_mediated_press_is_transparent_at_425_ms():
+    # the joystick presses the board beside the hole through 425 ms each way, 1 % loss: the local
+    # model renders the slave's contact as it is (felt / (s_f F_e) within 10 % of 1, at about 2 N),
+    # where position-force with TDPA masks most of it
+    from shared_control.bench.press import press
+
+    mmt = press("interact", "model_mediated", hold_s=3.0)
+    assert 1.0 < mmt["env_N"] < 3.5
+    assert mmt["fraction"] == pytest.approx(1.0, abs=0.1)
+    tdpa = press("interact", "position_force", passivity="tdpa", hold_s=3.0)
+    assert tdpa["fraction"] < 0.5
