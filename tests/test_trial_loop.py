@@ -19,6 +19,7 @@ import pytest
 
 from shared_control.scenario import load_scenario
 from shared_control.trial import build_components
+from shared_control.trial import tick as TT
 from shared_control.trial.loop import TrialLoop, _biased
 from shared_control.uncertainty import se3
 
@@ -27,6 +28,11 @@ RTOL, ATOL = 1e-9, 1e-12
 COMPARED = ("depth_m", "p_peg", "f_env", "t_env", "f_ft", "t_ft", "w_ft_sensed", "w_env_sensed", "ft_force_over",
             "slave_power", "f_felt", "f_fb", "f_guid", "t_felt", "t_fb", "t_guid", "f_guid_slave", "f_hand",
             "p_master", "v_master", "w_master", "gain_scale", "energy", "est_valid", "cov")
+
+
+def _padded(x: np.ndarray, n: int) -> np.ndarray:
+    """A position-force packet with the architectures' fields (unused by it) zero, as the tick sends it."""
+    return np.concatenate([x, np.zeros(n - x.size)])
 
 
 def _run_and_compare(sc, n: int, ref: dict, keys) -> TrialLoop:
@@ -84,7 +90,7 @@ def _reference_run6(scenario, n_ticks: int) -> dict[str, np.ndarray]:
         # master -> slave
         p_t, R_t = loop.mapping.setpoint(p_m, R_m)
         fb = np.concatenate([p_t, R_t.ravel(), sp * m.velocity_m_s, m.omega_rad_s, [loop.port_m.energy_in_J]])
-        rx = loop.fwd.transfer(k, fb)
+        rx = loop.fwd.transfer(k, _padded(fb, TT.FWD6))
         T_set = np.eye(4)
         T_set[:3, 3], T_set[:3, :3] = rx[:3], rx[3:12].reshape(3, 3)
         w.set_setpoint(T_set, rx[12:18])
@@ -104,7 +110,8 @@ def _reference_run6(scenario, n_ticks: int) -> dict[str, np.ndarray]:
         wg = guid.wrench(T_peg, io[12:18])
         if loop.tdpa:
             loop.port_s.observe_input(-float(io[6:12] @ io[12:18]))
-        ry = loop.bwd.transfer(k, np.concatenate([yw[:3], wg, [loop.port_s.energy_in_J], np.zeros(3), yw[3:]]))
+        ry = loop.bwd.transfer(k, _padded(np.concatenate([yw[:3], wg, [loop.port_s.energy_in_J], np.zeros(3), yw[3:]]),
+                                          TT.BACK))
         # the master side: the sensed wrench and the guidance's
         f_fb, f_g, t_fb, t_g = sf * ry[0:3], sf * ry[3:6], st * ry[13:16], sf * ry[6:9]
         f, t = f_fb + f_g, t_fb + t_g
@@ -182,7 +189,8 @@ def _reference_run1(scenario, n_ticks: int) -> dict[str, np.ndarray]:
         loop.video_tick(k)
         hand = op.act(obs)
         # master -> slave: the joystick's displacement along the reference axis
-        rx = loop.fwd.transfer(k, np.array([m.position_measured, m.velocity_m_s, loop.port_m.energy_in_J]))
+        rx = loop.fwd.transfer(k, _padded(np.array([m.position_measured, m.velocity_m_s, loop.port_m.energy_in_J]),
+                                          TT.FWD1))
         z = T_ref[:3, 2]
         ds = float(z @ (loop.T_start[:3, 3] - T_ref[:3, 3])) + sp * (rx[0] - loop.x0)
         T_set = T_ref.copy()
@@ -211,8 +219,8 @@ def _reference_run1(scenario, n_ticks: int) -> dict[str, np.ndarray]:
                 k_set = k_align
         if tdpa:
             loop.port_s.observe_input(-float(io[6:12] @ io[12:18]))
-        ry = loop.bwd.transfer(k, np.concatenate([yw[:3], [g_ax], wg[1:], [loop.port_s.energy_in_J], T_ref[:3, 2],
-                                                  yw[3:]]))
+        ry = loop.bwd.transfer(k, _padded(np.concatenate([yw[:3], [g_ax], wg[1:], [loop.port_s.energy_in_J],
+                                                          T_ref[:3, 2], yw[3:]]), TT.BACK))
         # the master side
         za = ry[10:13]
         f_fb, f_g = sf * float(za @ ry[:3]), sf * ry[3]
