@@ -16,15 +16,23 @@ compiled step (the methods of its Python class call the same one). The signals g
 
 Packets (float vectors; a channel carries any vector):
 
-- 6-DoF out, :data:`FWD6` (19): the mapped setpoint ``p_task`` (3), ``R_task`` (9, row-major), the
+- 6-DoF out, :data:`FWD6` (19 + 6): the mapped setpoint ``p_task`` (3), ``R_task`` (9, row-major), the
   scaled master velocity ``s_p v_m`` (3) and ``w_m`` (3) as the setpoint's twist, the master port's
   input energy [J].
-- 1-DoF out, :data:`FWD1` (3): the joystick's encoder reading [m], its velocity [m/s], the master
+- 1-DoF out, :data:`FWD1` (3 + 2): the joystick's encoder reading [m], its velocity [m/s], the master
   port's input energy [J].
-- back, :data:`BACK` (16): the wrist F/T sensor's reading of the contact force (3) [N], the guidance
+- back, :data:`BACK` (30): the wrist F/T sensor's reading of the contact force (3) [N], the guidance
   wrench at the tip (6) [N, Nm] (1-DoF: its axial force in place of ``f_x``), the slave port's input
   energy [J], the alignment reference's z axis (3) (1-DoF), the wrist sensor's contact torque about
-  the tip (3) [Nm].
+  the tip (3) [Nm]; then the architecture's (zero for position-force): the tip's position (3) [m] and
+  velocity (3) [m/s], the wave going back (3), the contact model ``[n (3), w, alpha]``.
+- the architecture's part of the packets out: 6-DoF (25) the wave ``u`` (3) and the hand's force in the
+  task frame over ``s_f`` (3) after the 19 above; 1-DoF (5) the same two along the axis.
+
+The architecture (:mod:`shared_control.teleop.architectures`, record ``arch``) acts at the packets'
+seams: :func:`arch_feedback6` / :func:`arch_feedback1` make the master's force, :func:`arch_forward6`
+and :func:`arch_slave6` / :func:`arch_slave1` the packet out and the slave's setpoint; position-force
+keeps the original path.
 
 The feedback is the sensors' reading (:mod:`shared_control.sensing.ft_sensor`), never the truth: the
 wrist sensor's force and torque go back to the master, the taskboard sensor's reading is recorded
