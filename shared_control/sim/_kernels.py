@@ -1,27 +1,37 @@
-"""Compiled (numba) kernel of the Cartesian impedance law; see :mod:`shared_control.sim.controller`.
+"""Compiled (numba) kernels of the slave arm's tick: the Cartesian impedance law (see
+:mod:`shared_control.sim.controller`), the world's loop reads and the bristle friction.
 
 One call per control tick does all the 6x6 / 6x7 algebra in plain loops (no LAPACK, no temporary
 arrays beyond a few small ones), so the Python and dispatch overhead is paid once and the kernel
-compiles in seconds. The controller's parameters and state live in one float64 vector whose layout
-is given by the ``P_*`` offsets below; :class:`~shared_control.sim.controller.CartesianImpedance`
-exposes named views into it.
+compiles in seconds. The controller's parameters and state are one record (:data:`IMPEDANCE`, a
+one-element structured array); :class:`~shared_control.sim.controller.CartesianImpedance` exposes
+its fields as named views. :func:`world_step` is a whole physics and control tick (``mj_step1``,
+arm 1's joint targets, the impedance law, ``mj_step2``) in one compiled call: it calls MuJoCo's C
+functions through the addresses :mod:`shared_control.sim.controller` finds in the library the
+Python bindings loaded (:func:`_call_mm`, :func:`_call_jac`, :func:`_call_solve`).
 """
 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.extending import intrinsic
 
-# layout of the parameter/state vector
-P_XD, P_RD, P_VD = 0, 3, 12            # setpoint position (3), rotation (9, row-major), twist (6)
-P_KCUR, P_KTGT, P_KSTEP = 18, 24, 30   # stiffness in use, target, largest change per tick (6 each)
-P_ZETA, P_DAMP = 36, 42                # damping ratios, fixed damping (6 each)
-P_KN, P_DN, P_QN = 48, 55, 62          # null-space stiffness, damping, posture (7 each)
-P_TAUMAX = 69                          # torque limits (7)
-P_WRENCH = 76                          # out: commanded task wrench (6)
-P_USE_DAMP = 82                        # 1.0: fixed damping, 0.0: damping-ratio design
-P_EVEC = 83                            # state: eigenvectors of J M^-1 J^T of the last tick (36)
-P_SIZE = 119
+_f8, _i8 = np.float64, np.int64
+
+#: The impedance controller's record: setpoint position [m], rotation (world), twist ``[v, w]``
+#: [m/s, rad/s]; stiffness in use, target, largest change per tick [N/m, Nm/rad] (setpoint frame);
+#: damping ratios and fixed damping [Ns/m, Nms/rad]; null-space stiffness, damping [Nm/rad, Nms/rad]
+#: and posture [rad]; joint torque limits [Nm]; out: the commanded task wrench (world, at the control
+#: point) [N, Nm]; 1 with the fixed damping, 0 with the damping-ratio design; state: the eigenvectors
+#: of ``J M^-1 J^T`` of the last tick (the Jacobi warm start).
+IMPEDANCE = np.dtype([
+    ("x_d", _f8, 3), ("R_d", _f8, (3, 3)), ("v_d", _f8, 6),
+    ("k_cur", _f8, 6), ("k_target", _f8, 6), ("k_step", _f8, 6), ("zeta", _f8, 6), ("damping", _f8, 6),
+    ("k_null", _f8, 7), ("d_null", _f8, 7), ("q_null", _f8, 7), ("tau_max", _f8, 7),
+    ("wrench", _f8, 6), ("use_damping", _i8), ("V", _f8, (6, 6)),
+])
 
 #: Smallest eigenvalue of ``J M^-1 J^T`` used when forming the task-space inertia (near a singularity
 #: the inertia along the lost direction is capped at 1e6 kg instead of growing without bound).
@@ -129,9 +139,10 @@ def impedance_torque(jac, jminv, dof0, qpos, qvel, qpos0, bias, x, xmat, P, tau_
     ``jac`` (6, nv) is the control point's Jacobian ``[Jp; Jr]`` (``mj_jacSite``), ``jminv`` (6, nv)
     ``J M^-1`` (``mj_solveM``); the arm's joints start at dof ``dof0`` and qpos address ``qpos0`` of
     the full ``qpos``, ``qvel``, ``bias`` (``qfrc_bias``). ``x`` (3,), ``xmat`` (9,) the control
-    point's pose; ``P`` the parameter/state vector (module docstring). Updates the stiffness in use
-    (bounded rate), the commanded wrench and the eigenvector warm start in ``P``.
+    point's pose; ``P`` (1,) :data:`IMPEDANCE`. Updates the stiffness in use (bounded rate), the
+    commanded wrench and the eigenvector warm start in ``P``.
     """
+    c0 = P[0]
     n = 7
     J = np.empty((6, n))
     A = np.empty((6, n))
@@ -145,29 +156,23 @@ def impedance_torque(jac, jminv, dof0, qpos, qvel, qpos0, bias, x, xmat, P, tau_
     # Lambda^-1 = J M^-1 J^T (Khatib 1987), eigen-decomposed: Lambda = V diag(1/w) V^T
     Li = np.empty((6, 6))
     _mobility6(A, J, n, Li)
-    V = np.empty((6, 6))
-    for i in range(6):
-        for j in range(6):
-            V[i, j] = P[P_EVEC + 6 * i + j]
+    V = c0.V  # the warm start, updated in place
     w = np.empty(6)
     sym_eig6(Li, V, w)
     for i in range(6):
-        for j in range(6):
-            P[P_EVEC + 6 * i + j] = V[i, j]
         if w[i] < EIG_MIN:
             w[i] = EIG_MIN
     # stiffness moves towards its target at a bounded rate
     for i in range(6):
-        dk = P[P_KTGT + i] - P[P_KCUR + i]
-        step = P[P_KSTEP + i]
+        dk = c0.k_target[i] - c0.k_cur[i]
+        step = c0.k_step[i]
         dk = min(step, max(-step, dk))
-        P[P_KCUR + i] += dk
+        c0.k_cur[i] += dk
     # pose error (world): x_d - x and log(R_d R^T)
-    Rd = np.empty((3, 3))
+    Rd = c0.R_d
     R = np.empty((3, 3))
     for i in range(3):
         for j in range(3):
-            Rd[i, j] = P[P_RD + 3 * i + j]
             R[i, j] = xmat[3 * i + j]
     E = np.empty((3, 3))
     for i in range(3):
@@ -177,7 +182,7 @@ def impedance_torque(jac, jminv, dof0, qpos, qvel, qpos0, bias, x, xmat, P, tau_
     er = np.empty(3)
     rotation_log(E, er)
     for i in range(3):
-        e[i] = P[P_XD + i] - x[i]
+        e[i] = c0.x_d[i] - x[i]
         e[3 + i] = er[i]
     # velocity error with the setpoint twist fed forward
     ev = np.empty(6)
@@ -185,10 +190,10 @@ def impedance_torque(jac, jminv, dof0, qpos, qvel, qpos0, bias, x, xmat, P, tau_
         s = 0.0
         for c in range(n):
             s += J[r, c] * qd[c]
-        ev[r] = P[P_VD + r] - s
+        ev[r] = c0.v_d[r] - s
     # F = K e + D ev, K = blockdiag(Rd diag(k) Rd^T); both applied as Rd (diag (Rd^T v))
     F = np.zeros(6)
-    use_fixed = P[P_USE_DAMP] > 0.5
+    use_fixed = c0.use_damping != 0
     for b in range(2):
         o = 3 * b
         le = np.empty(3)
@@ -197,9 +202,9 @@ def impedance_torque(jac, jminv, dof0, qpos, qvel, qpos0, bias, x, xmat, P, tau_
             le[a] = Rd[0, a] * e[o] + Rd[1, a] * e[o + 1] + Rd[2, a] * e[o + 2]
             lv[a] = Rd[0, a] * ev[o] + Rd[1, a] * ev[o + 1] + Rd[2, a] * ev[o + 2]
         for a in range(3):
-            ka = P[P_KCUR + o + a] * le[a]
+            ka = c0.k_cur[o + a] * le[a]
             if use_fixed:
-                ka += P[P_DAMP + o + a] * lv[a]
+                ka += c0.damping[o + a] * lv[a]
             for i in range(3):
                 F[o + i] += Rd[i, a] * ka
     if not use_fixed:
@@ -210,7 +215,7 @@ def impedance_torque(jac, jminv, dof0, qpos, qvel, qpos0, bias, x, xmat, P, tau_
             o = 3 * b
             lv = np.empty(3)
             for a in range(3):
-                lv[a] = np.sqrt(P[P_KCUR + o + a]) * (Rd[0, a] * ev[o] + Rd[1, a] * ev[o + 1] + Rd[2, a] * ev[o + 2])
+                lv[a] = np.sqrt(c0.k_cur[o + a]) * (Rd[0, a] * ev[o] + Rd[1, a] * ev[o + 1] + Rd[2, a] * ev[o + 2])
             for i in range(3):
                 sv[o + i] = Rd[i, 0] * lv[0] + Rd[i, 1] * lv[1] + Rd[i, 2] * lv[2]
         lev = np.empty(6)  # L ev
@@ -229,7 +234,7 @@ def impedance_torque(jac, jminv, dof0, qpos, qvel, qpos0, bias, x, xmat, P, tau_
         for k in range(6):
             s = 0.0
             for i in range(6):
-                s += V[i, k] * P[P_ZETA + i] * sv[i]
+                s += V[i, k] * c0.zeta[i] * sv[i]
             t[k] = s / np.sqrt(w[k])
         for i in range(6):
             s = 0.0
@@ -243,16 +248,16 @@ def impedance_torque(jac, jminv, dof0, qpos, qvel, qpos0, bias, x, xmat, P, tau_
             for a in range(3):
                 z = 0.0
                 for i in range(3):
-                    z += Rd[i, a] * P[P_ZETA + o + i] * lev[o + i]
-                lv[a] = np.sqrt(P[P_KCUR + o + a]) * z
+                    z += Rd[i, a] * c0.zeta[o + i] * lev[o + i]
+                lv[a] = np.sqrt(c0.k_cur[o + a]) * z
             for i in range(3):
                 F[o + i] += Rd[i, 0] * lv[0] + Rd[i, 1] * lv[1] + Rd[i, 2] * lv[2]
     for i in range(6):
-        P[P_WRENCH + i] = F[i]
+        c0.wrench[i] = F[i]
     # tau = J^T F + (I - J^T Lambda J M^-1) tau0 + bias, tau0 = Kn (qn - q) - Dn qd
     tau0 = np.empty(n)
     for c in range(n):
-        tau0[c] = P[P_KN + c] * (P[P_QN + c] - qpos[qpos0 + c]) - P[P_DN + c] * qd[c]
+        tau0[c] = c0.k_null[c] * (c0.q_null[c] - qpos[qpos0 + c]) - c0.d_null[c] * qd[c]
     y = np.empty(6)
     for r in range(6):
         s = 0.0
@@ -275,7 +280,7 @@ def impedance_torque(jac, jminv, dof0, qpos, qvel, qpos0, bias, x, xmat, P, tau_
         s = tau0[c] + bias[dof0 + c]
         for r in range(6):
             s += J[r, c] * g[r]
-        lim = P[P_TAUMAX + c]
+        lim = c0.tau_max[c]
         tau_out[c] = min(lim, max(-lim, s))
 
 
@@ -326,19 +331,102 @@ def support_to_wrench(f_s, t_s, R_s, p_s, weight, com, point, out):  # pragma: n
 
 @njit(cache=True)
 def load_setpoint(T, twist, tol, P):  # pragma: no cover - compiled
-    """Validate ``T`` (4, 4) and ``twist`` (6,) and write them into ``P``; False (and ``P`` untouched) if invalid."""
+    """Validate ``T`` (4, 4) and ``twist`` (6,) and write them into the controller's record ``P`` (1,)
+    :data:`IMPEDANCE`; False (and ``P`` untouched) if invalid."""
     if not is_rigid_transform(T, tol):
         return False
     for i in range(6):
         if not np.isfinite(twist[i]):
             return False
+    c = P[0]
     for i in range(3):
-        P[P_XD + i] = T[i, 3]
+        c.x_d[i] = T[i, 3]
         for j in range(3):
-            P[P_RD + 3 * i + j] = T[i, j]
+            c.R_d[i, j] = T[i, j]
     for i in range(6):
-        P[P_VD + i] = twist[i]
+        c.v_d[i] = twist[i]
     return True
+
+
+# ------------------------------------------------------------------------------------------ MuJoCo's C API
+# Calls of MuJoCo's C functions by address (``mjModel*``, ``mjData*`` as integers: the bindings'
+# ``_address``); the addresses are runtime arguments, so the kernels that use them stay cacheable.
+_I8P = ir.IntType(8).as_pointer()
+_F8P = ir.DoubleType().as_pointer()
+
+
+def _array_data(context, builder, aty, value):
+    return builder.bitcast(context.make_array(aty)(context, builder, value).data, _F8P)
+
+
+@intrinsic
+def _call_mm(typingctx, fn, m, d):
+    """``fn(m, d)``, a ``void (const mjModel*, mjData*)`` such as ``mj_step1``."""
+    def codegen(context, builder, sig, args):
+        fnty = ir.FunctionType(ir.VoidType(), [_I8P, _I8P])
+        f = builder.inttoptr(args[0], fnty.as_pointer())
+        builder.call(f, [builder.inttoptr(args[1], _I8P), builder.inttoptr(args[2], _I8P)])
+        return context.get_dummy_value()
+    return types.void(types.int64, types.int64, types.int64), codegen
+
+
+@intrinsic
+def _call_jac(typingctx, fn, m, d, jacp, jacr, site):
+    """``mj_jacSite(m, d, jacp, jacr, site)``: ``jacp``, ``jacr`` C-contiguous float64 (3, nv)."""
+    def codegen(context, builder, sig, args):
+        i32 = ir.IntType(32)
+        fnty = ir.FunctionType(ir.VoidType(), [_I8P, _I8P, _F8P, _F8P, i32])
+        f = builder.inttoptr(args[0], fnty.as_pointer())
+        builder.call(f, [builder.inttoptr(args[1], _I8P), builder.inttoptr(args[2], _I8P),
+                         _array_data(context, builder, sig.args[3], args[3]),
+                         _array_data(context, builder, sig.args[4], args[4]), builder.trunc(args[5], i32)])
+        return context.get_dummy_value()
+    return types.void(types.int64, types.int64, types.int64, jacp, jacr, types.int64), codegen
+
+
+@intrinsic
+def _call_solve(typingctx, fn, m, d, x, y, n):
+    """``mj_solveM(m, d, x, y, n)``: ``x = M^-1 y`` for ``n`` rows, C-contiguous float64 (n, nv)."""
+    def codegen(context, builder, sig, args):
+        i32 = ir.IntType(32)
+        fnty = ir.FunctionType(ir.VoidType(), [_I8P, _I8P, _F8P, _F8P, i32])
+        f = builder.inttoptr(args[0], fnty.as_pointer())
+        builder.call(f, [builder.inttoptr(args[1], _I8P), builder.inttoptr(args[2], _I8P),
+                         _array_data(context, builder, sig.args[3], args[3]),
+                         _array_data(context, builder, sig.args[4], args[4]), builder.trunc(args[5], i32)])
+        return context.get_dummy_value()
+    return types.void(types.int64, types.int64, types.int64, x, y, types.int64), codegen
+
+
+#: The addresses :func:`world_step` calls (``CartesianImpedance.c_api``): MuJoCo's functions, the
+#: model and data, the control site, the arm's first dof and qpos address.
+C_API = np.dtype([("step1", _i8), ("step2", _i8), ("jac_site", _i8), ("solve_m", _i8), ("m", _i8), ("d", _i8),
+                  ("site", _i8), ("dof0", _i8), ("qpos0", _i8)])
+
+
+@njit(cache=True)
+def world_step(n, tick, api, jac, jminv, qpos, qvel, bias, x, xmat, P, tau, ctrl1, q1, q1_start):  # pragma: no cover
+    """``n`` physics and control ticks from ``tick``: ``mj_step1``, arm 1's joint targets, the impedance
+    law (``mj_jacSite``, ``mj_solveM``, :func:`impedance_torque`), ``mj_step2``, each tick.
+
+    ``api`` (1,) :data:`C_API`; ``jac`` (6, nv), ``jminv`` (6, nv) the controller's buffers; ``qpos``,
+    ``qvel``, ``bias`` (``qfrc_bias``), ``x``, ``xmat`` (the control site's pose) and ``tau``, ``ctrl1``
+    (the two arms' ``ctrl``) live views into MjData; ``P`` (1,) :data:`IMPEDANCE`; ``q1`` (T, 7) arm 1's
+    targets from tick ``q1_start`` on, row ``clip(t - q1_start, 0, T - 1)`` at tick ``t`` (one row: held).
+    The same calls in the same order as ``World.step``'s Python loop, bit for bit.
+    """
+    a = api[0]
+    last = q1.shape[0] - 1
+    for k in range(n):
+        _call_mm(a.step1, a.m, a.d)
+        j = tick + k - q1_start
+        j = 0 if j < 0 else (last if j > last else j)
+        for i in range(7):
+            ctrl1[i] = q1[j, i]
+        _call_jac(a.jac_site, a.m, a.d, jac[0:3], jac[3:6], a.site)
+        _call_solve(a.solve_m, a.m, a.d, jminv, jac, 6)
+        impedance_torque(jac, jminv, a.dof0, qpos, qvel, a.qpos0, bias, x, xmat, P, tau)
+        _call_mm(a.step2, a.m, a.d)
 
 
 # layout of the constant vector of loop_signals (indices stored as floats)
@@ -352,7 +440,7 @@ def loop_signals(sd, site_xpos, site_xmat, xipos, cvel, subtree_com, P, Q, ft, c
 
     ``ft``: the environment wrench on the peg from the flange sensor, weight removed (world, about
     the tip), the same operations as :meth:`World.contact_wrench_from_flange`; ``cmd``: the commanded
-    task wrench ``P[P_WRENCH:]``; ``twist``: the peg tip's twist ``[v, w]`` (world), the operations of
+    task wrench ``P[0].wrench`` (:data:`IMPEDANCE`); ``twist``: the peg tip's twist ``[v, w]`` (world), the operations of
     MuJoCo's ``mj_objectVelocity`` (site, world axes): the body's ``cvel`` ``[w, v]`` taken at
     ``subtree_com`` of its root and moved to the site, ``v - (p - c) x w``. ``sd`` etc. are MjData's
     ``sensordata``, ``site_xpos``, ``site_xmat``, ``xipos``, ``cvel``, ``subtree_com``; ``Q`` the constant
@@ -363,9 +451,10 @@ def loop_signals(sd, site_xpos, site_xmat, xipos, cvel, subtree_com, P, Q, ft, c
     w = np.empty(6)
     support_to_wrench(sd[af:af + 3], sd[at:at + 3], site_xmat[fl], site_xpos[fl], Q[Q_WEIGHT:Q_WEIGHT + 3],
                       xipos[peg], site_xpos[tip], w)
+    wr = P[0].wrench
     for i in range(6):
         ft[i] = -w[i]
-        cmd[i] = P[P_WRENCH + i]
+        cmd[i] = wr[i]
     b, r = int(Q[Q_TIP_BODY]), int(Q[Q_ROOT])
     p = site_xpos[tip]
     d0, d1, d2 = p[0] - subtree_com[r, 0], p[1] - subtree_com[r, 1], p[2] - subtree_com[r, 2]
@@ -378,7 +467,6 @@ def loop_signals(sd, site_xpos, site_xmat, xipos, cvel, subtree_com, P, Q, ft, c
 
 # ------------------------------------------------------------------------------------------ friction
 # The bristle friction of :mod:`shared_control.sim.friction` (equations and sources there).
-_f8, _i8 = np.float64, np.int64
 
 #: One friction patch: the contacts of one (moving geom, fixed geom) pair. World frame, SI units.
 PATCH = np.dtype([

@@ -113,6 +113,16 @@ class CameraArm:
             return self._q_path[j]
         return self._interpolate(tick)
 
+    def target_table(self) -> tuple[np.ndarray, int] | None:
+        """Arm 1's targets as a table for a compiled loop: ``(q, start)`` with :meth:`q_target` ``(t)``
+        equal to ``q[clip(t - start, 0, len(q) - 1)]`` bit for bit (read-only, (T, 7) [rad]); None when
+        the move is too long to be tabled (then call :meth:`q_target`)."""
+        if self.path.kind == "hold":
+            return self.waypoints_q[:1], 0
+        if self._q_path is None:
+            return None
+        return self._q_path, self._start_tick
+
     def T_base_cam(self, q: np.ndarray) -> np.ndarray:
         """The camera's optical frame in arm 1's base frame from its joints (DH model)."""
         return forward(q) @ self._T_flange_cam

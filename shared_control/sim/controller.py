@@ -20,10 +20,19 @@ Springer 2008, ch. 3), at the control point ``c`` (the peg tip), everything in t
 Call order per tick: ``mj_step1`` -> :meth:`CartesianImpedance.update` -> ``mj_step2``, so the
 Jacobian, mass matrix and bias forces belong to the state being integrated. The algebra runs in one
 compiled kernel (:mod:`shared_control.sim._kernels`); MuJoCo gives the Jacobian (``mj_jacSite``) and
-``J M^-1`` (``mj_solveM`` on the sparse factor), all buffers preallocated.
+``J M^-1`` (``mj_solveM`` on the sparse factor), all buffers preallocated. The world steps the
+whole tick in one compiled call (:func:`shared_control.sim._kernels.world_step`, with
+:attr:`CartesianImpedance.step_args`): the same MuJoCo functions, called by address in the library
+the bindings loaded (:func:`mujoco_c_functions`) instead of through the bindings, the same numbers
+bit for bit. A MuJoCo error (``mju_error``: e.g. its arena exhausted) inside that call cannot become
+a Python exception; the bindings' path (``World.step`` with the bristle friction) can.
 """
 
 from __future__ import annotations
+
+import ctypes
+import functools
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -41,6 +50,23 @@ DEFAULT_STIFFNESS_RATE = (1e5, 1e5, 1e5, 1e4, 1e4, 1e4)
 #: Null-space posture gains [Nm/rad], [Nm s/rad].
 NULL_STIFFNESS = 20.0
 NULL_DAMPING = 4.0
+
+
+@functools.cache
+def mujoco_c_functions() -> tuple[int, int, int, int] | None:
+    """Addresses of ``mj_step1``, ``mj_step2``, ``mj_jacSite`` and ``mj_solveM`` in the MuJoCo library
+    that the Python bindings loaded (the one shared object next to them), or None where it is not
+    found (then the world steps through the bindings)."""
+    libs = sorted(Path(mujoco.__file__).parent.glob("libmujoco.so*")) + sorted(
+        Path(mujoco.__file__).parent.glob("libmujoco*.dylib"))
+    for path in libs:
+        try:
+            lib = ctypes.CDLL(str(path))
+            return tuple(ctypes.cast(getattr(lib, f), ctypes.c_void_p).value or 0  # type: ignore[return-value]
+                         for f in ("mj_step1", "mj_step2", "mj_jacSite", "mj_solveM"))
+        except (OSError, AttributeError):
+            continue
+    return None
 
 
 class CartesianImpedance:
@@ -72,15 +98,15 @@ class CartesianImpedance:
         self._qpos, self._qvel, self._bias = data.qpos, data.qvel, data.qfrc_bias
         self._x, self._xmat = data.site_xpos[self.site_id], data.site_xmat[self.site_id]
         self._tau = data.ctrl[act0:act0 + 7]
-        #: The kernel's parameter and state vector; the attributes below are views into it.
-        self.P = np.zeros(K.P_SIZE)
-        P = self.P
-        self.x_d, self.xmat_d, self.v_d = P[K.P_XD:K.P_XD + 3], P[K.P_RD:K.P_RD + 9], P[K.P_VD:K.P_VD + 6]
-        self.k_cur, self.k_target = P[K.P_KCUR:K.P_KCUR + 6], P[K.P_KTGT:K.P_KTGT + 6]
-        self.k_step = P[K.P_KSTEP:K.P_KSTEP + 6]
-        self.damping_ratio, self.damping = P[K.P_ZETA:K.P_ZETA + 6], P[K.P_DAMP:K.P_DAMP + 6]
-        self.k_null, self.d_null, self.q_null = P[K.P_KN:K.P_KN + 7], P[K.P_DN:K.P_DN + 7], P[K.P_QN:K.P_QN + 7]
-        self.tau_max, self.wrench = P[K.P_TAUMAX:K.P_TAUMAX + 7], P[K.P_WRENCH:K.P_WRENCH + 6]
+        #: The controller's record (1,) :data:`~shared_control.sim._kernels.IMPEDANCE`; the attributes
+        #: below are views of its fields.
+        self.P = np.zeros(1, dtype=K.IMPEDANCE)
+        r = self.P[0]
+        self.x_d, self.xmat_d, self.v_d = r["x_d"], r["R_d"].reshape(9), r["v_d"]
+        self.k_cur, self.k_target, self.k_step = r["k_cur"], r["k_target"], r["k_step"]
+        self.damping_ratio, self.damping = r["zeta"], r["damping"]
+        self.k_null, self.d_null, self.q_null = r["k_null"], r["d_null"], r["q_null"]
+        self.tau_max, self.wrench = r["tau_max"], r["wrench"]
         self.x_d[:] = self._x
         self.xmat_d[:] = self._xmat
         self.k_cur[:] = DEFAULT_STIFFNESS
@@ -91,14 +117,25 @@ class CartesianImpedance:
         self.d_null[:] = NULL_DAMPING
         self.q_null[:] = as_float_array("q_null", q_null, (7,))
         self.tau_max[:] = LWR_TORQUE_LIMITS_NM
-        P[K.P_EVEC:K.P_EVEC + 36] = np.eye(6).ravel()
+        r["V"] = np.eye(6)
         #: the tick as one callable, what :meth:`update` calls (a compiled loop's caller may take it)
         self.update_fn = self._make_update()
+        #: What :func:`~shared_control.sim._kernels.world_step` needs to step the model and this
+        #: controller in one compiled call: ``(api, jac, jminv, qpos, qvel, bias, x, xmat, P, tau)``
+        #: (``api`` (1,) :data:`~shared_control.sim._kernels.C_API`), or None without MuJoCo's C
+        #: functions (:func:`mujoco_c_functions`).
+        self.step_args: tuple | None = None
+        fns = mujoco_c_functions()
+        if fns is not None and all(fns):
+            api = np.zeros(1, dtype=K.C_API)
+            api[0] = (*fns, model._address, data._address, self.site_id, self.dof0, self.qpos0)
+            self.step_args = (api, self._jac, self._jminv, self._qpos, self._qvel, self._bias, self._x, self._xmat, self.P,
+                              self._tau)
 
     @property
     def use_damping(self) -> bool:
         """True when a fixed damping replaces the damping-ratio design."""
-        return bool(self.P[K.P_USE_DAMP] > 0.5)
+        return bool(self.P[0]["use_damping"])
 
     # --- setters (validated: they are the public boundary of the world API) ---
     def set_setpoint(self, position: ArrayLike, rotation: ArrayLike, twist: ArrayLike | None = None) -> None:
@@ -132,13 +169,13 @@ class CartesianImpedance:
             if np.any(z < 0.0):
                 raise InputError(f"damping_ratio: must be >= 0, got {z.tolist()}")
             self.damping_ratio[:] = z
-            self.P[K.P_USE_DAMP] = 0.0
+            self.P[0]["use_damping"] = 0
         if damping is not None:
             dmp = as_float_array("damping", damping, (6,))
             if np.any(dmp < 0.0):
                 raise InputError(f"damping: must be >= 0, got {dmp.tolist()}")
             self.damping[:] = dmp
-            self.P[K.P_USE_DAMP] = 1.0
+            self.P[0]["use_damping"] = 1
 
     def set_stiffness_rate(self, rate: ArrayLike) -> None:
         """Largest stiffness change per second (6,) [N/m/s, Nm/rad/s], > 0."""

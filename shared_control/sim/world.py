@@ -67,7 +67,8 @@ the setpoint there and the thesis's stiffness (3500 N/m, 250 Nm/rad, critically 
 holds the first pose of its camera path. Sensor values are those of the last completed tick.
 
 Costs: one :meth:`World.step` is ``mj_step1``, the controller's update and ``mj_step2`` (plus arm
-1's joint targets while its camera path moves; in contact, with the bristle friction, MuJoCo's
+1's joint targets while its camera path moves; one compiled call,
+:func:`~shared_control.sim._kernels.world_step`, without the bristle friction; in contact, with the bristle friction, MuJoCo's
 actuation, acceleration and constraint solve once more and one compiled friction solve); the setpoint and each sensor read are small
 additions, and :meth:`read_loop_signals` does all three loop reads in one compiled call.
 ``shared-control bench world`` measures each against a bare ``mj_step``.
@@ -202,6 +203,12 @@ class World:
             c = self.scene.contact
             self.friction = BristleFriction(m, d, self._peg_body, board, mu=tb.friction, sigma0=c.bristle_stiffness_per_m,
                                             zeta=c.bristle_damping_ratio)
+        # one compiled call per step where MuJoCo's C functions are at hand and arm 1's path is tabled
+        # (not with the bristle friction, whose solve runs between the controller and mj_step2)
+        table = self.camera_arm.target_table()
+        self._compiled_step: tuple | None = None
+        if self.controller.step_args is not None and table is not None and self.friction is None:
+            self._compiled_step = (*self.controller.step_args, self._a1_ctrl, table[0], table[1])
         self._board_body = board
         self._board_geoms = colliding_geoms(m, board)
         self._board_bit = {g: 1 << i for i, g in enumerate(self._board_geoms)}
@@ -254,7 +261,9 @@ class World:
         m, d = self.model, self.data
         step1, step2, update = mujoco.mj_step1, mujoco.mj_step2, self.controller.update_fn
         fr = self.friction
-        if fr is not None:
+        if self._compiled_step is not None:  # the same calls in one compiled call (controller.step_args)
+            K.world_step(n, self.tick, *self._compiled_step)
+        elif fr is not None:
             ctl = self.controller
             jac, jminv, tip, fstep = ctl.jacobian, ctl.jacobian_minv, self._tip_xpos, fr.step
             if self._camera_moves:
@@ -483,7 +492,8 @@ class World:
         """What a compiled loop needs to read the signals and load the setpoint itself between two steps.
 
         Returns ``(sensordata, site_xpos, site_xmat, xipos, cvel, subtree_com, P, Q)``: live views into
-        MjData, the impedance controller's parameter vector ``P`` and the read's constant vector ``Q``.
+        MjData, the impedance controller's record ``P`` (1,)
+        :data:`~shared_control.sim._kernels.IMPEDANCE` and the read's constant vector ``Q``.
         In compiled code, ``shared_control.sim._kernels.loop_signals(*args, ft, cmd, twist)`` is
         :meth:`read_loop_signals` and ``load_setpoint(T, twist, ROTATION_TOL, args[6])`` the check and load
         of :meth:`set_setpoint` (it returns False and loads nothing when refused: then call

@@ -233,7 +233,7 @@ def uniforms_flags(st):  # pragma: no cover - compiled
 @njit(cache=True)
 def outgoing6(k, st, fwd, P):  # pragma: no cover - compiled
     """The outgoing half of tick ``k``: master encoders -> mapping -> packet (:data:`FWD6`) over channel
-    m->s -> the slave setpoint, loaded into the world (``P`` the controller's vector); False if refused."""
+    m->s -> the slave setpoint, loaded into the world (``P`` the controller's record); False if refused."""
     m, o = st.master, st.out
     TK.map6_setpoint(st.mapping, m.p_meas, m.R_meas)
     for i in range(3):
@@ -476,8 +476,9 @@ def tick1(k, st1, fwd, bwd, world, sens, rows, h_force, h_anchor, h_stiffness, h
         row.f_guid[i] = (r * f_g) * z
         row.axis[i] = z
     row.f_hand[0], row.v_master[0], row.p_master[0] = j.f_hand, j.v, j.x
+    k_cur = P[0].k_cur  # the slave's stiffness in use
     for i in range(6):
-        row.stiffness[i] = P[SK.P_KCUR + i]
+        row.stiffness[i] = k_cur[i]
     flags |= uniforms_flags(st)
     if k % c.check_every == 0 and not math.isfinite(st.reads.depth + j.x):
         flags |= F_NONFINITE
