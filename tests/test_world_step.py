@@ -1,5 +1,5 @@
 """One compiled World.step (MuJoCo's C functions called from the kernel) against the bindings' calls,
-and the impedance controller's named record."""
+the impedance controller's named record, and the setpoint twist of the 6-DoF outgoing half."""
 
 from __future__ import annotations
 
@@ -11,6 +11,10 @@ from shared_control.scenario import load_scenario
 from shared_control.sim import _kernels as K
 from shared_control.sim.controller import mujoco_c_functions
 from shared_control.sim.world import World
+from shared_control.teleop.channel import Channel, ChannelConfig
+from shared_control.teleop.mapping import Mapping6
+from shared_control.trial import tick as TT
+from shared_control.uncertainty import se3
 
 
 def _reference_step(w: World, n: int) -> None:
@@ -61,3 +65,42 @@ def test_the_controllers_record_is_named_and_its_attributes_view_it():
     assert c.use_damping and c.P[0]["use_damping"] == 1
     w.set_stiffness(np.full(6, 100.0), damping_ratio=np.full(6, 0.7))
     assert not c.use_damping
+
+
+def _outgoing_state(R_tm: np.ndarray, sp: float) -> tuple[np.ndarray, Mapping6, tuple]:
+    st = np.zeros(1, dtype=TT.LOOP6)
+    st[0]["c"]["sp"], st[0]["c"]["tol"] = sp, 1e-6
+    st[0]["setpoint"]["T"] = np.eye(4)  # the loop starts it at the start pose
+    mapping = Mapping6(sp, 0.5, 0.03, R_task_master=R_tm)
+    mapping.bind(st["mapping"])
+    ch = Channel(ChannelConfig(), 0.001, TT.FWD6, np.random.default_rng(0))
+    ch.bind(st["fwd"])
+    return st, mapping, (ch.ring, ch.send_ticks, ch.uniforms, ch.held)
+
+
+def test_the_setpoint_twist_is_the_mappings_derivative_in_the_task_frame():
+    """``p_t = p_t0 + s_p R_tm (p_m - p_m0)``, ``R_t = R_tm R_m R_m0^T R_tm^T R_t0``: the task twist is
+    ``[s_p R_tm v_m, R_tm w_m]`` (checked against a finite difference of the mapping itself)."""
+    R_tm = se3.exp(np.array([0.0, 0.0, 0.0, 0.3, -0.5, 1.2]))[:3, :3]
+    sp = 2.0
+    st, mapping, fwd = _outgoing_state(R_tm, sp)
+    P = np.zeros(1, dtype=K.IMPEDANCE)
+    R_m0 = se3.exp(np.array([0.0, 0.0, 0.0, 0.1, 0.2, -0.3]))[:3, :3]
+    mapping.engage(np.array([0.01, 0.02, 0.03]), R_m0, np.array([0.5, -0.2, 0.3]), np.eye(3))
+    v_m, w_m = np.array([0.1, -0.2, 0.05]), np.array([0.3, 0.1, -0.4])
+    m = st[0]["master"]
+    m["p_meas"], m["R_meas"], m["v"], m["w"] = (0.02, 0.0, 0.01), R_m0, v_m, w_m
+    assert TT.outgoing6(0, st[0], fwd, P)
+    tw = P[0]["v_d"]
+    np.testing.assert_allclose(tw[:3], sp * R_tm @ v_m, rtol=1e-14, atol=1e-15)
+    np.testing.assert_allclose(tw[3:], R_tm @ w_m, rtol=1e-14, atol=1e-15)
+    # the same twist from the mapping's own setpoints a small step apart
+    h = 1e-6
+    p0, R0 = mapping.setpoint(m["p_meas"], R_m0)
+    p1, R1 = mapping.setpoint(m["p_meas"] + h * v_m, se3.exp(np.r_[0.0, 0.0, 0.0, h * w_m])[:3, :3] @ R_m0)
+    np.testing.assert_allclose((p1 - p0) / h, tw[:3], rtol=1e-6)
+    np.testing.assert_allclose(se3.so3_log(R1 @ R0.T) / h, tw[3:], rtol=1e-5)
+    # declutched, the setpoint is frozen: no twist
+    mapping.release()
+    assert TT.outgoing6(1, st[0], fwd, P)
+    assert np.array_equal(P[0]["v_d"], np.zeros(6))

@@ -17,8 +17,8 @@ compiled step (the methods of its Python class call the same one). The signals g
 Packets (float vectors; a channel carries any vector):
 
 - 6-DoF out, :data:`FWD6` (19): the mapped setpoint ``p_task`` (3), ``R_task`` (9, row-major), the
-  scaled master velocity ``s_p v_m`` (3) and ``w_m`` (3) as the setpoint's twist, the master port's
-  input energy [J].
+  master's twist mapped to the task frame, ``s_p R_tm v_m`` (3) and ``R_tm w_m`` (3), as the
+  setpoint's twist, the master port's input energy [J].
 - 1-DoF out, :data:`FWD1` (3): the joystick's encoder reading [m], its velocity [m/s], the master
   port's input energy [J].
 - back, :data:`BACK` (16): the wrist F/T sensor's reading of the contact force (3) [N], the guidance
@@ -233,15 +233,23 @@ def uniforms_flags(st):  # pragma: no cover - compiled
 @njit(cache=True)
 def outgoing6(k, st, fwd, P):  # pragma: no cover - compiled
     """The outgoing half of tick ``k``: master encoders -> mapping -> packet (:data:`FWD6`) over channel
-    m->s -> the slave setpoint, loaded into the world (``P`` the controller's record); False if refused."""
-    m, o = st.master, st.out
-    TK.map6_setpoint(st.mapping, m.p_meas, m.R_meas)
+    m->s -> the slave setpoint, loaded into the world (``P`` the controller's record); False if refused.
+
+    The setpoint's twist is the mapping's derivative, ``[s_p R_tm v_m, R_tm w_m]`` (task frame; zero
+    while declutched, when the setpoint is frozen)."""
+    m, o, a = st.master, st.out, st.mapping
+    TK.map6_setpoint(a, m.p_meas, m.R_meas)
+    engaged = a.engaged > 0.0
     for i in range(3):
-        o[FWD6_P + i] = st.mapping.p_t[i]
+        o[FWD6_P + i] = a.p_t[i]
         for j in range(3):
-            o[FWD6_R + 3 * i + j] = st.mapping.R_t[i, j]
-        o[FWD6_V + i] = st.c.sp * m.v[i]
-        o[FWD6_W + i] = m.w[i]
+            o[FWD6_R + 3 * i + j] = a.R_t[i, j]
+        v, w = 0.0, 0.0
+        for j in range(3):
+            v += a.R_tm[i, j] * m.v[j]
+            w += a.R_tm[i, j] * m.w[j]
+        o[FWD6_V + i] = st.c.sp * v if engaged else 0.0
+        o[FWD6_W + i] = w if engaged else 0.0
     o[FWD6_E] = st.port_m.E_in
     ring, send_ticks, u, held = fwd
     TK.channel_transfer(st.fwd, ring, send_ticks, u, k, o, held)
