@@ -90,9 +90,10 @@ class TrialLoop:
         n = self.signals.n
         #: the rows written at estimator outputs (held after the loop)
         self.estimate_rows = np.zeros(n, dtype=bool)
-        # the estimate and the truth at each output; the errors are computed in one batch after the loop
+        # the estimate and the peg's pose at each output; the estimate in the world and its error are
+        # computed from them in one batch after the loop (:meth:`_hold_estimate_rows`)
         self._T_est_rows = np.zeros((n, 4, 4))
-        self._T_true_rows = np.zeros((n, 4, 4))
+        self._T_peg_rows = np.zeros((n, 4, 4))
         self._seen = False  # the operator's screen has shown a frame
         self._vb = np.zeros(17)  # a video frame's packet
         # the arm's impedance, then the pre-positioning move to the start
@@ -219,7 +220,8 @@ class TrialLoop:
             A["stiffness"][k0:n] = self.world.controller.k_cur
 
     def _hold_estimate_rows(self, k0: int = 0, k1: int | None = None) -> None:
-        """The estimate's error and NEES at each estimator output, then a sample-and-hold between outputs.
+        """The estimate in the world (``T_world_peg T_peg_hole_est``), its error and NEES at each
+        estimator output, then a sample-and-hold between outputs.
 
         ``e = log(T_peg_hole_est^-1 T_peg_hole_true)`` (hole frame, as
         :func:`shared_control.vision.perception.estimate_error`) and ``NEES = e^T cov_hole^-1 e``
@@ -228,9 +230,12 @@ class TrialLoop:
         rows = self.estimate_rows
         n = self.signals.used if k1 is None else k1
         A = self.signals.arrays
-        valid = k0 + np.flatnonzero(rows[k0:n] & (A["est_valid"][k0:n] > 0.5))
+        out = k0 + np.flatnonzero(rows[k0:n])
+        if out.size:  # the estimate in the world, T_world_peg T_peg_hole_est
+            A["T_world_hole_est"][out] = self._T_peg_rows[out] @ self._T_est_rows[out]
+        valid = out[A["est_valid"][out] > 0.5]
         if valid.size:
-            T_true = self._T_true_rows[valid] @ self.T_world_hole_true  # T_peg_world T_world_hole
+            T_true = se3.inv(self._T_peg_rows[valid]) @ self.T_world_hole_true  # T_peg_world T_world_hole
             e = se3.log(se3.inv(self._T_est_rows[valid]) @ T_true)
             cov = A["cov"][valid]
             try:
@@ -355,15 +360,15 @@ class TrialLoop:
         obs.seen = self._seen
 
     def _record_estimate(self, k: int, est: Any, T_peg: Array) -> None:
-        """Row ``k`` of an estimator output: covariance, estimate in the world, the pair for the errors."""
+        """Row ``k`` of an estimator output: covariance, validity, the estimate and the peg's pose (from
+        which :meth:`_hold_estimate_rows` computes the estimate in the world and its error)."""
         A = self.signals.arrays
         A["cov"][k] = est.cov_hole
-        np.matmul(T_peg, est.T_peg_hole_est, out=A["T_world_hole_est"][k])
         self.estimate_rows[k] = True
+        self._T_est_rows[k] = est.T_peg_hole_est
+        self._T_peg_rows[k] = T_peg
         if est.valid:
             A["est_valid"][k] = 1.0
-            self._T_est_rows[k] = est.T_peg_hole_est
-            se3.inv(T_peg, out=self._T_true_rows[k])
 
     def take_estimate(self, k: int, est: Any) -> None:
         """An estimator output (100 Hz) at tick ``k``: the scenario's bias applied, taken by the guidance
