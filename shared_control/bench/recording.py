@@ -4,7 +4,7 @@ In one process, after a short warm-up (compiled kernels loaded, rerun imported):
 scenario's trial (scenarios/lab_6dof.toml unless --scenario) run by ``run_trial`` without a
 recorder and with one that records everything but images (``RecordSettings(images=False)``),
 alternately (the order flipped each round), --repeats times each; the ratio of the median wall
-times must stay at or below 1.15 (the CPU-time ratio, this process's threads included, is reported
+times must stay at or below 1.08 (the CPU-time ratio, this process's threads included, is reported
 too: less sensitive to other processes on a shared machine).
 Then once with the default settings (camera images on; the rendering's cost is reported, not
 bounded), and the file size of a 30 s trial with the default settings (the scenario with its
@@ -27,7 +27,7 @@ from pathlib import Path
 
 COMMAND = "bench recording"
 #: The bounds: a trial's wall time recorded without images over unrecorded; a 30 s file's size [MB], defaults.
-MAX_RATIO = 1.15
+MAX_RATIO = 1.08
 MAX_MB_30S = 20.0
 
 

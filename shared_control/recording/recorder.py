@@ -7,8 +7,10 @@ it (the last rows, the end-of-trial events, the metrics and the JSON record as p
 closed with its footer). In between the loop's once-per-simulated-second progress callback hands
 the recorder the finished rows; every ``RecordSettings.block_s`` simulated seconds (4 by default)
 :meth:`TrialLoop.fill_rows` fills their derived signals and the recorder sends them in columns
-(``send_columns``: one call per entity and block, no Rerun call per tick) and flushes, so a trial
-killed mid-way leaves a file readable up to its last flushed block (``RrdReader(path).stream()``).
+(``send_columns``: one call per entity and block, no Rerun call per tick) and hands them to Rerun's
+writer thread without waiting for it (the loop goes on while they are encoded and written; with
+``on_flush`` each block is waited for, then reported), so a trial killed mid-way leaves a file
+readable up to the last block written (``RrdReader(path).stream()``).
 The file is written under a staging name (:func:`~shared_control.recording.salvage.partial_path`,
 ``<name>.rrd.partial<pid>``) and renamed to ``<name>.rrd`` when :meth:`TrialRecorder.finish` has closed
 it, so a final name never holds a file without its footer; :meth:`TrialRecorder.start` first recovers
@@ -120,7 +122,8 @@ class TrialRecorder:
     path : the ``.rrd`` file to write (its folder is created).
     settings : what to record and how often (default :class:`RecordSettings`).
     recording_id : the trial's id (default :func:`default_recording_id` of the scenario).
-    on_flush : optional ``callable(rows_flushed: int)`` called after each flushed block.
+    on_flush : optional ``callable(rows_flushed: int)`` called after each block is on disk (the loop
+        then waits for the writer at each block).
     staging : write under :func:`~shared_control.recording.salvage.partial_path` and rename on
         completion, recovering a killed trial's staging files in the folder first (default); ``False``
         writes ``path`` directly (for callers that stage the file themselves, as a study's
@@ -198,7 +201,7 @@ class TrialRecorder:
         self.events = EventFinder(loop.tick_s, bool(loop.tdpa))
         self._k = 0
         self._gl_noted = False
-        rec.flush()
+        rec.flush(timeout_sec=0.0)  # the static part to the writer thread, not waited for
         n = loop.signals.n
         every = whole_ticks("RecordSettings.block_s", st.block_s, loop.tick_s, exact=False)
 
@@ -269,7 +272,11 @@ class TrialRecorder:
                 self.events.events.append(note)
                 send_events(rec, [note], dt)
         send_events(rec, self.events.block(A, k0, k1), dt)
-        rec.flush()
+        # the block is handed to the writer thread; waited for only when on_flush is to say it is on disk
+        if self.on_flush is None:
+            rec.flush(timeout_sec=0.0)
+        else:
+            rec.flush()
         self._k = k1
         self.blocks += 1
         if self.on_flush is not None:
