@@ -5,10 +5,11 @@ longest approach the world's reach allows along its default view direction; the 
 Fig. 4.9 is out of it):
 
 - **costs**: median time of one camera frame (ray-cast score, vision covariance, error draw,
-  deliveries), one slave-feedback delivery, one estimator output, one idle tick (nothing due), in
-  ``--repeats`` interleaved blocks; and a run of ``--ticks`` ticks of ``World.step`` alone against
-  ``World.step`` + ``Perception.tick`` on the approaching world, from which the average cost per
-  1 kHz tick and the real-time factors follow.
+  deliveries), one slave-feedback delivery, one estimator output (each a ``Perception.tick`` at a
+  tick where only it is due), one idle tick (nothing due), in ``--repeats`` interleaved blocks;
+  and a run of ``--ticks`` ticks of ``World.step`` alone against ``World.step`` +
+  ``Perception.tick`` on the approaching world, from which the average cost per 1 kHz tick and the
+  real-time factors follow.
 - **approach**: at every camera frame of the approach, the distance, the matching score, the
   camera link's translational standard deviations and the estimate's (peg frame, hole axes).
 - **nees**: ``--seeds`` perceptions (calibration and camera errors drawn per seed) at the held
@@ -53,8 +54,13 @@ def _costs(repeats: int, ticks: int, clock) -> dict[str, float]:
     w = World()
     p = Perception(w, PerceptionConfig(), np.random.default_rng(0))
     p.tick(0)  # compiles / loads the kernels
-    parts = {"vision_frame_us": (lambda: p._vision_frame(0), 50), "robot_feedback_us": (lambda: p._robot_feedback(10), 500),
-             "estimator_tick_us": (lambda: p._estimate(10), 500), "idle_tick_us": (lambda: p.tick(7), 20000),
+    # each part alone: Perception.tick at a tick where only it is due, with periods that give such ticks
+    # (camera 8 ticks, arm feedback 10, estimator 25: tick 8 a frame, 10 a feedback, 25 an output)
+    q = Perception(w, PerceptionConfig(vision_rate_hz=125.0, robot_rate_hz=100.0, estimator_rate_hz=40.0),
+                   np.random.default_rng(0))
+    q.tick(0)  # everything due: the first frame, so that the estimator has every link
+    parts = {"vision_frame_us": (lambda: q.tick(8), 50), "robot_feedback_us": (lambda: q.tick(10), 500),
+             "estimator_tick_us": (lambda: q.tick(25), 500), "idle_tick_us": (lambda: p.tick(7), 20000),
              "score_raycast_us": (lambda: p.visibility.score(w.T_world_camera_true()), 50)}
     res: dict[str, list[float]] = {k: [] for k in parts}
     for _ in range(repeats):
