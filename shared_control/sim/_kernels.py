@@ -8,7 +8,7 @@ one-element structured array); :class:`~shared_control.sim.controller.CartesianI
 its fields as named views. :func:`world_step` is a whole physics and control tick (``mj_step1``,
 arm 1's joint targets, the impedance law, ``mj_step2``) in one compiled call: it calls MuJoCo's C
 functions through the addresses :mod:`shared_control.sim.controller` finds in the library the
-Python bindings loaded (:func:`_call_mm`, :func:`_call_jac`, :func:`_call_solve`).
+Python bindings loaded (:func:`_call_mm`, :func:`_call_mm_xy`).
 """
 
 from __future__ import annotations
@@ -371,22 +371,9 @@ def _call_mm(typingctx, fn, m, d):
 
 
 @intrinsic
-def _call_jac(typingctx, fn, m, d, jacp, jacr, site):
-    """``mj_jacSite(m, d, jacp, jacr, site)``: ``jacp``, ``jacr`` C-contiguous float64 (3, nv)."""
-    def codegen(context, builder, sig, args):
-        i32 = ir.IntType(32)
-        fnty = ir.FunctionType(ir.VoidType(), [_I8P, _I8P, _F8P, _F8P, i32])
-        f = builder.inttoptr(args[0], fnty.as_pointer())
-        builder.call(f, [builder.inttoptr(args[1], _I8P), builder.inttoptr(args[2], _I8P),
-                         _array_data(context, builder, sig.args[3], args[3]),
-                         _array_data(context, builder, sig.args[4], args[4]), builder.trunc(args[5], i32)])
-        return context.get_dummy_value()
-    return types.void(types.int64, types.int64, types.int64, jacp, jacr, types.int64), codegen
-
-
-@intrinsic
-def _call_solve(typingctx, fn, m, d, x, y, n):
-    """``mj_solveM(m, d, x, y, n)``: ``x = M^-1 y`` for ``n`` rows, C-contiguous float64 (n, nv)."""
+def _call_mm_xy(typingctx, fn, m, d, x, y, i):
+    """``fn(m, d, x, y, i)``, a ``void (const mjModel*, mjData*, mjtNum*, mjtNum*, int)`` such as
+    ``mj_jacSite(m, d, jacp, jacr, site)`` or ``mj_solveM(m, d, x, y, n)``; ``x``, ``y`` C-contiguous float64."""
     def codegen(context, builder, sig, args):
         i32 = ir.IntType(32)
         fnty = ir.FunctionType(ir.VoidType(), [_I8P, _I8P, _F8P, _F8P, i32])
@@ -423,8 +410,8 @@ def world_step(n, tick, api, jac, jminv, qpos, qvel, bias, x, xmat, P, tau, ctrl
         j = 0 if j < 0 else (last if j > last else j)
         for i in range(7):
             ctrl1[i] = q1[j, i]
-        _call_jac(a.jac_site, a.m, a.d, jac[0:3], jac[3:6], a.site)
-        _call_solve(a.solve_m, a.m, a.d, jminv, jac, 6)
+        _call_mm_xy(a.jac_site, a.m, a.d, jac[0:3], jac[3:6], a.site)  # mj_jacSite
+        _call_mm_xy(a.solve_m, a.m, a.d, jminv, jac, 6)  # mj_solveM
         impedance_torque(jac, jminv, a.dof0, qpos, qvel, a.qpos0, bias, x, xmat, P, tau)
         _call_mm(a.step2, a.m, a.d)
 
