@@ -70,7 +70,8 @@ Kawato 1999, Curr. Opin. Neurobiol. 9), so in free space the handle follows the 
 The decisions are the Python below, run only on the ticks where they can change something (a
 glance, a felt push over force_limit_N, a phase's time-out); what runs every tick (the delay
 line, the intent's motion in the current phase, the hand) is one compiled call,
-:mod:`shared_control.operator._kernels`, on a flat arena of which this object's arrays are views.
+:mod:`shared_control.operator._kernels`, on the operator's named record (``rec``) whose fields this
+object's arrays view.
 
 Parameter bounds are the ranges that make sense for a human operator; the shipped profiles pick
 sub-ranges and say which are measured values and which estimates.
@@ -89,6 +90,7 @@ from shared_control.operator.motion import ticks_for
 from shared_control.operator.perception import OperatorPerception, angle_of, feel
 from shared_control.operator.profile import Bound, OperatorDraw
 from shared_control.operator.protocol import OperatorContext, OperatorObservation
+from shared_control.record import RecordBlock
 from shared_control.sim._kernels import rotation_log
 from shared_control.teleop.masters import Hand, Hand6
 from shared_control.uncertainty import se3
@@ -137,9 +139,9 @@ _JAMS_PER_SPOT = 3  #: jams retried in place before the spot counts as failed
 _WIGGLES_PER_ATTEMPT = 1  #: still stuck after a wiggle: the attempt failed (lift off and re-aim)
 
 
-def _slot(offset: int) -> property:
-    """A float attribute kept in the arena slot ``offset`` (the compiled tick reads and writes it)."""
-    return property(lambda self: float(self._S[offset]), lambda self, v: self._S.__setitem__(offset, v))
+def _field(name: str) -> property:
+    """A float attribute kept in the record's field ``name`` (the compiled tick reads and writes it)."""
+    return property(lambda self: float(self.rec[name]), lambda self, v: self.rec.__setitem__(name, v))
 
 
 def make_operator(draw: OperatorDraw, rng: np.random.Generator) -> "PegInHole":
@@ -151,7 +153,7 @@ def _lateral(d: np.ndarray, axis: np.ndarray) -> np.ndarray:
     return d - float(d @ axis) * axis
 
 
-class PegInHole:
+class PegInHole(RecordBlock):
     """See the module docstring. ``phase``, ``status``, ``reason``, ``retries``, ``wiggles``,
     ``corrections``; logs ``attempts`` (handle position at each insertion's start, master frame),
     ``felt`` (tick, lateral force [N], perceived [N], noticed, kind, complied) per glance, and
@@ -174,8 +176,9 @@ class PegInHole:
         self.reason = ""
         self.phase = "wait"
 
-    # 1-DoF intent [m] and its rate, in the arena (the compiled tick moves them)
-    x_int, v_int, a_int = _slot(K.X), _slot(K.V), _slot(K.A)
+    DTYPE = K.OPERATOR
+    # 1-DoF intent [m] and its rate, in the record (the compiled tick moves them)
+    x_int, v_int, a_int = _field("x"), _field("v"), _field("a")
 
     # ---------------------------------------------------------------- set-up
     def reset(self, context: OperatorContext) -> None:
@@ -202,49 +205,52 @@ class PegInHole:
                                    round(dwell, 12), 1 if self.one else 2)
         self._weber, self._f0 = pp.force_weber, pp.force_threshold_N
         self._sigma_lat = pp.sigma_axial_m if self.one else pp.sigma_lateral_m
-        # the per-tick state and parameters in one arena (layout of shared_control.operator._kernels);
-        # the arrays below are views into it
-        self._S = S = np.zeros(K.arena_size(self.n_react))
-        S[K.RING_N] = self.n_react + 1
-        S[K.DT], S[K.V_INS], S[K.PSCALE] = dt, P["insert_speed_m_s"], c.position_scale
-        S[K.CAP] = P["push_force_N"] / a.stiffness_N_per_m  # the intent's largest lead while inserting [m]
-        S[K.YIELD] = 0.0  # set by the trust rule at each glance
-        S[K.OMEGA] = 2.0 * math.pi * P["wiggle_freq_hz"]
-        S[K.AMP] = P["wiggle_amplitude_m"] / c.position_scale
-        S[K.HALF] = 0.5 * self.wiggle_ticks * dt  # the wiggle's orientation correction takes its first half
-        S[K.ANGLE] = P["wiggle_angle_rad"]
-        S[K.WS_SHAPE], S[K.MARGIN] = _SHAPES.index(c.workspace_shape), c.workspace_margin_m
-        S[K.WS:K.WS + len(c.workspace_m)] = c.workspace_m
-        S[K.ARM_K], S[K.ARM_B], S[K.ARM_M] = a.stiffness_N_per_m, a.damping_Ns_per_m, a.mass_kg
-        S[K.ARM_LIM], S[K.ARM_RB] = a.max_force_N, a.rot_damping_Nms_per_rad
-        S[K.FORCE_LIMIT] = P["force_limit_N"]
+        # the per-tick state and parameters in one named record (shared_control.operator._kernels.OPERATOR)
+        # and the reaction delay's ring beside it; the arrays below are views of the record's fields
+        self._new_record()
+        r = self.rec
+        self._ring = K.new_ring(self.n_react)
+        r["ring_n"] = self.n_react + 1
+        r["dt"], r["v_ins"], r["pscale"] = dt, P["insert_speed_m_s"], c.position_scale
+        r["cap"] = P["push_force_N"] / a.stiffness_N_per_m  # the intent's largest lead while inserting [m]
+        r["yield_rate"] = 0.0  # set by the trust rule at each glance
+        r["omega"] = 2.0 * math.pi * P["wiggle_freq_hz"]
+        r["amp"] = P["wiggle_amplitude_m"] / c.position_scale
+        r["half"] = 0.5 * self.wiggle_ticks * dt  # the wiggle's orientation correction takes its first half
+        r["angle"] = P["wiggle_angle_rad"]
+        r["ws_shape"], r["margin"] = _SHAPES.index(c.workspace_shape), c.workspace_margin_m
+        r["ws"][:len(c.workspace_m)] = c.workspace_m
+        r["arm_k"], r["arm_b"], r["arm_m"] = a.stiffness_N_per_m, a.damping_Ns_per_m, a.mass_kg
+        r["arm_lim"], r["arm_rb"] = a.max_force_N, a.rot_damping_Nms_per_rad
+        r["force_limit"] = P["force_limit_N"]
 
-        def view(offset: int, shape: tuple[int, ...] = (3,)) -> np.ndarray:
-            return S[offset:offset + math.prod(shape)].reshape(shape)
+        def view(name: str) -> np.ndarray:
+            return self.state[name][0]
 
         # intent and its rate (6-DoF; 1-DoF: x_int, v_int, a_int)
-        self.p_int, self.v_int3, self.a_int3 = view(K.P_INT), view(K.V_INT), view(K.A_INT)
-        self.R_int, self.w_int = view(K.R_INT, (3, 3)), view(K.W_INT)
+        self.p_int, self.v_int3, self.a_int3 = view("p_int"), view("v_int"), view("a_int")
+        self.R_int, self.w_int = view("R_int"), view("w_int")
         # current sub-movement (the 1-DoF one in S[SEG_X0], S[SEG_DX])
         self._seg_k0, self._seg_n = 0, 0
-        self._seg_p0, self._seg_dp = view(K.SEG_P0), view(K.SEG_DP)
-        self._seg_R0, self._seg_phi = view(K.SEG_R0, (3, 3)), view(K.SEG_PHI)
-        self._seg_w = view(K.SEG_W)  # R0 phi: the segment's rotation axis in the base frame
-        self._E = view(K.E, (3, 3))  # scratch rotation
+        self._seg_p0, self._seg_dp = view("seg_p0"), view("seg_dp")
+        self._seg_R0, self._seg_phi = view("seg_R0"), view("seg_phi")
+        self._seg_w = view("seg_w")  # R0 phi: the segment's rotation axis in the base frame
+        self._E = view("E")  # scratch rotation
         # insertion
-        self.axis_m = view(K.AXIS)  # insertion direction in the master frame (6-DoF)
-        self._lat1, self._lat2 = view(K.LAT1), view(K.LAT2)
-        self._base_p, self._base_R = view(K.BASE_P), view(K.BASE_R, (3, 3))
-        self._turn = view(K.TURN)  # the wiggle's orientation correction, base frame [rad]
+        self.axis_m = view("axis")  # insertion direction in the master frame (6-DoF)
+        self._lat1, self._lat2 = view("lat1"), view("lat2")
+        self._base_p, self._base_R = view("base_p"), view("base_R")
+        self._turn = view("turn")  # the wiggle's orientation correction, base frame [rad]
         for R in (self.R_int, self._seg_R0, self._E, self._base_R):
             R[:] = np.eye(3)
         self.axis_m[:], self._lat1[:], self._lat2[:] = _EZ, (1.0, 0.0, 0.0), (0.0, 1.0, 0.0)
         # the hand handed to the master (arrays reused; the master reads them within the tick)
-        self._hf, self._ht, self._anchor = view(K.HF), view(K.HT), view(K.ANCHOR)
+        self._hf, self._ht, self._anchor = view("hf"), view("ht"), view("anchor")
         # what the decisions of this tick react to: felt and seen a reaction time ago (see act)
-        self._vd = view(K.OUT, (30,))  # T (16), seen, inserted, handle x or p (3) and R (9)
-        self._vdT = view(K.OUT, (4, 4))
-        self._fd = view(K.OUT + K.V_F)  # the felt force a reaction time ago (1-DoF: [0])
+        out = view("out")
+        self._vd = out[:K.V_F]  # T (16), seen, inserted, handle x or p (3) and R (9)
+        self._vdT = out[:16].reshape(4, 4)
+        self._fd = out[K.V_F:K.V_F + 3]  # the felt force a reaction time ago (1-DoF: [0])
         self._flags = 0
         self._prime = True
         self._glance_at = 0  # the first tick the next glance may be taken (when the hole is seen)
@@ -289,19 +295,19 @@ class PegInHole:
         if self._prime:  # the first tick (every tick without a reaction delay): the delay line's first value
             if self.ctx is None:
                 raise InputError("act: call reset(context) first")
-            S = self._S
+            r, ring = self.rec, self._ring
             if not self._started:
                 self._started = True
                 self.x_int = obs.x_m
                 self.p_int[:] = obs.p_m
                 self.R_int[:] = obs.R_master
             if self.one:
-                self._flags = K.prime1(S, obs.x_m, obs.force_felt_N, obs.T_peg_hole_seen, obs.seen, obs.inserted_seen)
+                self._flags = K.prime1(r, ring, obs.x_m, obs.force_felt_N, obs.T_peg_hole_seen, obs.seen, obs.inserted_seen)
             else:
-                self._flags = K.prime6(S, obs.p_m, obs.R_master, obs.force_felt3_N, obs.torque_felt_Nm,
+                self._flags = K.prime6(r, ring, obs.p_m, obs.R_master, obs.force_felt3_N, obs.torque_felt_Nm,
                                        obs.T_peg_hole_seen, obs.seen, obs.inserted_seen)
             self._prime = self.n_react == 0
-        k, S, fl = obs.tick, self._S, self._flags
+        k, r, ring, fl = obs.tick, self.rec, self._ring, self._flags
         new = False
         if fl & _F_SEEN and k >= self._glance_at:  # a period after the last glance (any tick before the first)
             new = self.perc.update(k, self._vdT, True)
@@ -319,14 +325,14 @@ class PegInHole:
                     self._decide(k, obs, new)
                     self._wake = min(self._wake_tick(), self.limit_ticks)
         if self.one:
-            self._flags = K.tick1(S, k, obs.x_m, obs.force_felt_N, obs.T_peg_hole_seen, obs.seen, obs.inserted_seen)
-            return Hand(float(S[K.HAND_F1]), float(S[K.HAND_A1]), self.arm.stiffness_N_per_m, self.arm.damping_Ns_per_m)
-        fl = K.tick6(S, k, obs.p_m, obs.R_master, obs.force_felt3_N, obs.torque_felt_Nm, obs.T_peg_hole_seen,
+            self._flags = K.tick1(r, ring, k, obs.x_m, obs.force_felt_N, obs.T_peg_hole_seen, obs.seen, obs.inserted_seen)
+            return Hand(float(r["hand_f1"]), float(r["hand_a1"]), self.arm.stiffness_N_per_m, self.arm.damping_Ns_per_m)
+        fl = K.tick6(r, ring, k, obs.p_m, obs.R_master, obs.force_felt3_N, obs.torque_felt_Nm, obs.T_peg_hole_seen,
                      obs.seen, obs.inserted_seen)
         self._flags = fl
         if fl & _F_CLIP:  # near a round workspace's edge: clipped as the plan is, then the hand
             self._clip_workspace(self.p_int)
-            K.hand6(S, obs.p_m)
+            K.hand6(r, obs.p_m)
         # a new Hand6 each tick (a master repacks a hand object it has not seen) of the same arrays and
         # gains; tuple.__new__ skips the NamedTuple's Python-level __new__
         return tuple.__new__(Hand6, self._hand_items)
@@ -392,7 +398,7 @@ class PegInHole:
                 on_target = ne <= max(0.5 * self.half_w, self._sigma_lat / math.sqrt(max(1, self._looks())))
                 agree = 0.0 if on_target else float(f_lat @ e) / (mag * float(np.linalg.norm(e)))
                 comply = agree > P["trust_agreement"]
-        self._S[K.YIELD] = P["yield_rate_per_s"] if comply else 0.0
+        self.rec["yield_rate"] = P["yield_rate_per_s"] if comply else 0.0
         self.felt.append((k, mag, perceived, noticed, kind, comply))
 
     def _tgt_axis(self) -> np.ndarray:
@@ -424,7 +430,7 @@ class PegInHole:
                 self._judge(k, obs)
             return
         # insert / wiggle: react to the felt force against the insertion (-f_d . axis_m, 1-DoF -f_d)
-        if self._S[K.RESIST] > P["force_limit_N"]:
+        if self.rec["resist"] > P["force_limit_N"]:
             self._fail_attempt(obs, f"pushed back above {P['force_limit_N']:.3g} N")
             return
         if new:
@@ -438,7 +444,7 @@ class PegInHole:
             self.wiggles += 1
             self._wiggles_attempt += 1
             if self.one:  # the push is let go: the in-out oscillation starts where the handle was felt
-                self._S[K.BASE_X] = self._vd[18]
+                self.rec["base_x"] = self._vd[18]
             else:  # the axial push is kept; the lateral circle is about where the handle was felt
                 d = self._vd[18:21] - self.p_int
                 self._base_p[:] = self.p_int + d - float(d @ self.axis_m) * self.axis_m
@@ -605,12 +611,12 @@ class PegInHole:
 
     def _enter(self, phase: str, k: int) -> None:
         self.phase, self._phase_k = phase, k
-        self._S[K.PHASE], self._S[K.PHASE_K] = _MOTION[phase], k
+        self.rec["phase"], self.rec["phase_k"] = _MOTION[phase], k
 
     def _finish(self, status: str, obs: OperatorObservation, reason: str = "") -> None:
         self.done, self.status, self.reason = True, status, reason
         self._enter("done", self._phase_k)
-        self._S[K.YIELD] = 0.0
+        self.rec["yield_rate"] = 0.0
         self.x_int, self.v_int, self.a_int = obs.x_m, 0.0, 0.0
         self.p_int[:] = obs.p_m
         self.R_int[:] = obs.R_master
@@ -663,8 +669,8 @@ class PegInHole:
         m = c.workspace_margin_m
         xf = min(hi - m, max(lo + m, x0 + dx))
         self._seg_k0, self._seg_n = k, ticks_for(T, c.tick_s)
-        S = self._S
-        S[K.SEG_K0], S[K.SEG_N], S[K.SEG_X0], S[K.SEG_DX] = k, self._seg_n, x0, xf - x0
+        r = self.rec
+        r["seg_k0"], r["seg_n"], r["seg_x0"], r["seg_dx"] = k, self._seg_n, x0, xf - x0
 
     def _segment_6(self, k: int, p_f: np.ndarray, R_f: np.ndarray, T: float) -> None:
         c = self.ctx
@@ -675,9 +681,9 @@ class PegInHole:
         self._seg_R0[:] = self.R_int
         rotation_log(self.R_int.T @ R_f, self._seg_phi)
         self._seg_w[:] = self._seg_R0 @ self._seg_phi
-        self._S[K.SEG_ROT] = 1.0 if np.any(self._seg_phi != 0.0) else 0.0
+        self.rec["seg_rot"] = 1.0 if np.any(self._seg_phi != 0.0) else 0.0
         self._seg_k0, self._seg_n = k, ticks_for(T, c.tick_s)
-        self._S[K.SEG_K0], self._S[K.SEG_N] = k, self._seg_n
+        self.rec["seg_k0"], self.rec["seg_n"] = k, self._seg_n
 
     def _plan_backoff(self, obs: OperatorObservation) -> None:
         c, P, k = self.ctx, self.p, obs.tick
@@ -691,7 +697,7 @@ class PegInHole:
             self.p_int[:] = obs.p_m
             self._segment_6(k, self.p_int - back * self.axis_m, self.R_int.copy(), T)
         self._corr_attempt = 0
-        self._S[K.YIELD] = 0.0
+        self.rec["yield_rate"] = 0.0
         self._enter("backoff", k)
 
     def _start_insert(self, k: int, obs: OperatorObservation) -> None:
@@ -709,7 +715,7 @@ class PegInHole:
         self._contact_sum[:], self._contact_n = 0.0, 0
         self._wiggles_attempt = 0
         self._best_depth, self._progress_k = self._depth(), k
-        self._S[K.INS_K0] = k
+        self.rec["ins_k0"] = k
         self._enter("insert", k)
 
     # ---------------------------------------------------------------- the intent and the hand

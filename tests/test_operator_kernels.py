@@ -2,7 +2,7 @@
 
 Its delay line against :class:`DelayLine`, its minimum-jerk profile against
 :func:`shared_control.operator.motion.min_jerk` bit for bit, its workspace clip against the
-strategy's, the hand's force limit, and the arena's layout. (That whole trials are unchanged bit
+strategy's, the hand's force limit, and the record's fields. (That whole trials are unchanged bit
 for bit by the compiled path was checked against the Python implementation it replaced.)
 """
 
@@ -18,46 +18,47 @@ from shared_control.operator.motion import min_jerk
 from shared_control.operator.profile import draw_operator, strategy_module
 
 
-def _arena(n: int) -> np.ndarray:
-    S = np.zeros(K.arena_size(n))
-    S[K.RING_N] = n + 1
-    S[K.DT], S[K.ARM_K], S[K.ARM_B], S[K.ARM_M], S[K.ARM_LIM] = 1e-3, 300.0, 10.0, 1.0, 20.0
-    S[K.FORCE_LIMIT] = 4.0
-    S[K.AXIS:K.AXIS + 3] = (0.0, 0.6, 0.8)
-    return S
+def _record(n: int) -> tuple[np.void, np.ndarray]:
+    """An operator record (``state[0]``) and the ring of a delay by ``n`` ticks."""
+    r = np.zeros(1, dtype=K.OPERATOR)[0]
+    r["ring_n"] = n + 1
+    r["dt"], r["arm_k"], r["arm_b"], r["arm_m"], r["arm_lim"] = 1e-3, 300.0, 10.0, 1.0, 20.0
+    r["force_limit"] = 4.0
+    r["axis"] = (0.0, 0.6, 0.8)
+    return r, K.new_ring(n)
 
 
 @pytest.mark.parametrize("n", [0, 1, 4])
 def test_compiled_delay_line_is_a_delay_line_6dof(n: int) -> None:
     g = np.random.default_rng(n)
-    S, ref = _arena(n), DelayLine(n, K.W)
+    (S, ring), ref = _record(n), DelayLine(n, K.W)
     for k in range(12):
         p, R, f3, t3, T = g.normal(size=3), g.normal(size=(3, 3)), g.normal(size=3) * 5, g.normal(size=3), g.normal(size=(4, 4))
         seen, ins = bool(g.random() < 0.7), bool(g.random() < 0.3)
         row = np.concatenate([T.ravel(), [float(seen), float(ins)], p, R.ravel(), f3, t3])
         want = ref.push(row).copy()
         if k == 0 or n == 0:
-            flags = K.prime6(S, p, R, f3, t3, T, seen, ins)
+            flags = K.prime6(S, ring, p, R, f3, t3, T, seen, ins)
         # what the decisions of tick k read: the observation of tick max(0, k - n)
-        np.testing.assert_array_equal(S[K.OUT:K.OUT + K.W], want)
+        np.testing.assert_array_equal(S["out"], want)
         resist = -(want[30] * 0.0 + want[31] * 0.6 + want[32] * 0.8)
-        assert S[K.RESIST] == resist
+        assert S["resist"] == resist
         assert flags == ((K.F_SEEN if want[16] else 0) | (K.F_INSERTED if want[17] else 0)
                          | (K.F_PUSHED if resist > 4.0 else 0))
-        flags = K.tick6(S, k, p, R, f3, t3, T, seen, ins)
+        flags = K.tick6(S, ring, k, p, R, f3, t3, T, seen, ins)
 
 
 @pytest.mark.parametrize("n", [0, 3])
 def test_compiled_delay_line_is_a_delay_line_1dof(n: int) -> None:
     g = np.random.default_rng(10 + n)
-    S, ref = _arena(n), DelayLine(n, 2)
+    (S, ring), ref = _record(n), DelayLine(n, 2)
     for k in range(10):
         x, f, T = float(g.normal()), float(g.normal()) * 5, g.normal(size=(4, 4))
         want = ref.push(np.array([x, f])).copy()
         if k == 0 or n == 0:
-            K.prime1(S, x, f, T, True, False)
-        assert (S[K.OUT + K.V_P], S[K.OUT + K.V_F], S[K.RESIST]) == (want[0], want[1], -want[1])
-        K.tick1(S, k, x, f, T, True, False)
+            K.prime1(S, ring, x, f, T, True, False)
+        assert (S["out"][K.V_P], S["out"][K.V_F], S["resist"]) == (want[0], want[1], -want[1])
+        K.tick1(S, ring, k, x, f, T, True, False)
 
 
 def test_compiled_min_jerk_is_the_python_one_bit_for_bit() -> None:
@@ -84,7 +85,7 @@ def test_compiled_workspace_clip_agrees_with_the_strategy(shape: str, ws: tuple[
     inside = 0
     for p0 in np.vstack([pts, edge, -edge]):
         p_kernel, p_python = p0.copy(), op._clip_workspace(p0.copy())
-        ok = K._inside6(op._S, p_kernel)
+        ok = K._inside6(op.rec, p_kernel)
         if shape == "box":  # clipped in the kernel, exactly as np.clip
             assert ok
             np.testing.assert_array_equal(p_kernel, p_python)
@@ -99,31 +100,29 @@ def test_compiled_workspace_clip_agrees_with_the_strategy(shape: str, ws: tuple[
 
 
 def test_compiled_hand_pulls_at_most_max_force() -> None:
-    S = _arena(1)
-    S[K.P_INT:K.P_INT + 3] = (0.3, -0.4, 0.0)  # 0.5 m ahead of the handle: 150 N unlimited
-    S[K.V_INT:K.V_INT + 3] = (0.1, 0.0, 0.0)
-    S[K.A_INT:K.A_INT + 3] = (0.0, 2.0, 0.0)
+    S, _ = _record(1)
+    S["p_int"] = (0.3, -0.4, 0.0)  # 0.5 m ahead of the handle: 150 N unlimited
+    S["v_int"] = (0.1, 0.0, 0.0)
+    S["a_int"] = (0.0, 2.0, 0.0)
     K.hand6(S, np.zeros(3))
-    anchor = S[K.ANCHOR:K.ANCHOR + 3]
+    anchor = S["anchor"]
     assert 300.0 * np.linalg.norm(anchor) == pytest.approx(20.0, rel=1e-12)
     np.testing.assert_allclose(anchor / np.linalg.norm(anchor), [0.6, -0.8, 0.0], rtol=1e-12)
-    np.testing.assert_array_equal(S[K.HF:K.HF + 3], [1.0, 2.0, 0.0])  # m a + b v
+    np.testing.assert_array_equal(S["hf"], [1.0, 2.0, 0.0])  # m a + b v
 
 
-def test_arena_slots_do_not_overlap() -> None:
-    scalars = [getattr(K, name) for name in ("PHASE", "SEG_K0", "SEG_N", "INS_K0", "PHASE_K", "SEG_ROT", "SEG_X0",
-                                             "SEG_DX", "X", "V", "A", "BASE_X", "RESIST", "RING_I", "RING_N",
-                                             "HAND_F1", "HAND_A1", "DT", "V_INS", "PSCALE", "CAP", "YIELD", "OMEGA",
-                                             "AMP", "HALF", "ANGLE", "WS_SHAPE", "MARGIN", "ARM_K", "ARM_B",
-                                             "ARM_M", "ARM_LIM", "ARM_RB", "FORCE_LIMIT")]
-    slots = [(o, 1) for o in scalars] + [(K.WS, 3)]
-    slots += [(getattr(K, n), 3) for n in ("P_INT", "V_INT", "A_INT", "W_INT", "SEG_P0", "SEG_DP", "SEG_PHI", "SEG_W",
-                                          "AXIS", "LAT1", "LAT2", "BASE_P", "TURN", "HF", "HT", "ANCHOR")]
-    slots += [(getattr(K, n), 9) for n in ("R_INT", "SEG_R0", "E", "BASE_R")] + [(K.OUT, K.W)]
-    used = np.zeros(K.RING, dtype=int)
-    for o, size in slots:
-        used[o:o + size] += 1
-    assert used.max() == 1 and K.RING == K.OUT + K.W
+def test_the_strategys_arrays_view_the_record() -> None:
+    """What the strategy writes into its arrays is what the compiled tick reads, and back."""
+    op = _operator("box", (0.03, 0.02, 0.01))
+    for name, arr in (("p_int", op.p_int), ("R_int", op.R_int), ("axis", op.axis_m), ("anchor", op._anchor),
+                      ("seg_dp", op._seg_dp), ("base_R", op._base_R)):
+        assert np.shares_memory(arr, op.state), name
+        arr[...] = 0.25
+        np.testing.assert_array_equal(op.rec[name], np.full(arr.shape, 0.25))
+    op.x_int = 0.125
+    assert op.rec["x"] == 0.125
+    assert np.shares_memory(op._vd, op.state) and np.shares_memory(op._fd, op.state)
+    assert op._ring.shape == (op.n_react + 1, K.W)
 
 
 def test_compiled_glance_is_se3_exp_after_the_seen_pose() -> None:
