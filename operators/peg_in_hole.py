@@ -189,14 +189,14 @@ class PegInHole(RecordBlock):
         dt = c.tick_s
         self.one = c.one_dof
         self.n_react = int(round(P["reaction_time_s"] / dt))
-        self.perc = OperatorPerception(self.draw.perception, self._rng, dt)  # type: ignore[arg-type]
-        pp = self.perc.params
         self.stuck_ticks = ticks_for(P["stuck_time_s"], dt)
         self.wiggle_ticks = ticks_for(P["wiggle_time_s"], dt)
         self.limit_ticks = c.ticks
         # aiming: the half-width aimed at [slave m], the screen's lag, move-and-wait, the submovement policy
         entry = c.entry_tolerance_m if c.entry_tolerance_m is not None else _ENTRY_DEFAULT_M
         self.entry = entry
+        self.perc = OperatorPerception(self.draw.perception, self._rng, dt, entry)  # type: ignore[arg-type]
+        pp = self.perc.params
         self.half_w = P["aim_fraction"] * entry
         self.lag_ticks = int(round(c.video_lag_s / dt))
         self.move_and_wait = c.video_lag_s > P["move_and_wait_above_s"]
@@ -204,7 +204,6 @@ class PegInHole(RecordBlock):
         self.policy = motor.policy(round(P["motor_noise_k_s"], 12), round(P["min_move_s"], 12), _MAX_MOVE_S,
                                    round(dwell, 12), 1 if self.one else 2)
         self._weber, self._f0 = pp.force_weber, pp.force_threshold_N
-        self._sigma_lat = pp.sigma_axial_m if self.one else pp.sigma_lateral_m
         # the per-tick state and parameters in one named record (shared_control.operator._kernels.OPERATOR)
         # and the reaction delay's ring beside it; the arrays below are views of the record's fields
         self._new_record()
@@ -269,6 +268,8 @@ class PegInHole(RecordBlock):
         self._spiral = 0  # the search spiral's last point
         self._jams = 0  # failed attempts in a row with the peg in the hole
         self._shift = np.zeros(3)  # the lateral shift of the aim chosen after failed attempts (master frame)
+        self._seen_prev = np.full(3, np.nan)  # the handle at the previous glance (master frame)
+        self._seen_moving = True  # the peg seen moving between the last two glances
         self.done, self.status, self.reason = False, "running", ""
         self._enter("wait", 0)
         self.retries = self.wiggles = self.corrections = 0
@@ -339,8 +340,21 @@ class PegInHole(RecordBlock):
 
     # ---------------------------------------------------------------- seeing and feeling
     def _look(self, k: int) -> None:
-        """A glance into the aim, unless moving and waiting says the screen cannot show the hand at rest."""
+        """A glance into the aim, unless moving and waiting says the screen cannot show the hand at rest.
+
+        Every glance also tells whether the peg is seen moving: the handle (paired with the frame)
+        moved more than a quarter of the aimed width since the previous glance (a soft arm still
+        swings after its intent has stopped); the operator then judges nothing (see _judge).
+        """
         ph = self.phase
+        if not self.one:
+            c = self.ctx
+            assert c is not None
+            d = self._vd[18:21] - self._seen_prev
+            a = self._tgt_axis()
+            moved = float(np.linalg.norm(_lateral(d, a))) * c.position_scale  # NaN at the first glance
+            self._seen_moving = not moved <= 0.5 * self.half_w
+            self._seen_prev[:] = self._vd[18:21]
         if ph in ("insert", "wiggle"):
             return
         if self.move_and_wait and (ph in _MOVING or (ph == "settle" and k - self._phase_k < self.n_react + self.lag_ticks)):
@@ -370,6 +384,10 @@ class PegInHole(RecordBlock):
             assert self._R_ref is not None
             self._tgt_R[:] = self._R_ref @ se3.so3_exp(self._look_r[:n].mean(axis=0))
 
+    def _sd_seen(self) -> float:
+        """The sd of one glance's lateral (1-DoF: axial) error at the separation last seen [m, slave]."""
+        return self.perc.params.sigma_axial_m if self.one else self.perc.lateral_sd_m
+
     def _looks(self) -> int:
         return min(self._n_look, self._look_p.shape[0])
 
@@ -395,7 +413,7 @@ class PegInHole(RecordBlock):
                 kind = "guidance"
                 e = _lateral(self._aim() - self._vd[18:21], a)
                 ne = float(np.linalg.norm(e)) * self.ctx.position_scale  # type: ignore[union-attr]
-                on_target = ne <= max(0.5 * self.half_w, self._sigma_lat / math.sqrt(max(1, self._looks())))
+                on_target = ne <= max(0.5 * self.half_w, self._sd_seen() / math.sqrt(max(1, self._looks())))
                 agree = 0.0 if on_target else float(f_lat @ e) / (mag * float(np.linalg.norm(e)))
                 comply = agree > P["trust_agreement"]
         self.rec["yield_rate"] = P["yield_rate_per_s"] if comply else 0.0
@@ -472,13 +490,15 @@ class PegInHole(RecordBlock):
         P, c = self.p, self.ctx
         assert c is not None
         n = self._looks()
-        se = self._sigma_lat / math.sqrt(n)  # the standard error of the averaged aim [m, slave]
+        se = self._sd_seen() / math.sqrt(n)  # the standard error of the averaged aim [m, slave]
         if self.one:
             if self._from == "backoff" and self._depth() > 0.0:  # partly in: push again (no other spot to try)
                 self._start_insert(k, obs)
                 return
             err, h, rot_off = abs(self._tgt_p[0] - float(self._vd[18])) * c.position_scale, _AXIAL_TOL_M, False
         else:
+            if self._seen_moving:  # the peg is seen still moving: look again before judging
+                return
             a = self._tgt_axis()
             err = float(np.linalg.norm(_lateral(self._aim() - self._vd[18:21], a))) * c.position_scale
             h = self.half_w

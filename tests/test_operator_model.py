@@ -132,3 +132,13 @@ def test_count_keys_are_whole_numbers() -> None:
     with pytest.raises(InputError, match="max_retries"):
         strategy_module(OPERATORS_DIR / "careful_expert.toml", "peg_in_hole").make_operator(
             dataclasses.replace(op.draw, strategy={**op.draw.strategy, "max_retries": 2.5}), np.random.default_rng(0))
+
+
+def test_judges_its_aim_only_when_it_sees_the_peg_at_rest() -> None:
+    """The relaxed profile's soft, lightly damped arm still swings after a 48 mm reach; a judgement
+    from a glance of the moving peg once started an insertion 10 mm off a 6 mm wide hole (this
+    operator and noise). Seen at rest, the aim is judged within the hole's entry tolerance."""
+    from shared_control.reproduce import operators as R
+
+    r = R._run(("fitts", "relaxed", 1, 0, 0.048, 0.003))
+    assert math.hypot(*r["miss_m"]) < 0.003

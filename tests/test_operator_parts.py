@@ -61,6 +61,32 @@ def test_perception_noise_and_bias_statistics() -> None:
     assert not np.allclose(other.bias, perc.bias)
 
 
+@pytest.mark.parametrize("r_m", [0.0, 0.004, 0.03])
+def test_lateral_perception_follows_webers_law_for_position(r_m: float) -> None:
+    """4000 glances with the peg r off the axis over a hole of entry tolerance 1 mm: the lateral sd is
+    sqrt(floor^2 + (w s)^2), s = sqrt(r^2 + gap^2), within 5 % (4.5 % is 4 sigma at n = 4000); the
+    axial and angular sd stay theirs; the operator's own lateral_sd_m is that value."""
+    p = PerceptionParams(0.0001, 0.002, 0.01, 0.0, 0.0, 0.0, 0.02, position_weber=0.06)
+    gap = 0.001
+    perc = OperatorPerception(p, np.random.default_rng(11), 1e-3, gap_m=gap)
+    # the peg r off the hole's axis along x and 5 mm above it: T_peg_hole is the inverse of T_hole_peg
+    T_seen = se3.inv(se3.transform(p=np.array([r_m, 0.0, -0.005])))
+    xs = []
+    for i in range(4000):
+        assert perc.update(20 * i, T_seen, True)
+        xs.append(se3.log(se3.inv(T_seen) @ perc.T_peg_hole))
+    sd = np.array(xs).std(axis=0)
+    want = math.hypot(0.0001, 0.06 * math.hypot(r_m, gap))
+    np.testing.assert_allclose(sd[:2], [want, want], rtol=0.05)
+    np.testing.assert_allclose(sd[2:], p.sigma()[2:], rtol=0.05)
+    assert perc.lateral_sd_m == pytest.approx(want, rel=1e-12)
+
+
+def test_perception_refuses_a_bad_gap() -> None:
+    with pytest.raises(InputError, match="gap_m"):
+        OperatorPerception(PerceptionParams(), np.random.default_rng(0), 1e-3, gap_m=-0.001)
+
+
 def test_perception_glances_at_its_period_and_only_when_seen() -> None:
     perc = OperatorPerception(PerceptionParams(period_s=0.1), np.random.default_rng(0), 1e-3)
     T = np.eye(4)

@@ -41,9 +41,10 @@ def test_summary_of_synthetic_runs() -> None:
     for D in R.DISTANCES_M:
         for tol in R.TOLERANCES_M:
             ID = math.log2(D / (2 * tol) + 1)
-            for s, m in enumerate((-0.001, 0.001)):
-                res.append({"kind": "fitts", "profile": "p", "seed": s, "a": D, "b": tol, "mt_s": 0.2 + 0.25 * ID,
-                            "miss_m": [m, -m], "submovements": 2})
+            for s in (0, 1):  # two operators, biased 0 and 3 mm, each run twice: +-1 mm about its own mean
+                for m in (-0.001, 0.001):
+                    res.append({"kind": "fitts", "profile": "p", "seed": s, "a": D, "b": tol, "mt_s": 0.2 + 0.25 * ID,
+                                "miss_m": [0.003 * s + m, 0.003 * s - m], "submovements": 2})
     for d in R.DELAYS_S:
         res.append({"kind": "delay", "profile": "p", "seed": 0, "a": d, "b": 0.0, "status": "aligned",
                     "time_s": 1.0 + 3 * d, "submovements": 2})
@@ -53,18 +54,23 @@ def test_summary_of_synthetic_runs() -> None:
     for s in range(4):
         res.append({"kind": "task", "profile": "p", "seed": s // 2, "a": 0.0, "b": 0.0, "status": "inserted",
                     "reason": "", "time_s": 3.0 + s, "submovements": 2, "retries": 0, "max_at_one_spot": 1})
-    out = R.summarise(res, ("p",), {"seeds": 2, "task_seeds": 4, "delay_seeds": 1, "force_seeds": 1})["profiles"]["p"]
+    out = R.summarise(res, ("p",), {"seeds": 2, "repeats": 2, "task_seeds": 4, "delay_seeds": 1,
+                                    "force_seeds": 1})["profiles"]["p"]
     assert out["fitts"]["slope_s_per_bit"] == pytest.approx(0.25)
     assert out["fitts"]["r2"] == pytest.approx(1.0)
     assert out["fitts"]["ok"]
-    sd = np.std([0.001, -0.001, -0.001, 0.001], ddof=1)
-    assert out["fitts"]["conditions"][0]["We_m"] == pytest.approx(4.133 * sd)
+    # W_e from the scatter about each operator's mean: 8 squared mm over 2 (4 - 2) degrees of freedom
+    assert out["fitts"]["conditions"][0]["We_m"] == pytest.approx(4.133 * math.sqrt(2.0) * 0.001)
+    pooled = np.std([-0.001, 0.001, 0.002, 0.004, 0.001, -0.001, 0.004, 0.002], ddof=1)  # x and y, the bias in it
+    assert out["fitts"]["conditions"][0]["We_pooled_m"] == pytest.approx(4.133 * pooled)
+    assert out["fitts"]["We_mean_m"]["0.0015"] == pytest.approx(4.133 * math.sqrt(2.0) * 0.001)
     assert out["delay"]["rows"][3]["move_and_wait_predicted_s"] == pytest.approx(1.0 + 3 * 0.85)
     assert 0.08 < out["haptic"]["noticed_50_N"] <= 0.15
     assert out["stuck"]["ok"]
 
 
-@pytest.mark.parametrize("argv", [["--seeds", "0"], ["--task-seeds", "3"], ["--jobs", "0"]])
+@pytest.mark.parametrize("argv", [["--seeds", "0"], ["--task-seeds", "3"], ["--jobs", "0"],
+                                  ["--repeats", "0"]])
 def test_bad_arguments_exit_2(argv, tmp_path, capsys) -> None:
     assert cli.main(["reproduce", "operators", "--out", str(tmp_path), *argv]) == 2
     assert "expected" in capsys.readouterr().err

@@ -12,9 +12,21 @@ depth the monocular video shows worst. The caller passes the video frame as the 
 (the scripted strategy first delays it by its reaction time). Draws come from the operator's
 Generator only at glances (six normals each): nothing is drawn or allocated on the other ticks.
 
-Magnitudes (profile schema bounds): lateral 0-5 mm, axial 0-10 mm, angular 0-0.1 rad per glance;
-estimates (a skilled operator judges a few tenths of a millimetre to a millimetre of lateral
-offset on a close-up video, worse along the line of sight), not measurements. The glance period
+The lateral sd of ``n`` grows with the separation judged (Weber's law for position: a spatial
+interval or a bisection is judged to a few per cent of its length: Levi & Klein 1986 on the
+bisection of a line; with a floor, the video's resolution)::
+
+    sigma_x = sigma_y = sqrt(sigma_lateral^2 + (position_weber s)^2),   s = sqrt(r^2 + gap^2)
+
+``r`` the lateral offset of the peg from the hole's axis as the frame shows it, ``gap`` the hole's
+entry tolerance (``clearance / 2 + chamfer``, what is judged once the peg is over the hole:
+centring it between the rims). Far from the hole the error is a fraction of the distance, over it a
+fraction of the gap; a wide hole is judged as coarsely as it needs, a narrow one finely, down to the
+floor. ``lateral_sd_m`` keeps the value of the last glance (the operator's own standard error).
+
+Magnitudes (profile schema bounds): lateral floor 0-5 mm, ``position_weber`` 0-0.3, axial 0-10 mm,
+angular 0-0.1 rad per glance; estimates (a close-up video is judged to about a tenth of a
+millimetre, worse along the line of sight), not measurements. The glance period
 is the visual update of an aimed movement: visual feedback alters a movement after about 135-260 ms
 (Keele & Posner 1968, J. Exp. Psychol. 77:155-158, 190-260 ms; Carlton 1981, J. Exp. Psychol. Hum.
 Percept. Perform. 7:1019-1030, about 135 ms); a period of 0.1-0.2 s with the reaction time on top.
@@ -43,6 +55,7 @@ from numpy.typing import NDArray
 
 from shared_control.checks import check_within_bounds
 from shared_control.clock import whole_ticks
+from shared_control.errors import InputError
 
 Array = NDArray[np.float64]
 
@@ -57,12 +70,14 @@ PERCEPTION_BOUNDS: dict[str, tuple[float, float, str]] = {
     "period_s": (0.02, 1.0, "s"),
     "force_weber": (0.02, 0.3, "1"),
     "force_threshold_N": (0.02, 0.5, "N"),
+    "position_weber": (0.0, 0.3, "1"),
 }
 
 
 @dataclass(frozen=True)
 class PerceptionParams:
-    """Per-glance noise and bias standard deviations, and the glance period [s]."""
+    """Per-glance noise and bias standard deviations, the glance period [s], the force perception's
+    Weber fraction and threshold [N], and the lateral noise's Weber fraction of the separation."""
 
     sigma_lateral_m: float = 0.0005
     sigma_axial_m: float = 0.001
@@ -73,6 +88,7 @@ class PerceptionParams:
     period_s: float = 0.1
     force_weber: float = 0.1
     force_threshold_N: float = 0.1
+    position_weber: float = 0.0
 
     def __post_init__(self) -> None:
         check_within_bounds("perception", self, PERCEPTION_BOUNDS)
@@ -87,10 +103,18 @@ class PerceptionParams:
 
 
 class OperatorPerception:
-    """Glances at the (delayed) video and keeps the latest perceived hole pose in the peg frame."""
+    """Glances at the (delayed) video and keeps the latest perceived hole pose in the peg frame.
 
-    def __init__(self, params: PerceptionParams, rng: np.random.Generator, tick_s: float) -> None:
+    ``gap_m`` the hole's entry tolerance [m] (the separation judged over the hole; see the module
+    docstring).
+    """
+
+    def __init__(self, params: PerceptionParams, rng: np.random.Generator, tick_s: float, gap_m: float = 0.0) -> None:
+        if not (isinstance(gap_m, (int, float)) and 0.0 <= gap_m < 1.0):
+            raise InputError(f"gap_m: expected the hole's lateral gap in [0, 1) m, got {gap_m!r}")
         self.params = params
+        self.gap_m = float(gap_m)
+        self.lateral_sd_m = math.hypot(params.sigma_lateral_m, params.position_weber * self.gap_m)  #: at the last glance
         self.rng = rng
         self.period_ticks = whole_ticks("period_s", params.period_s, tick_s, allow_zero=False, exact=False)
         self._sigma = params.sigma()
@@ -110,7 +134,16 @@ class OperatorPerception:
             return False
         xi = self._xi
         self.rng.standard_normal(out=xi)
+        n0, n1 = float(xi[0]), float(xi[1])
         xi *= self._sigma
+        w = self.params.position_weber
+        if w > 0.0:  # the lateral sd grows with the separation judged (Weber's law for position)
+            T = T_peg_hole_seen
+            px = T[0, 0] * T[0, 3] + T[1, 0] * T[1, 3] + T[2, 0] * T[2, 3]  # -(R^T t): the peg in the hole frame
+            py = T[0, 1] * T[0, 3] + T[1, 1] * T[1, 3] + T[2, 1] * T[2, 3]
+            sd = math.hypot(self.params.sigma_lateral_m, w * math.sqrt(px * px + py * py + self.gap_m * self.gap_m))
+            xi[0], xi[1] = n0 * sd, n1 * sd
+            self.lateral_sd_m = sd
         xi += self.bias
         # T_peg_hole_seen @ se3.exp(xi), compiled; numpy's sin and cos of the angle, as se3 takes them
         x, y, z = xi[3:].tolist()

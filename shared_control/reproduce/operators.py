@@ -6,10 +6,15 @@ an ideal slave at a chamfered hole (:func:`shared_control.operator.harness.run_6
 Four measurements and two checks:
 
 1. **Fitts' law** (Fitts 1954; Shannon form ``ID = log2(D / W + 1)``, MacKenzie 1992, Hum.-Comput.
-   Interact. 7:91-139): movement time from the first move to the start of the insertion over
-   distances ``D`` of 3, 12 and 48 mm and target widths ``W = 2 entry_tolerance`` of 1.5 and 6 mm;
-   a least-squares line ``MT = a + b ID``, its slope ``b`` [s/bit] and ``R^2`` (wanted: 0.1-0.4
-   s/bit, ``R^2 >= 0.8``; direct hand pointing about 0.1 s/bit, teleoperation slower).
+   Interact. 7:91-139): movement time from the first move to the start of the insertion (every
+   submovement and every look between them: the operator's whole aimed movement, as a tap ends
+   a pointing trial) over distances ``D`` of 3, 6, 12, 24 and 48 mm and target widths
+   ``W = 2 entry_tolerance`` of 1.5 and 6 mm (IDs 0.6-5 bits; the IDs shared by two conditions
+   check that D and W enter only as D / W); ``--seeds`` operators per condition, each run
+   ``--repeats`` times with other perception and motor noise; a least-squares line
+   ``MT = a + b ID`` through the ten condition means, its slope ``b`` [s/bit] and ``R^2``
+   (wanted: 0.1-0.4 s/bit, ``R^2 >= 0.8``; direct hand pointing about 0.1 s/bit, teleoperation
+   slower).
 2. **Delay** (Ferrell 1965, IEEE Trans. Hum. Factors Electron. 6:24-32): positioning time (from
    the start to the first insertion, at the lab geometry) at round trips of 0, 0.1, 0.4 and 0.85 s.
    Move-and-wait predicts ``T(d) = T(0) + (N + 1) d`` with ``N`` the submovements made (each waits
@@ -20,7 +25,11 @@ Four measurements and two checks:
    aims; the share of trials in which it noticed the pull, the 50 % level against the profile's
    drawn absolute thresholds (Weber fraction and threshold: ``operator/perception.py``).
 4. **Endpoint scatter**: the lateral miss of the peg at the start of the insertion, per Fitts
-   condition: effective width ``W_e = 4.133 sd`` (Crossman 1956; MacKenzie 1992) against ``W``.
+   condition: effective width ``W_e = 4.133 sd`` (Crossman 1956; MacKenzie 1992) against ``W``,
+   with ``sd`` each operator's scatter about its own mean endpoint (pooled over the operators, x
+   and y), as ISO 9241-9 computes it per participant (Soukoreff & MacKenzie 2004, Int. J.
+   Hum.-Comput. Stud. 61:751-789): a person's constant perception bias shifts the endpoints, it
+   does not widen them. ``W_e`` pooled over operators (bias included) is reported beside it.
 5. **Not stuck**: 20 seeds at the default geometry (``lab_6dof``: 0.5 mm clearance, 1 mm chamfer,
    start 14 mm off axis and 20 mm above): every operator inserts or gives up with a reason, and at
    most 3 attempts are made at one spot (spots closer than a quarter of the aimed width).
@@ -48,7 +57,7 @@ from shared_control.errors import InputError
 
 COMMAND = "reproduce operators"
 PROFILES = ("careful_expert", "fast_novice", "relaxed", "stiff")
-DISTANCES_M = (0.003, 0.012, 0.048)
+DISTANCES_M = (0.003, 0.006, 0.012, 0.024, 0.048)
 TOLERANCES_M = (0.00075, 0.003)  # entry tolerance = W / 2
 DELAYS_S = (0.0, 0.1, 0.4, 0.85)
 FORCES_N = (0.04, 0.08, 0.15, 0.25, 0.4)
@@ -134,6 +143,25 @@ def _max_at_one_spot(op) -> int:
     return best
 
 
+def _by_seed(rs: list[dict[str, Any]]) -> dict[int, list[list[float]]]:
+    out: dict[int, list[list[float]]] = {}
+    for r in rs:
+        out.setdefault(r["seed"], []).append(list(r["miss_m"]))
+    return out
+
+
+def _within_sd(groups: dict[int, list[list[float]]]) -> float:
+    """The pooled sd [m] of 2-D endpoints about each group's (operator's) own mean, over x and y:
+    ``sqrt(sum |p - mean_g|^2 / (2 (N - G)))``; NaN without a group of two finite endpoints."""
+    ss, dof = 0.0, 0
+    for pts in groups.values():
+        P = np.asarray([p for p in pts if np.all(np.isfinite(p))], dtype=float).reshape(-1, 2)
+        if len(P) >= 2:
+            ss += float(np.sum((P - P.mean(axis=0)) ** 2))
+            dof += 2 * (len(P) - 1)
+    return math.sqrt(ss / dof) if dof else math.nan
+
+
 def _fit(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
     """``(intercept, slope, R^2)`` of a least-squares line."""
     b, a = np.polyfit(x, y, 1)
@@ -157,17 +185,18 @@ def _variance_share(times: dict[int, list[float]]) -> dict[str, float]:
 
 
 def compute(seeds: int = 4, task_seeds: int = 20, delay_seeds: int = 3, force_seeds: int = 4, jobs: int = 1,
-            profiles: tuple[str, ...] = PROFILES, progress=None) -> dict[str, Any]:
+            profiles: tuple[str, ...] = PROFILES, progress=None, repeats: int = 3) -> dict[str, Any]:
     """Every measurement of the module docstring; ``progress(done, total, eta_s)`` after each run."""
     for name, v in (("seeds", seeds), ("task_seeds", task_seeds), ("delay_seeds", delay_seeds),
-                    ("force_seeds", force_seeds), ("jobs", jobs)):
+                    ("force_seeds", force_seeds), ("jobs", jobs), ("repeats", repeats)):
         if not (isinstance(v, int) and v >= 1):
             raise InputError(f"--{name.replace('_', '-')}: expected a whole number >= 1, got {v!r}")
     if task_seeds % 2:
         raise InputError(f"--task-seeds: expected an even number (operators run twice each), got {task_seeds}")
     runs: list[tuple] = []
     for p in profiles:
-        runs += [("fitts", p, s, None, D, tol) for D in DISTANCES_M for tol in TOLERANCES_M for s in range(seeds)]
+        runs += [("fitts", p, s, e, D, tol) for D in DISTANCES_M for tol in TOLERANCES_M for s in range(seeds)
+                 for e in range(repeats)]
         runs += [("delay", p, s, None, d, 0.0) for d in DELAYS_S for s in range(delay_seeds)]
         runs += [("force", p, s, None, f, 0.0) for f in FORCES_N for s in range(force_seeds)]
         runs += [("task", p, s // 2, s % 2, 0.0, 0.0) for s in range(task_seeds)]
@@ -186,8 +215,8 @@ def compute(seeds: int = 4, task_seeds: int = 20, delay_seeds: int = 3, force_se
                 if progress is not None:
                     el = time.monotonic() - t0
                     progress(i + 1, len(runs), el / (i + 1) * (len(runs) - i - 1))
-    return summarise(results, profiles, {"seeds": seeds, "task_seeds": task_seeds, "delay_seeds": delay_seeds,
-                                         "force_seeds": force_seeds})
+    return summarise(results, profiles, {"seeds": seeds, "repeats": repeats, "task_seeds": task_seeds,
+                                         "delay_seeds": delay_seeds, "force_seeds": force_seeds})
 
 
 def summarise(results: list[dict[str, Any]], profiles: tuple[str, ...], design: dict[str, int]) -> dict[str, Any]:
@@ -206,7 +235,8 @@ def summarise(results: list[dict[str, Any]], profiles: tuple[str, ...], design: 
                 conds.append({"D_m": D, "W_m": W, "ID_bits": math.log2(D / W + 1.0), "mt_s": float(np.nanmean(mt)),
                               "mt_sd_s": float(np.nanstd(mt, ddof=1)) if len(rs) > 1 else math.nan,
                               "submovements": float(np.mean([r["submovements"] for r in rs])),
-                              "We_m": 4.133 * sd, "n": len(rs)})
+                              "We_m": 4.133 * _within_sd(_by_seed(rs)),
+                              "We_pooled_m": 4.133 * sd, "n": len(rs)})
         x = np.array([c["ID_bits"] for c in conds])
         y = np.array([c["mt_s"] for c in conds])
         a, b, r2 = _fit(x, y)
@@ -240,6 +270,8 @@ def summarise(results: list[dict[str, Any]], profiles: tuple[str, ...], design: 
         statuses = {s: sum(r["status"] == s for r in task) for s in sorted({r["status"] for r in task})}
         out["profiles"][p] = {
             "fitts": {"conditions": conds, "intercept_s": a, "slope_s_per_bit": b, "r2": r2,
+                      "We_mean_m": {f"{2.0 * t:.6g}": float(np.nanmean([c["We_m"] for c in conds if c["W_m"] == 2.0 * t]))
+                                    for t in TOLERANCES_M},
                       "throughput_bits_per_s": 1.0 / b if b > 0 else math.nan,
                       "ok": bool(0.1 <= b <= 0.4 and r2 >= 0.8)},
             "delay": {"rows": delay, "ok": bool(delay[-1]["time_s"] > delay[1]["time_s"] > 0.0
@@ -256,7 +288,8 @@ def summarise(results: list[dict[str, Any]], profiles: tuple[str, ...], design: 
 
 def format_report(r: dict[str, Any]) -> str:
     d = r["design"]
-    lines = [f"Operator model on the light harness (seeds: Fitts {d['seeds']} per condition, delay {d['delay_seeds']}, "
+    lines = [f"Operator model on the light harness (seeds: Fitts {d['seeds']} operators x {d.get('repeats', 1)} runs per "
+             f"condition, delay {d['delay_seeds']}, "
              f"force {d['force_seeds']}, task {d['task_seeds']})", ""]
     lines.append(f"{'profile':<16}{'Fitts b s/bit':>14}{'R^2':>7}{'TP bit/s':>9}  {'delay 0/0.1/0.4/0.85 s: position s':<34}"
                  f"{'F50 N':>7}{'F0 N':>7}  {'param share':>11}  stuck")
@@ -272,10 +305,17 @@ def format_report(r: dict[str, Any]) -> str:
         lines.append(f"  {p:<16}" + "  ".join(f"{row['round_trip_s']:.2f}: {row['time_s']:.2f} vs {row['move_and_wait_predicted_s']:.2f}"
                                                for row in v["delay"]["rows"]))
     lines.append("")
-    lines.append("Endpoint scatter W_e = 4.133 sd against W [mm] (D mm / W mm: W_e):")
+    lines.append("Movement time [s] per condition (D mm / W mm: MT):")
+    for p, v in r["profiles"].items():
+        lines.append(f"  {p:<16}" + "  ".join(f"{1e3 * c['D_m']:.0f}/{1e3 * c['W_m']:.1f}: {c['mt_s']:.2f}"
+                                               for c in v["fitts"]["conditions"]))
+    lines.append("")
+    lines.append("Endpoint scatter W_e = 4.133 sd (about each operator's own mean) against W [mm] (D mm / W mm: W_e):")
     for p, v in r["profiles"].items():
         lines.append(f"  {p:<16}" + "  ".join(f"{1e3 * c['D_m']:.0f}/{1e3 * c['W_m']:.1f}: {1e3 * c['We_m']:.2f}"
                                                for c in v["fitts"]["conditions"]))
+        lines.append(f"  {'':<16}mean W_e: " + ", ".join(f"{1e3 * we:.2f} mm at W = {1e3 * float(W):.1f} mm"
+                                                           for W, we in v["fitts"]["We_mean_m"].items()))
     for p, v in r["profiles"].items():
         if v["stuck"]["reasons"]:
             lines.append(f"  {p} gave up: " + "; ".join(v["stuck"]["reasons"]))
@@ -322,6 +362,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default="logs/reproduce", help="folder for operators.txt, .json, .png (default: %(default)s)")
     parser.add_argument("--json", action="store_true", help="print JSON instead of the table")
     parser.add_argument("--seeds", type=int, default=4, help="operators per Fitts condition (default: %(default)s)")
+    parser.add_argument("--repeats", type=int, default=3,
+                        help="runs of each operator per Fitts condition, other noise (default: %(default)s)")
+    parser.add_argument("--quick", action="store_true",
+                        help="a smoke run (2 operators x 2 runs per Fitts condition, 2 per delay and pull, 6 task trials): "
+                             "too few for the figures")
     parser.add_argument("--task-seeds", type=int, default=20, help="default-geometry trials per profile, even (default: %(default)s)")
     parser.add_argument("--delay-seeds", type=int, default=3, help="trials per delay (default: %(default)s)")
     parser.add_argument("--force-seeds", type=int, default=4, help="trials per pull magnitude (default: %(default)s)")
@@ -338,7 +383,10 @@ def main(args: argparse.Namespace) -> int:
         print(f"\rreproduce operators: {done}/{total} runs, ~{eta:.0f} s left   ", end="", file=sys.stderr, flush=True)
 
     print("reproduce operators: starting (the first run compiles the operator's kernels once)", file=sys.stderr, flush=True)
-    result = compute(args.seeds, args.task_seeds, args.delay_seeds, args.force_seeds, args.jobs, progress=progress)
+    if args.quick:
+        args.seeds, args.repeats, args.task_seeds, args.delay_seeds, args.force_seeds = 2, 2, 6, 2, 2
+    result = compute(args.seeds, args.task_seeds, args.delay_seeds, args.force_seeds, args.jobs, progress=progress,
+                     repeats=args.repeats)
     print(file=sys.stderr)
     text = format_report(result)
     (out / "operators.txt").write_text(text + "\n")
