@@ -15,7 +15,8 @@ guidance holds the other five DoF. The mechanisms, each with its parameters and 
   duration is the optimal-submovement policy for the distance and the target width
   ``W = 2 aim_fraction entry_tolerance`` (Meyer et al. 1988) and whose endpoint misses by the
   signal-dependent noise ``K D / T`` (Harris & Wolpert 1998). On target (the averaged lateral
-  error within ``W / 2``, the angle within ``align_tol_rad``) it inserts; off target it corrects;
+  error within ``W / 2``, the angle within ``align_tol_rad``, judged only once the peg is seen at
+  rest: moved less than ``W / 4`` between two glances) it inserts; off target it corrects;
   while the error is within a standard error of the edge it looks again (up to ``looks_max``
   glances). Movement time follows from this, not from a speed.
 - **Delay** (Ferrell 1965): when the screen lags the hand by more than ``move_and_wait_above_s``
