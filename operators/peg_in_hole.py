@@ -16,7 +16,7 @@ guidance holds the other five DoF. The mechanisms, each with its parameters and 
   ``W = 2 aim_fraction entry_tolerance`` (Meyer et al. 1988) and whose endpoint misses by the
   signal-dependent noise ``K D / T`` (Harris & Wolpert 1998). On target (the averaged lateral
   error within ``W / 2``, the angle within ``align_tol_rad``, judged only once the peg is seen at
-  rest: moved less than ``W / 4`` between two glances) it inserts; off target it corrects;
+  rest: moved less than 1 mm between two glances) it inserts; off target it corrects;
   while the error is within a standard error of the edge it looks again (up to ``looks_max``
   glances). Movement time follows from this, not from a speed.
 - **Delay** (Ferrell 1965): when the screen lags the hand by more than ``move_and_wait_above_s``
@@ -138,6 +138,7 @@ _AXIAL_TOL_M = 0.001  #: 1-DoF: the axial error accepted at the approach point [
 _ENTERED_M = 0.002  #: seen this deep [m, slave], the peg is in the hole: a failure there is a jam, not the spot
 _JAMS_PER_SPOT = 3  #: jams retried in place before the spot counts as failed
 _WIGGLES_PER_ATTEMPT = 1  #: still stuck after a wiggle: the attempt failed (lift off and re-aim)
+_REST_M = 0.001  #: the peg seen to move more than this between two glances [m, slave] is not at rest: estimate
 
 
 def _field(name: str) -> property:
@@ -344,8 +345,8 @@ class PegInHole(RecordBlock):
         """A glance into the aim, unless moving and waiting says the screen cannot show the hand at rest.
 
         Every glance also tells whether the peg is seen moving: the handle (paired with the frame)
-        moved more than a quarter of the aimed width since the previous glance (a soft arm still
-        swings after its intent has stopped); the operator then judges nothing (see _judge).
+        moved more than _REST_M since the previous glance (a soft arm still swings after its intent
+        has stopped); the operator then judges nothing (see _judge).
         """
         ph = self.phase
         if not self.one:
@@ -354,7 +355,7 @@ class PegInHole(RecordBlock):
             d = self._vd[18:21] - self._seen_prev
             a = self._tgt_axis()
             moved = float(np.linalg.norm(_lateral(d, a))) * c.position_scale  # NaN at the first glance
-            self._seen_moving = not moved <= 0.5 * self.half_w
+            self._seen_moving = not moved <= _REST_M
             self._seen_prev[:] = self._vd[18:21]
         if ph in ("insert", "wiggle"):
             return

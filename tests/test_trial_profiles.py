@@ -2,11 +2,10 @@
 stated reason, never stuck until the time limit.
 
 With precision guidance at lab_6dof's seed (`shared-control run lab_6dof --operator P`): the
-scripted profiles insert, the replay of a successful trial too. fast_novice inserts as well, but
-its 10-20 mm/s insertion strikes the hole's floor with about 250 N for a few milliseconds, past the
-F/T sensors' rating, and the stability verdict then marks the completed trial failed: the verdict
-names the over-rating and that the loop ended in success; it may also give up after its failed
-attempts. The 1-DoF replay profile (replay_sample.toml) cannot
+scripted profiles insert; fast_novice, which complies with a guidance pulled towards an estimate
+about 1.5 mm off and has the coarsest view of its own, may instead give up after its failed
+attempts (it inserts at this seed with the Weber-law perception). The replay of a successful trial
+inserts. The 1-DoF replay profile (replay_sample.toml) cannot
 drive the default 6-DoF master and is not in this list.
 """
 
@@ -30,9 +29,6 @@ def test_every_shipped_profile_is_tested():
 def test_default_scenario_inserts_or_gives_up_for_a_reason(profile):
     sc = load_scenario(SCENARIOS_DIR / "lab_6dof.toml")
     res = run_trial(sc, "precision", OPERATORS_DIR / f"{profile}.toml")
-    if profile == "fast_novice" and res.status == "failed":  # a forceful insertion, not a stuck operator
-        assert "beyond the F/T sensors' rating" in res.reason and "the loop ended success" in res.reason
-        return
     assert res.status in ("success", "gave_up"), res.reason
     if res.status == "gave_up":
         assert "insertion attempts failed at" in res.reason
