@@ -2,9 +2,10 @@
 stated reason, never stuck until the time limit.
 
 With precision guidance at lab_6dof's seed (`shared-control run lab_6dof --operator P`): the
-scripted profiles either insert or (fast_novice, which complies with a guidance pulled towards an
-estimate about 1.5 mm off and has a coarse view of its own) give up after their failed attempts;
-the replay of a successful trial inserts. The 1-DoF replay profile (replay_sample.toml) cannot
+scripted profiles insert; fast_novice, which complies with a guidance pulled towards an estimate
+about 1.5 mm off and has the coarsest view of its own, may instead give up after its failed
+attempts (it inserts at this seed with the Weber-law perception). The replay of a successful trial
+inserts. The 1-DoF replay profile (replay_sample.toml) cannot
 drive the default 6-DoF master and is not in this list.
 """
 
