@@ -38,7 +38,8 @@ from pathlib import Path
 
 #: The modules that define compiled kernels (relative to the package); tests/test_numba_cache.py checks the list.
 KERNEL_MODULES = ("estimation/_kernels.py", "guidance/_kernels.py", "operator/_kernels.py", "sensing/ft_sensor.py",
-                  "sim/_kernels.py", "teleop/_axis.py", "teleop/_kernels.py", "trial/tick.py", "uncertainty/_kernels.py",
+                  "sim/_kernels.py", "teleop/_axis.py", "teleop/_kernels.py",
+                  "teleop/architectures.py", "trial/tick.py", "uncertainty/_kernels.py",
                   "vision/_kernels.py")
 PRUNE_AFTER_DAYS = 30
 _MARK = "SHARED_CONTROL_NUMBA_DIGEST"  # set for child processes: the folder is already configured

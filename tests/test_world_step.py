@@ -3,6 +3,8 @@ the impedance controller's named record, and the setpoint twist of the 6-DoF out
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import mujoco
 import numpy as np
 import pytest
@@ -31,7 +33,8 @@ def _reference_step(w: World, n: int) -> None:
 
 @pytest.mark.skipif(mujoco_c_functions() is None, reason="MuJoCo's shared library not found next to the bindings")
 def test_compiled_step_equals_the_bindings_bit_for_bit_in_contact_with_the_camera_moving():
-    scene = load_scenario("lab_6dof").scene
+    scene = load_scenario("lab_6dof").scene  # MuJoCo's friction: the compiled step's path (World.step)
+    scene = replace(scene, contact=replace(scene.contact, friction_model="native"))
     a, b = World(scene), World(scene)
     assert scene.camera_path.kind == "approach"
     for w in (a, b):  # the peg 10 mm beside the hole pressed 10 mm into the board: contact
