@@ -91,19 +91,12 @@ def main(args: argparse.Namespace) -> int:
 
     if args.view == "none" or not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
         os.environ.setdefault("MUJOCO_GL", "egl")  # headless camera images; the viewer needs GLFW's default
-    from shared_control.commands.run import _fmt, export_replay
+    from shared_control.commands.run import _fmt, export_replay, scenario_from_args
     from shared_control.errors import ScenarioError
     from shared_control.live.session import LiveSettings
     from shared_control.live.trial import run_live
-    from shared_control.scenario import load_scenario
 
-    sc = load_scenario(args.scenario)
-    if args.gains is not None:
-        sc = sc.with_gains(args.gains)
-    if args.seed is not None:
-        if args.seed < 0:
-            raise ScenarioError(f"--seed {args.seed}: expected a whole number >= 0")
-        sc = sc.with_seed(args.seed)
+    sc = scenario_from_args(args)
     if args.record is not None and args.record != "none" and not str(args.record).endswith(".rrd"):
         raise ScenarioError(f"--record {args.record}: expected 'none' or a path ending in .rrd")
     settings = LiveSettings(paced=not args.lockstep, timeout_s=args.timeout, ramp_s=args.ramp,

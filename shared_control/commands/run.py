@@ -54,11 +54,10 @@ def _fmt(v: object) -> str:
     return "-" if v is None else str(v)
 
 
-def prepare(args: argparse.Namespace):
-    """The resolved scenario and the checked operator file, or a ScenarioError (before any trial)."""
-    from shared_control.clock import whole_ticks
-    from shared_control.errors import InputError, ScenarioError
-    from shared_control.operator.profile import draw_operator
+def scenario_from_args(args: argparse.Namespace):
+    """SCENARIO resolved by name or path, with ``--gains`` and ``--seed`` applied (``run``, ``live``);
+    a ScenarioError for a negative seed."""
+    from shared_control.errors import ScenarioError
     from shared_control.scenario import load_scenario
 
     sc = load_scenario(args.scenario)
@@ -68,6 +67,16 @@ def prepare(args: argparse.Namespace):
         if args.seed < 0:
             raise ScenarioError(f"--seed {args.seed}: expected a whole number >= 0")
         sc = sc.with_seed(args.seed)
+    return sc
+
+
+def prepare(args: argparse.Namespace):
+    """The resolved scenario and the checked operator file, or a ScenarioError (before any trial)."""
+    from shared_control.clock import whole_ticks
+    from shared_control.errors import InputError, ScenarioError
+    from shared_control.operator.profile import draw_operator
+
+    sc = scenario_from_args(args)
     if args.operator is not None:
         from shared_control.paths import resolve_operator
 

@@ -344,20 +344,30 @@ def channel_transfer(c, vals, send_ticks, u, tick, value, held):  # pragma: no c
 
 # ------------------------------------------------------------------------------------------ passivity
 @njit(cache=True)
-def port_scale(e, power, budget):  # pragma: no cover - compiled
-    """Factor in [0, 1] for this tick's output given its power ``F . v`` and the budget (``EnergyPort.scale``)."""
-    work = power * e.tick
+def port_book_within(e, work, budget):  # pragma: no cover - compiled
+    """Book this tick's output work [J] unscaled when it needs no scaling: True if ``work <= 0`` (the
+    port absorbs: ``E_in`` grows) or ``work <= budget - E_out`` (``E_out`` grows), the controller idle;
+    False (nothing booked) when the output must be scaled."""
     if work <= 0.0:
         e.E_in -= work
         e.active = 0.0
         e.last_work = work
-        return 1.0
-    allowed = budget - e.E_out
-    if work <= allowed:
+        return True
+    if work <= budget - e.E_out:
         e.E_out += work
         e.active = 0.0
         e.last_work = work
+        return True
+    return False
+
+
+@njit(cache=True)
+def port_scale(e, power, budget):  # pragma: no cover - compiled
+    """Factor in [0, 1] for this tick's output given its power ``F . v`` and the budget (``EnergyPort.scale``)."""
+    work = power * e.tick
+    if port_book_within(e, work, budget):
         return 1.0
+    allowed = budget - e.E_out
     e.active = 1.0
     scale = max(allowed, 0.0) / work
     e.E_out += work * scale
@@ -467,18 +477,9 @@ def port_scale_exact(e, a, b, budget):  # pragma: no cover - compiled
     (``b >= 0``: the output's own effect on the device within the tick), the largest with
     ``W(s) <= max(budget - E_out, 0)`` when ``W(1)`` exceeds it; the books as :func:`port_scale` keeps them."""
     work = a + b
-    if work <= 0.0:
-        e.E_in -= work
-        e.active = 0.0
-        e.last_work = work
+    if port_book_within(e, work, budget):
         return 1.0
-    allowed = budget - e.E_out
-    if work <= allowed:
-        e.E_out += work
-        e.active = 0.0
-        e.last_work = work
-        return 1.0
-    A = max(allowed, 0.0)
+    A = max(budget - e.E_out, 0.0)
     q = math.sqrt(a * a + 4.0 * b * A)  # the positive root of b s^2 + a s - A, in its stable form
     s = 2.0 * A / (a + q) if a > 0.0 else ((q - a) / (2.0 * b) if b > 0.0 else 1.0)
     s = min(max(s, 0.0), 1.0)
