@@ -541,6 +541,17 @@ def _solve3(A, b, x):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
+def _apply_nothing(fr, xfrc):  # pragma: no cover - compiled
+    """No friction this tick: the applied wrench and both bodies' ``xfrc`` rows zeroed, no patches, no sweeps."""
+    for i in range(6):
+        fr.w_applied[i] = 0.0
+        xfrc[fr.body_a, i] = 0.0
+        xfrc[fr.body_b, i] = 0.0
+    fr.npatch = 0
+    fr.sweeps = 0
+
+
+@njit(cache=True)
 def bristle_release(frs, patches, xfrc):  # pragma: no cover - compiled
     """No contact: every bristle relaxed, nothing applied (``xfrc`` rows of both bodies zeroed); ``frs`` the
     (1,) array of the :data:`FRICTION` record."""
@@ -551,12 +562,7 @@ def bristle_release(frs, patches, xfrc):  # pragma: no cover - compiled
         p.theta, p.m, p.fn, p.r = 0.0, 0.0, 0.0, 0.0
         for i in range(3):
             p.z[i], p.f[i] = 0.0, 0.0
-    for i in range(6):
-        fr.w_applied[i] = 0.0
-        xfrc[fr.body_a, i] = 0.0
-        xfrc[fr.body_b, i] = 0.0
-    fr.npatch = 0
-    fr.sweeps = 0
+    _apply_nothing(fr, xfrc)
 
 
 @njit(cache=True)
@@ -660,12 +666,7 @@ def bristle_friction(frs, patches, slots, ncon, con_geom, con_pos, con_frame, co
         idx[npatch] = s
         npatch += 1
     if npatch == 0:  # contacts, none of them between a and b: nothing to apply
-        for i in range(6):
-            fr.w_applied[i] = 0.0
-            xfrc[fr.body_a, i] = 0.0
-            xfrc[fr.body_b, i] = 0.0
-        fr.sweeps = 0
-        fr.npatch = 0
+        _apply_nothing(fr, xfrc)
         return
     # centres, normals, tangent bases, torsional radii
     T1 = np.zeros((npatch, 3))

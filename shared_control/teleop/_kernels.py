@@ -161,6 +161,18 @@ def _clip_workspace(m):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
+def hand_rotation_error(h, R, phi):  # pragma: no cover - compiled
+    """The hand's rotational spring error ``phi = log(R_anchor R^T)`` (3,) [rad] into ``phi`` when the hand
+    has a rotational stiffness (``h.k_rot > 0``: returns True); otherwise ``phi`` is left as it is, False."""
+    if h.k_rot <= 0.0:
+        return False
+    E = np.empty((3, 3))
+    mat3_mul(h.R, R.T, E)
+    rotation_log(E, phi)
+    return True
+
+
+@njit(cache=True)
 def master6_step(m, f_cmd, t_cmd):  # pragma: no cover - compiled
     """One haptic tick of the 6-DoF master record ``m`` (``MASTER6``) with the motor wrench held.
 
@@ -192,10 +204,7 @@ def master6_step(m, f_cmd, t_cmd):  # pragma: no cover - compiled
     for i in range(3):
         tau[i] = m.t[i] + h.t[i]
     phi = np.empty(3)
-    if h.k_rot > 0.0:
-        E = np.empty((3, 3))
-        mat3_mul(h.R, m.R.T, E)
-        rotation_log(E, phi)
+    if hand_rotation_error(h, m.R, phi):
         for i in range(3):
             tau[i] += h.k_rot * phi[i]
     Cr = m.rot
@@ -503,10 +512,7 @@ def master6_work_terms(m, f, t):  # pragma: no cover - compiled
     h, C, Cr = m.hand, m.lin, m.rot
     a, b = 0.0, 0.0
     phi = np.zeros(3)
-    if h.k_rot > 0.0:
-        E = np.empty((3, 3))
-        mat3_mul(h.R, m.R.T, E)
-        rotation_log(E, phi)
+    hand_rotation_error(h, m.R, phi)
     for i in range(3):
         a += f[i] * ((C[0] - 1.0) * m.p[i] + C[1] * m.v[i] + C[4] * (h.f[i] + h.k * h.p[i]))
         b += C[4] * f[i] * f[i]
