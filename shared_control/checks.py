@@ -8,6 +8,7 @@ so the result can be frozen or modified without touching the input.
 from __future__ import annotations
 
 import os
+import sys
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
@@ -206,3 +207,14 @@ def write_text_or_keep(path: Path, text: str, name: str) -> tuple[Path, str]:
         kept.write_text(text)
         return kept, (f"{name} {path}: cannot be written ({exc.strerror or exc}); the result is kept in {kept} "
                       "instead")
+
+
+def write_result(folder: str | Path, name: str, text: str, arg: str = "--out") -> Path:
+    """Save a command's result ``text`` as ``folder / name`` (the folder created) after its work,
+    through :func:`write_text_or_keep`: if the machine fails it there (the disk full, the folder
+    removed or made read-only since :func:`check_writable_folder` passed it), the result is kept in
+    the fallback folder and the note saying where goes to stderr. Returns the file written."""
+    path, note = write_text_or_keep(Path(folder) / name, text, arg)
+    if note:
+        print(f"shared-control: {note}", file=sys.stderr)
+    return path

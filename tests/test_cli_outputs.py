@@ -99,6 +99,29 @@ def test_unwritable_output_stops_a_command_before_it_runs(command, unwritable, t
     assert not (tmp_path / "runs").exists()
 
 
+def _commands_with_out_and_no_operands() -> list[str]:
+    """The commands that take ``--out`` and no positional argument (the rest are tested above and below)."""
+    from shared_control.cli import command_index
+
+    found = []
+    for words, entry in command_index().items():
+        parser = argparse.ArgumentParser()
+        entry.load().add_arguments(parser)
+        flags = {s for a in parser._actions for s in a.option_strings}
+        operands = [a for a in parser._actions if not a.option_strings and a.nargs not in ("?", "*")]
+        if "--out" in flags and not operands:
+            found.append(words)
+    return found
+
+
+@pytest.mark.parametrize("words", _commands_with_out_and_no_operands())
+def test_every_bench_and_reproduction_refuses_an_unwritable_out_before_it_runs(words, unwritable, capsys):
+    t = time.perf_counter()
+    # a command whose --out is a file names its folder
+    _fails([*words.split(), "--out", str(unwritable)], capsys, str(unwritable.parent), "nothing was run")
+    assert time.perf_counter() - t < 5.0, "the check came after some of the command's work"
+
+
 @pytest.mark.parametrize("command", [["export", "{db}"], ["report", "{db}"], ["export", "{db}", "--out", "{out}"],
                                      ["report", "{db}", "--out", "{out}", "--no-plots"]])
 def test_unwritable_output_of_export_and_report(command, unwritable, tmp_path, capsys):

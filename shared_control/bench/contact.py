@@ -54,6 +54,8 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from shared_control.checks import check_writable_folder, write_result
+
 if TYPE_CHECKING:
     from shared_control.sim.params import ContactSettings
 
@@ -412,8 +414,7 @@ def sensor_bandwidth(cutoffs: list[float], seed: int = 1, scenario: str = "lab_6
 def _main_bandwidth(args: argparse.Namespace) -> int:
     res = sensor_bandwidth(parse_cutoffs(args.sensor_cutoffs), seed=args.seed)
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "contact_sensor.json").write_text(json.dumps(res, indent=1))
+    write_result(out, "contact_sensor.json", json.dumps(res, indent=1))
     if args.json:
         print(json.dumps(res, indent=1))
         return 0
@@ -448,6 +449,7 @@ def _settings_list(args) -> list[tuple[str, dict]]:
 
 
 def main(args: argparse.Namespace) -> int:
+    check_writable_folder("--out", args.out)  # before any work: the results go there
     import mujoco
     import numpy as np
 
@@ -490,8 +492,7 @@ def main(args: argparse.Namespace) -> int:
             }
     results["rows"] = rows
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "contact.json").write_text(json.dumps(results, indent=1))
+    write_result(out, "contact.json", json.dumps(results, indent=1))
     if args.json:
         print(json.dumps(results, indent=1))
     else:

@@ -30,6 +30,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from shared_control.checks import check_writable_folder
+
 COMMAND = "bench live"
 
 #: The steal sampler (its own process, so that it takes neither the session's interpreter lock nor
@@ -204,6 +206,7 @@ def trial_alone(scenario, warmup_s: float):
 
 
 def main(args: argparse.Namespace) -> int:
+    check_writable_folder("--out", args.out)  # before any work: the results go there
     os.environ.setdefault("MUJOCO_GL", "egl")
     import shared_control as sc
     from shared_control.bench import StealMeter

@@ -16,6 +16,8 @@ import dataclasses
 import json
 from pathlib import Path
 
+from shared_control.checks import check_writable_folder, write_result
+
 COMMAND = "bench loop"
 TARGET_OVERHEAD = 0.30
 
@@ -32,6 +34,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    check_writable_folder("--out", args.out)  # before any work: the results go there
     from shared_control.bench.trial import measure
     from shared_control.errors import InputError
     from shared_control.scenario import load_scenario
@@ -55,8 +58,7 @@ def main(args: argparse.Namespace) -> int:
                target_overhead=TARGET_OVERHEAD)
     res["meets_target"] = res["overhead"] <= TARGET_OVERHEAD
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "loop.json").write_text(json.dumps(res, indent=1))
+    write_result(out, "loop.json", json.dumps(res, indent=1))
     if args.json:
         print(json.dumps(res, indent=1))
         return 0

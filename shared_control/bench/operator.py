@@ -14,6 +14,8 @@ import json
 import time
 from pathlib import Path
 
+from shared_control.checks import check_writable_folder, write_result
+
 COMMAND = "bench operator"
 PROFILES = ("careful_expert", "fast_novice", "relaxed", "stiff", "replay_sample", "replay_sample_6dof")
 
@@ -40,6 +42,7 @@ def _timed(op, clock):
 
 
 def main(args: argparse.Namespace) -> int:
+    check_writable_folder("--out", args.out)  # before any work: the results go there
     import numpy as np
 
     from shared_control.operator import OPERATORS_DIR, load_operator
@@ -64,8 +67,7 @@ def main(args: argparse.Namespace) -> int:
             rows.append({"profile": name, "master": kind, "ticks": ticks,
                          "us_per_tick": 1e6 * total[0] / ticks, "status": op.status})
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "operator.json").write_text(json.dumps(rows, indent=2))
+    write_result(out, "operator.json", json.dumps(rows, indent=2))
     if args.json:
         print(json.dumps(rows, indent=2))
         return 0

@@ -31,6 +31,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from shared_control.checks import check_writable_folder, write_result
+
 COMMAND = "bench perception"
 
 
@@ -196,6 +198,7 @@ def _nees(seeds: int) -> dict[str, dict[str, Any]]:
 
 
 def main(args: argparse.Namespace) -> int:
+    check_writable_folder("--out", args.out)  # before any work: the results go there
     import os
 
     from shared_control.errors import InputError
@@ -210,8 +213,7 @@ def main(args: argparse.Namespace) -> int:
                            "approach": _approach(), "nees": _nees(args.seeds),
                            "load_average": list(os.getloadavg())}
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "perception.json").write_text(json.dumps(res, indent=2) + "\n", encoding="utf-8")
+    write_result(out, "perception.json", json.dumps(res, indent=2) + "\n")
     if args.json:
         print(json.dumps(res, indent=2))
         return 0

@@ -40,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+from shared_control.checks import check_writable_folder
 from shared_control.errors import InputError
 
 COMMAND = "bench press"
@@ -349,7 +350,7 @@ def parse_set(items: list[str]) -> dict[str, Any]:
 
 
 def main(args: argparse.Namespace) -> int:
-
+    check_writable_folder("--out", args.out)  # before any work: the results go there
     extra = parse_set(args.set)
     def say(line: str) -> None:
         print(line, flush=True)

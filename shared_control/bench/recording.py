@@ -220,6 +220,9 @@ def measure(scenario, out: Path, repeats: int = 2, long_trial: bool = True) -> d
 
 
 def main(args: argparse.Namespace) -> int:
+    from shared_control.checks import check_writable_folder
+
+    check_writable_folder("--out", args.out)  # before any work: the results go there
     os.environ.setdefault("MUJOCO_GL", "egl")  # before MuJoCo is first imported: headless camera images
     from shared_control.errors import ScenarioError
     from shared_control.scenario import load_scenario

@@ -40,6 +40,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from shared_control.checks import check_writable_folder, write_result
+
 COMMAND = "bench ring"
 #: Version of a stored trial's fields; rows of another version are run again.
 ROW_VERSION = 1
@@ -353,6 +355,7 @@ def table(lines: Sequence[Mapping[str, Any]]) -> str:
 
 
 def main(args: argparse.Namespace) -> int:
+    check_writable_folder("--out", args.out)  # before any work: the results go there
     from shared_control.errors import InputError
     from shared_control.study.tuning import parse_train_seeds, parse_tune
 
@@ -390,8 +393,7 @@ def main(args: argparse.Namespace) -> int:
            "speed_limit_m_per_s": RING_RULE.speed_m_per_s, "load_average": os.getloadavg()[0],
            "cpu_s": sum(r.get("cpu_s", 0.0) for r in rows.values()), "lines": lines,
            "rings": who_feeds(rows, [*train, *(held or [])])}
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "ring.json").write_text(json.dumps(res, indent=1) + "\n")
+    write_result(out, "ring.json", json.dumps(res, indent=1) + "\n")
     if args.json:
         print(json.dumps(res, indent=1))
         return 0

@@ -21,6 +21,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from shared_control.checks import check_writable_folder
+
 COMMAND = "bench study"
 
 
@@ -44,6 +46,7 @@ def _same(a: list[dict], b: list[dict]) -> tuple[bool, str]:
 
 
 def main(args: argparse.Namespace) -> int:
+    check_writable_folder("--out", args.out)  # before any work: the results go there
     from shared_control.bench import StealMeter
     from shared_control.errors import InputError
     from shared_control.study.design import build_design, parse_gains

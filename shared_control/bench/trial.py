@@ -36,6 +36,8 @@ import statistics
 import time
 from pathlib import Path
 
+from shared_control.checks import check_writable_folder, write_result
+
 COMMAND = "bench trial"
 
 
@@ -290,8 +292,7 @@ def _main_friction(args: argparse.Namespace, sc) -> int:
     res = compare_friction(sc, models, args.repeats, args.cpu_time)
     res["scenario"], res["gains"] = sc.name, sc.guidance.mode
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "trial_friction.json").write_text(json.dumps(res, indent=1))
+    write_result(out, "trial_friction.json", json.dumps(res, indent=1))
     if args.json:
         print(json.dumps(res, indent=1))
         return 0
@@ -306,6 +307,7 @@ def _main_friction(args: argparse.Namespace, sc) -> int:
 
 
 def main(args: argparse.Namespace) -> int:
+    check_writable_folder("--out", args.out)  # before any work: the results go there
     from shared_control.errors import ScenarioError
     from shared_control.scenario import load_scenario
 
@@ -324,8 +326,7 @@ def main(args: argparse.Namespace) -> int:
     res["scenario"] = sc.name
     res["gains"] = sc.guidance.mode
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "trial.json").write_text(json.dumps(res, indent=1))
+    write_result(out, "trial.json", json.dumps(res, indent=1))
     if args.json:
         print(json.dumps(res, indent=1))
         return 0

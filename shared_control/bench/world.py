@@ -25,6 +25,8 @@ import json
 import time
 from pathlib import Path
 
+from shared_control.checks import check_writable_folder, write_result
+
 COMMAND = "bench world"
 
 
@@ -87,6 +89,7 @@ def _time_blocks(world, T_set, ticks: int, repeats: int, cpu: bool) -> dict[str,
 
 
 def main(args: argparse.Namespace) -> int:
+    check_writable_folder("--out", args.out)  # before any work: the results go there
     import mujoco
     import numpy as np
 
@@ -136,8 +139,7 @@ def main(args: argparse.Namespace) -> int:
         results["insertion_grid_all_as_expected"] = all(g["as_expected"] for g in grid)
 
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "world.json").write_text(json.dumps(results, indent=2))
+    write_result(out, "world.json", json.dumps(results, indent=2))
     if args.json:
         print(json.dumps(results, indent=2))
     else:

@@ -34,6 +34,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from shared_control.checks import check_writable_folder, write_result
 from shared_control.uncertainty import compound, cubature, montecarlo, se3
 
 COMMAND = "reproduce banana"
@@ -200,12 +201,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    check_writable_folder("--out", args.out)  # before any work: the results go there
     result = compute(args.runs, args.seed, backend="numba")
     text = format_report(result)
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "banana.txt").write_text(text + "\n")
-    (out / "banana.json").write_text(json.dumps(result, indent=2) + "\n")
+    write_result(out, "banana.txt", text + "\n")
+    write_result(out, "banana.json", json.dumps(result, indent=2) + "\n")
     print(json.dumps(result, indent=2) if args.json else text)
     if not args.json:
         print(f"\nwritten: {out / 'banana.txt'}, {out / 'banana.json'}")

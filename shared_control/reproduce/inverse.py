@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from shared_control.checks import check_writable_folder, write_result
 from shared_control.uncertainty import inverse as inv
 from shared_control.uncertainty import se3
 from shared_control.uncertainty.compound import compose_chain
@@ -220,12 +221,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    check_writable_folder("--out", args.out)  # before any work: the results go there
     result = run(args.seed)
     text = render(result)
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "inverse.txt").write_text(text + "\n")
-    (out / "inverse.json").write_text(json.dumps(result, indent=2) + "\n")
+    write_result(out, "inverse.txt", text + "\n")
+    write_result(out, "inverse.json", json.dumps(result, indent=2) + "\n")
     print(json.dumps(result, indent=2) if args.json else text)
     if not args.json:
         print(f"\nwritten: {out / 'inverse.txt'}, {out / 'inverse.json'}")

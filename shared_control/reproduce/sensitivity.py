@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from shared_control.checks import check_writable_folder, write_result
 from shared_control.uncertainty import sensitivity as sens
 
 COMMAND = "reproduce sensitivity"
@@ -181,14 +182,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    check_writable_folder("--out", args.out)  # before any work: the results go there
     result = run()
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out.mkdir(parents=True, exist_ok=True)  # the plots go there first
     files = plot(result, out)
     text = render(result)
     public = _public(result)
-    (out / "sensitivity.txt").write_text(text + "\n")
-    (out / "sensitivity.json").write_text(json.dumps(public, indent=2) + "\n")
+    write_result(out, "sensitivity.txt", text + "\n")
+    write_result(out, "sensitivity.json", json.dumps(public, indent=2) + "\n")
     print(json.dumps(public, indent=2) if args.json else text)
     if not args.json:
         print("\nwritten: " + ", ".join(str(p) for p in [*files, out / "sensitivity.txt", out / "sensitivity.json"]))

@@ -45,6 +45,8 @@ from typing import Any
 
 import numpy as np
 
+from shared_control.checks import check_writable_folder, write_result
+
 COMMAND = "reproduce validation"
 DISTANCES = (0.62, 0.79, 0.94, 1.053)
 DEFAULT_SEED = 20180131
@@ -282,6 +284,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    check_writable_folder("--out", args.out)  # before any work: the results go there
     from shared_control.errors import InputError
 
     for name in ("frames", "trials"):
@@ -289,9 +292,8 @@ def main(args: argparse.Namespace) -> int:
             raise InputError(f"--{name}: expected a whole number >= 2, got {getattr(args, name)}")
     res = run(args.seed, args.frames, args.trials)
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "validation.json").write_text(json.dumps(res, indent=1))
+    write_result(out, "validation.json", json.dumps(res, indent=1))
     text = report(res)
-    (out / "validation.txt").write_text(text + "\n")
+    write_result(out, "validation.txt", text + "\n")
     print(json.dumps(res, indent=1) if args.json else text)
     return 0
