@@ -6,7 +6,9 @@ runs the default scenario (``lab_6dof``, sigma.7 class master; ``--scenario`` fo
 channel set by ``--delay-ms`` and ``--loss`` and the passivity by ``--passivity``, times every
 component's calls in the trial (as ``bench trial --breakdown``) and reports what the loop itself
 costs beyond ``World.step``, the operator and perception: ``loop / World.step`` (target: the loop
-adds at most 30 % to its own ``World.step``). Timings on a shared machine vary with its load.
+adds at most 30 % to its own ``World.step``). The trial steps its world inside its compiled runs,
+where a step cannot be timed alone, so ``World.step`` is its time replayed on the trial's own states
+(``us_per_step_world_replay`` of ``bench trial``). Timings on a shared machine vary with its load.
 """
 
 from __future__ import annotations
@@ -50,7 +52,7 @@ def main(args: argparse.Namespace) -> int:
         backward=dataclasses.replace(c.backward, **ch)))
     res = measure(sc, args.repeats, args.cpu_time, breakdown=True)
     b = res["breakdown_us_per_tick"]
-    world_us = b.get("world.step", 0.0)
+    world_us = res["us_per_step_world_replay"]  # the trial's steps run inside its compiled runs: replayed
     others = sum(v for k, v in b.items() if k != "physics")
     loop_us = res["us_per_tick_trial"] - others - res["timer_us_per_tick"]
     res.update(scenario=sc.name, passivity=args.passivity, delay_ms=args.delay_ms, loss=args.loss,
@@ -64,7 +66,7 @@ def main(args: argparse.Namespace) -> int:
         return 0
     print(f"bench loop: {sc.name}, passivity {args.passivity}, {args.delay_ms} ms each way, {100 * args.loss:g} % loss "
           f"({res['clock']} clock, median of {args.repeats} trials)")
-    print(f"  World.step in the trial                  {world_us:8.1f} us/tick")
+    print(f"  World.step on the trial's states        {world_us:8.1f} us/tick")
     print(f"  the loop beyond it, operator, perception {loop_us:8.1f} us/tick (timers' own cost removed)")
     print(f"  the loop adds {100 * res['overhead']:.1f} % to its own World.step "
           f"(target <= {100 * TARGET_OVERHEAD:.0f} %: {'met' if res['meets_target'] else 'NOT met'})")
