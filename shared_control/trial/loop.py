@@ -288,9 +288,7 @@ class TrialLoop:
         except FloatingPointError as exc:
             self.signals.used = self.k
             out = "failed", f"non-finite arithmetic: {exc}"
-        k0 = self._filled  # the rows fill_rows filled from the start on are final (each row depends on earlier rows only)
-        self._hold_estimate_rows(k0)
-        self._derived_signals(k0)
+        self.fill_rows(self._filled, self.signals.used)  # the rows filled from the start on are final
         return out
 
     def fill_rows(self, k0: int, k1: int) -> None:
@@ -300,12 +298,15 @@ class TrialLoop:
         ``progress`` callback with rows the loop has finished (``k1`` at most the current tick). A row's
         derived and held values depend on that row and earlier ones only, and are computed row by row
         alike in any batch, so calling this changes no signal and no metric; the end of :meth:`run`
-        fills only the rows after those filled without a gap from row 0.
+        fills only the rows after those filled without a gap from row 0, and so does this (a row is
+        filled once: those are final, each row depending on earlier rows only).
         """
+        if k0 <= self._filled:
+            k0, self._filled = self._filled, max(self._filled, k1)
+        if k1 <= k0:
+            return
         self._hold_estimate_rows(k0, k1)
         self._derived_signals(k0, k1)
-        if k0 <= self._filled:
-            self._filled = max(self._filled, k1)
 
     def _derived_signals(self, k0: int = 0, k1: int | None = None) -> None:
         """Signals derived from others after the loop: contact, the gain diagonal, the 6-DoF slave's
