@@ -78,11 +78,17 @@ class CameraView:
         self.gl_error: str | None = None
 
     def log_static(self, rec) -> None:
+        """The ``Pinhole`` (static; converted once per process and camera)."""
         import rerun as rr
 
-        rec.log("world/camera/image", rr.Pinhole(image_from_camera=self.K, resolution=[self.width, self.height],
-                                                 camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=0.1),
-                static=True)
+        from shared_control.recording.columns import log_static, static_items
+
+        def build() -> list[tuple[str, object]]:
+            return [("world/camera/image", rr.Pinhole(image_from_camera=self.K, resolution=[self.width, self.height],
+                                                      camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=0.1))]
+
+        for entity, comps in static_items(("pinhole", self.width, self.height, self.K.tobytes()), build):
+            log_static(rec, entity, comps)
 
     def _render(self, qpos: Array) -> bytes | None:
         """JPEG bytes of the camera image at ``qpos``, or None without OpenGL (the reason in :attr:`gl_error`)."""
