@@ -19,6 +19,7 @@ from shared_control.recording.camera import intrinsics
 from shared_control.recording.events import jam_intervals
 from shared_control.recording.uncertainty import (
     axis_cone,
+    largest_eigenvalue3,
     position_ellipsoids,
     precision_colors,
     precision_fraction,
@@ -153,6 +154,24 @@ def test_precision_fraction_and_colours():
     assert col[1, 0] > 200 and col[1, 1] > 190           # yellow
     assert col[2, 0] == 0 and col[2, 1] > 190            # green
     assert tuple(col[3]) == (128, 128, 128, 255)
+
+
+def test_closed_form_largest_eigenvalue_is_the_symmetric_solver_s():
+    """As ``eigvalsh`` to rounding for random covariances over many scales, nearly singular and
+    rank-deficient ones and multiples of the identity (``p = 0``); to ~sqrt(eps) where the two
+    largest eigenvalues coincide (``acos`` at -1), as its docstring says."""
+    rng = np.random.default_rng(7)
+    X = rng.normal(size=(3000, 3, 3)) * 10.0 ** rng.uniform(-8, 4, size=(3000, 1, 1))
+    S = X @ np.swapaxes(X, 1, 2)
+    w, free = np.array([1.0, 1e-6, 1e-12]), np.array([1.0, 1.0, 0.0])
+    cases = [(S, 1e-12), (S * w[:, None] * w[None, :], 1e-12), (S * free[:, None] * free[None, :], 1e-12),
+             (np.eye(3) * 10.0 ** rng.uniform(-8, 4, size=(50, 1, 1)), 1e-12), (np.zeros((1, 3, 3)), 0.0),
+             (np.array([[[2.0, 0.0, 0.0], [0.0, 2.0, 0.0], [0.0, 0.0, 1.0]]]), 1e-7)]
+    for M, tol in cases:
+        ref = np.linalg.eigvalsh(M)[..., -1]
+        assert np.all(np.abs(largest_eigenvalue3(M) - ref) <= tol * np.abs(M).max(axis=(-1, -2)))
+    R = se3.exp(np.array([0.0, 0.0, 0.0, 0.3, -0.2, 0.5]))[:3, :3]
+    assert largest_eigenvalue3(R @ np.diag([4.0, 1.0, 0.25]) @ R.T) == pytest.approx(4.0, rel=1e-13)
 
 
 def test_intrinsics_match_the_worlds_camera_matrix():

@@ -89,8 +89,33 @@ def precision_fraction(cov_hole: Array, tolerance_m: Array) -> Array:
     ok = np.isfinite(Z).all(axis=(-1, -2))
     out = np.full(Z.shape[:-2], np.nan)
     if ok.any():
-        out[ok] = 1.0 / (1.0 + np.linalg.eigvalsh(0.5 * (Z[ok] + np.swapaxes(Z[ok], -1, -2)))[..., -1])
+        out[ok] = 1.0 / (1.0 + largest_eigenvalue3(Z[ok]))
     return out
+
+
+def largest_eigenvalue3(S: Array) -> Array:
+    """The largest eigenvalue (...,) of symmetric 3 x 3 matrices ``S`` (..., 3, 3), in closed form.
+
+    The trigonometric solution of the characteristic cubic (Smith 1961): with ``q = tr(S) / 3``,
+    ``p = sqrt(tr((S - q I)^2) / 6)`` and ``r = det((S - q I) / p) / 2`` (clipped to [-1, 1]),
+    ``lambda_max = q + 2 p cos(acos(r) / 3)``; ``q`` when ``p = 0`` (``S = q I``), of ``S``
+    symmetrised (each off-diagonal pair replaced by its mean).
+    Agrees with ``numpy.linalg.eigvalsh(S)[..., -1]`` to rounding, except where the two largest
+    eigenvalues (nearly) coincide: ``acos`` is steep at -1, the error grows to ~sqrt(eps) relative
+    (``tests/test_recording_parts.py``), far below what a colour or a plotted precision shows.
+    """
+    S = np.asarray(S, dtype=float)
+    a, b, c = S[..., 0, 0], S[..., 1, 1], S[..., 2, 2]
+    d = 0.5 * (S[..., 0, 1] + S[..., 1, 0])
+    e = 0.5 * (S[..., 0, 2] + S[..., 2, 0])
+    f = 0.5 * (S[..., 1, 2] + S[..., 2, 1])
+    q = (a + b + c) / 3.0
+    a, b, c = a - q, b - q, c - q
+    p = np.sqrt((a * a + b * b + c * c + 2.0 * (d * d + e * e + f * f)) / 6.0)
+    det = a * (b * c - f * f) - d * (d * c - f * e) + e * (d * f - b * e)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = np.clip(np.where(p > 0.0, 0.5 * det / (p * p * p), 0.0), -1.0, 1.0)
+    return q + 2.0 * p * np.cos(np.arccos(r) / 3.0)
 
 
 def precision_colors(s: Array, alpha: int = 255) -> NDArray[np.uint8]:
