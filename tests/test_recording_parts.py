@@ -358,6 +358,8 @@ def test_fast_columns_are_the_archetypes_own():
     _columns_equal([column(rr.LineStrips3D, "colors", rgba[:n])], rr.LineStrips3D.columns(colors=rgba[:n]))
     s = rng.standard_normal((n, 5))
     _columns_equal([column(rr.Scalars, "scalars", s, np.full(n, 5))], rr.Scalars.columns(scalars=s))
+    _columns_equal([column(rr.Scalars, "scalars", s, 5)], rr.Scalars.columns(scalars=s))  # one width for all rows
+    _columns_equal(columns(rr.Arrows3D, m, vectors=v3), rr.Arrows3D.columns(vectors=v3).partition(lengths))
     strips = [rng.standard_normal((k + 2, 2)) for k in range(n * m)]
     strips[3] = np.zeros((0, 2))  # an outline not drawn
     _columns_equal(columns(rr.LineStrips2D, lengths, strips=strips, colors=rgba),

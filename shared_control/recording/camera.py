@@ -162,7 +162,7 @@ class CameraView:
         send(rec, "world/camera/image/hole_est", times,
              [column(rr.Points2D, "positions", np.concatenate(est_pts), [len(p) for p in est_pts])])
         send(rec, "world/camera/image/ellipses", times, columns(
-            rr.LineStrips2D, np.full(n, m), strips=ell, colors=np.repeat(color, m, axis=0)))
+            rr.LineStrips2D, m, strips=ell, colors=np.repeat(color, m, axis=0)))
         return len(blobs)
 
 

@@ -69,6 +69,25 @@ def _field(archetype: type, field: str) -> tuple[Any, type, Any]:
     return desc, batch, batch._ARROW_DATATYPE
 
 
+@cache
+def _form(arrow_type: Any) -> str:
+    """Which of :func:`batch_array`'s numpy forms an arrow type takes: ``f64``, ``f32xN``, ``rgba``,
+    ``strips2d``, ``str`` or ``""`` (through the batch class)."""
+    import pyarrow as pa
+
+    t = arrow_type
+    if t == pa.float64():
+        return "f64"
+    if pa.types.is_fixed_size_list(t) and t.value_type == pa.float32():
+        return "f32xN"
+    if t == pa.uint32():
+        return "rgba"
+    if (pa.types.is_list(t) and pa.types.is_fixed_size_list(t.value_type) and t.value_type.list_size == 2
+            and t.value_type.value_type == pa.float32()):
+        return "strips2d"
+    return "str" if t == pa.string() else ""
+
+
 def batch_array(batch: type, arrow_type: Any, data: Any):
     """``batch(data).as_arrow_array()``, built from numpy when ``data`` is one of the recording's forms.
 
@@ -79,27 +98,24 @@ def batch_array(batch: type, arrow_type: Any, data: Any):
     """
     import pyarrow as pa
 
-    t = arrow_type
+    t, form = arrow_type, _form(arrow_type)
     if isinstance(data, np.ndarray):
-        if t == pa.float64():
+        if form == "f64":
             return pa.array(np.ascontiguousarray(data, dtype=np.float64).reshape(-1))
-        if (pa.types.is_fixed_size_list(t) and t.value_type == pa.float32() and data.ndim == 2
-                and data.shape[1] == t.list_size):
+        if form == "f32xN" and data.ndim == 2 and data.shape[1] == t.list_size:
             return pa.FixedSizeListArray.from_arrays(pa.array(np.ascontiguousarray(data, dtype=np.float32).reshape(-1)),
                                                      type=t)
-        if t == pa.uint32() and data.dtype == np.uint8 and data.ndim == 2 and data.shape[1] == 4 and len(data) > 1:
+        if form == "rgba" and data.dtype == np.uint8 and data.ndim == 2 and data.shape[1] == 4 and len(data) > 1:
             abgr = np.ascontiguousarray(data[:, ::-1])  # as rerun packs it: bytes a, b, g, r of a little-endian uint32
             return pa.array(abgr.view("<u4").reshape(-1).astype(np.uint32), type=t)
     elif isinstance(data, list) and data:
-        if (pa.types.is_list(t) and pa.types.is_fixed_size_list(t.value_type) and t.value_type.list_size == 2
-                and t.value_type.value_type == pa.float32()
-                and all(isinstance(s, np.ndarray) and s.ndim == 2 and s.shape[1] == 2 for s in data)):
+        if form == "strips2d" and all(isinstance(s, np.ndarray) and s.ndim == 2 and s.shape[1] == 2 for s in data):
             offsets = np.zeros(len(data) + 1, dtype=np.int32)
             np.cumsum([len(s) for s in data], out=offsets[1:])
             flat = np.concatenate(data).astype(np.float32).reshape(-1)
             inner = pa.FixedSizeListArray.from_arrays(pa.array(flat), type=t.value_type)
             return pa.ListArray.from_arrays(pa.array(offsets), inner, type=t)
-        if t == pa.string() and all(isinstance(s, str) for s in data):
+        if form == "str" and all(isinstance(s, str) for s in data):
             return pa.array(data, type=t)
     return batch(data).as_arrow_array()
 
@@ -107,8 +123,8 @@ def batch_array(batch: type, arrow_type: Any, data: Any):
 def column(archetype: type, field: str, data: Any, lengths: Any = None) -> Column:
     """``archetype.columns(**{field: data}).partition(lengths)``'s column of ``field``.
 
-    ``lengths`` (rows,): how many of the batch's elements each row holds (default one each); for
-    ``Scalars``, whose batch is flat, give the row width repeated.
+    ``lengths`` (rows,): how many of the batch's elements each row holds (default one each), or one
+    whole number for every row alike; for ``Scalars``, whose batch is flat, give the row width.
     """
     import pyarrow as pa
 
@@ -116,6 +132,10 @@ def column(archetype: type, field: str, data: Any, lengths: Any = None) -> Colum
     values = batch_array(batch, t, data)
     if lengths is None:
         offsets = np.arange(len(values) + 1, dtype=np.int32)
+    elif isinstance(lengths, (int, np.integer)):
+        if lengths < 1 or len(values) % lengths:
+            raise ValueError(f"{field}: {len(values)} elements are not rows of {lengths}")
+        offsets = np.arange(0, len(values) + 1, int(lengths), dtype=np.int32)
     else:
         offsets = np.zeros(len(lengths) + 1, dtype=np.int32)
         np.cumsum(lengths, out=offsets[1:])
@@ -127,22 +147,28 @@ def columns(archetype: type, lengths: Any = None, **fields: Any) -> list[Column]
     return [column(archetype, f, v, lengths) for f, v in fields.items()]
 
 
-def send(rec, entity: str, times_s: np.ndarray, cols: Iterable[Any]) -> None:
+def timeline(times_s: np.ndarray):
+    """The ``sim_time`` index column of times ``(rows,)`` [s], as ``rr.TimeColumn("sim_time", duration=times_s)``
+    builds it (nanoseconds, truncated); one for the several entities sent at the same rows."""
+    import pyarrow as pa
+
+    return pa.array((np.asarray(times_s, dtype=float) * 1e9).astype("timedelta64[ns]"), pa.duration("ns"))
+
+
+def send(rec, entity: str, times_s: Any, cols: Iterable[Any]) -> None:
     """``rec.send_columns(entity, indexes=[rr.TimeColumn("sim_time", duration=times_s)], columns=cols)``.
 
-    ``times_s`` (rows,) [s]; every column has one row per time.
+    ``times_s`` (rows,) [s], or their :func:`timeline`; every column has one row per time.
     """
     import pyarrow as pa
     import rerun_bindings
 
-    t = np.asarray(times_s, dtype=float)
+    t = times_s if isinstance(times_s, pa.Array) else timeline(times_s)
     comps = {c.component_descriptor(): c.as_arrow_array() for c in cols}  # Columns, or the SDK's ComponentColumns
     for d, a in comps.items():
         if len(a) != len(t):
             raise ValueError(f"{entity}: column {d} has {len(a)} rows for {len(t)} times")
-    rerun_bindings.send_arrow_chunk(entity, timelines={"sim_time": pa.array((t * 1e9).astype("timedelta64[ns]"),
-                                                                            pa.duration("ns"))},
-                                    components=comps, recording=rec.to_native())
+    rerun_bindings.send_arrow_chunk(entity, timelines={"sim_time": t}, components=comps, recording=rec.to_native())
 
 
 def batches_of(entity: Any) -> list:

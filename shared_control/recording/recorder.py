@@ -272,9 +272,12 @@ class TrialRecorder:
         series.send_block(rec, A, {"signal": _rows(k0, k1, P["signal"]), "pose": pr, "vision": vis}, dt, self.ctx)
         T_wc_pose = None
         if len(pr):
-            T_wc_pose = self.scene.send_poses(rec, pr * dt, take(A["qpos"], pr))
+            from shared_control.recording.columns import timeline
+
+            tp = timeline(pr * dt)  # the pose rows' times, for the scene and the arrows
+            T_wc_pose = self.scene.send_poses(rec, tp, take(A["qpos"], pr))
             self._send_estimate(rec, A, pr, dt)
-            self._send_forces(rec, A, pr, dt)
+            self._send_forces(rec, A, pr, tp)
         ir = _rows(k0, k1, P["image"])
         if len(ir):
             at = np.searchsorted(pr, ir)
@@ -328,7 +331,7 @@ class TrialRecorder:
         half, quat = position_ellipsoids(C, np.array([self.scales3[p] for p in probs]))  # one per probability
         half, quat = half.reshape(-1, 3), np.repeat(quat, len(probs), axis=0)
         send(rec, "world/hole_est/ellipsoids", t, columns(
-            rr.Ellipsoids3D, np.full(n, len(probs)), half_sizes=half, quaternions=quat,
+            rr.Ellipsoids3D, len(probs), half_sizes=half, quaternions=quat,
             colors=np.repeat(colors, len(probs), axis=0)))
         ang, roll = axis_cone(C, self.scales2[probs[-1]])
         L = CONE_LENGTH_M
@@ -337,13 +340,13 @@ class TrialRecorder:
         send(rec, "world/hole_est/cone", t, [*columns(rr.Transform3D, quaternion=qz, scale=scale),
                                               column(rr.LineStrips3D, "colors", colors)])
 
-    def _send_forces(self, rec, A: dict, pr: np.ndarray, dt: float) -> None:
+    def _send_forces(self, rec, A: dict, pr: np.ndarray, t) -> None:
+        """The arrows and the handle at pose rows ``pr``, sent at ``t`` (their :func:`~.columns.timeline`)."""
         import rerun as rr
 
         from shared_control.recording.columns import columns, send
         from shared_control.recording.scene import rotvec_xyzw
 
-        t = pr * dt
         n = len(pr)
         sf = self.ctx.force_scale
         f_hand = take(A["f_hand"], pr)
@@ -358,7 +361,7 @@ class TrialRecorder:
                                         ("master/forces", mas, p_m, MASTER_ARROW_M_PER_N)):
             v = k * np.stack(vecs, axis=1).reshape(4 * n, 3)  # row i: its four arrows
             o = np.repeat(origin, 4, axis=0)
-            send(rec, entity, t, columns(rr.Arrows3D, np.full(n, 4), vectors=v, origins=o))
+            send(rec, entity, t, columns(rr.Arrows3D, 4, vectors=v, origins=o))
         q = np.tile([0.0, 0.0, 0.0, 1.0], (n, 1)) if self.ctx.one_dof else rotvec_xyzw(take(A["r_master"], pr))
         send(rec, "master/handle", t, columns(rr.Transform3D, translation=p_m, quaternion=q))
 

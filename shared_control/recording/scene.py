@@ -256,7 +256,8 @@ class SceneModel:
         return self.data
 
     def send_poses(self, rec, times: Array, qpos: Array) -> Array:
-        """Send the moving geoms' and the camera's poses at ``times`` [s]; returns ``T_world_camera`` (N, 4, 4).
+        """Send the moving geoms' and the camera's poses at ``times`` [s] (N,) (or their
+        :func:`~shared_control.recording.columns.timeline`); returns ``T_world_camera`` (N, 4, 4).
 
         A group whose poses have not changed (by more than :data:`STILL`) since the last ones sent is
         skipped for the block (the viewer keeps its latest poses): the camera arm once it holds.
@@ -276,7 +277,7 @@ class SceneModel:
             k = p.shape[1]
             kind = entity.rsplit("/", 1)[1]
             centres, quats = p.reshape(-1, 3), q.reshape(-1, 4)
-            lengths = np.full(n, k)
+            lengths = k
             if kind == "capsules":
                 cols = columns(rr.Capsules3D, lengths, translations=centres, quaternions=quats)
             else:

@@ -181,9 +181,10 @@ def send_block(rec, A: dict, rows: dict[str, Array], tick_s: float, ctx: Context
     """Send every entity at its rows (``rows["signal"]``, ``rows["pose"]``, ``rows["vision"]``); returns the calls made."""
     import rerun as rr
 
-    from shared_control.recording.columns import column, send
+    from shared_control.recording.columns import column, send, timeline
 
     calls = 0
+    timelines: dict[str, object] = {}  # one per sampling (the passivity entities at the signals' rows)
     sig = rows["signal"]
     pose = rows["pose"]
     est = pose[np.isfinite(A["cov"][:, 0, 0][pose])] if len(pose) else pose
@@ -193,6 +194,9 @@ def send_block(rec, A: dict, rows: dict[str, Array], tick_s: float, ctx: Context
         if not len(r):
             continue
         v = s.values(A, r, ctx)
-        send(rec, s.entity, r * tick_s, [column(rr.Scalars, "scalars", v, np.full(len(r), v.shape[1]))])
+        key = "signal" if s.sample == "passivity" else s.sample
+        if key not in timelines:
+            timelines[key] = timeline(r * tick_s)
+        send(rec, s.entity, timelines[key], [column(rr.Scalars, "scalars", v, v.shape[1])])
         calls += 1
     return calls
