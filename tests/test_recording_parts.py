@@ -216,6 +216,34 @@ def test_scene_poses_equal_the_worlds():
     np.testing.assert_allclose(p[1, 0], w.data.geom_xpos[g] - half, atol=1e-12)
 
 
+def test_a_released_scene_s_data_serves_the_next_scene_of_its_model_only():
+    """The next scene of the same model structure poses from the released ``MjData``, reset, exactly as
+    from a new one; a model of another structure gets its own."""
+    import mujoco
+
+    from shared_control.recording.scene import SceneModel
+    from shared_control.sim.world import World
+
+    w = World()
+    q = np.stack([w.data.qpos + 0.01 * k for k in range(3)])
+    first = SceneModel(w.model)
+    d = first.data
+    d.qpos[:] = 1.0  # a used data: the next scene must not see it
+    want = first.poses(q)
+    first.release()
+    again = SceneModel(w.model)
+    assert again.data is d and again.digest() == SceneModel(w.model).digest()
+    got = again.poses(q)
+    np.testing.assert_array_equal(got[1], want[1])
+    for entity in want[0]:
+        for a, b in zip(got[0][entity], want[0][entity]):
+            np.testing.assert_array_equal(a, b)
+    again.release()
+    other = mujoco.MjModel.from_xml_string(
+        "<mujoco><worldbody><camera name='camera'/><body><freejoint/><geom size='0.1'/></body></worldbody></mujoco>")
+    assert SceneModel(other).data is not d
+
+
 def test_jam_intervals_count_as_the_metrics_rule():
     rng = np.random.default_rng(1)
     dt, n = 0.001, 6000

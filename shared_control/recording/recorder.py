@@ -389,6 +389,7 @@ class TrialRecorder:
         send_property(rec, "record", _values({"json": json.dumps(result.to_dict())}))
         rec.disconnect()  # flushes what is pending, writes the footer and closes the file
         self._rec = None
+        self.scene.release()
         if self.writing != self.path:
             import os
 

@@ -18,6 +18,7 @@ drawn lead the tip signals by one tick (0.02 mm at 20 mm/s).
 from __future__ import annotations
 
 import hashlib
+import threading
 from typing import Any
 
 import mujoco
@@ -31,6 +32,28 @@ RX180 = np.diag([1.0, -1.0, -1.0])
 PLANE_HALF_THICKNESS_M = 0.0005
 #: Largest change [m, quaternion units] of a body's pose over a block for which it is not sent again.
 STILL = 1e-9
+#: Private ``MjData`` of released scenes (:meth:`SceneModel.release`) by model structure, for the next
+#: scene of that structure (allocating one, with the model's arena, is most of a scene's setup).
+_SPARE: dict[tuple[int, int, int], mujoco.MjData] = {}
+_SPARE_LOCK = threading.Lock()
+SPARE_KEPT = 4
+
+
+def _structure(model: mujoco.MjModel) -> tuple[int, int, int]:
+    """What an ``MjData`` must match to serve ``model``: MuJoCo's compilation signature (the one
+    ``mj_copyData`` checks) and the sizes of its buffer and arena."""
+    return int(model.signature), int(model.nbuffer), int(model.narena)
+
+
+def _private_data(model: mujoco.MjModel) -> mujoco.MjData:
+    """A fresh ``MjData`` of ``model``: a released one of the same structure reset to the model's
+    defaults (``mj_resetData``, as a new one is made), else a new one."""
+    with _SPARE_LOCK:
+        d = _SPARE.pop(_structure(model), None)
+    if d is None:
+        return mujoco.MjData(model)
+    mujoco.mj_resetData(model, d)
+    return d
 
 
 def xyzw(q_wxyz: Array) -> Array:
@@ -113,7 +136,7 @@ class SceneModel:
 
     def __init__(self, model: mujoco.MjModel) -> None:
         self.model = model
-        self.data = mujoco.MjData(model)  # private: posed from recorded qpos, never stepped
+        self.data = _private_data(model)  # private: posed from recorded qpos, never stepped
         m = model
         self.body_names = [m.body(b).name or f"body{b}" for b in range(m.nbody)]
         geoms = [g for g in range(m.ngeom) if int(m.geom_type[g]) in _KINDS]  # meshes, height fields: none here
@@ -131,6 +154,15 @@ class SceneModel:
         self._mount = int(m.cam_bodyid[self.cam_id])
         self._last_sent: dict = {}
         mujoco.mj_kinematics(m, self.data)
+
+    def release(self) -> None:
+        """Hand the private ``MjData`` to the next scene of the same model structure; this scene is done."""
+        d = self.data
+        del self.data
+        with _SPARE_LOCK:
+            if len(_SPARE) >= SPARE_KEPT:
+                _SPARE.clear()
+            _SPARE[_structure(self.model)] = d
 
     def entity(self, body: int) -> str:
         return f"world/bodies/{self.body_names[body]}"
