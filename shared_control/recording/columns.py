@@ -211,7 +211,8 @@ def take(a: np.ndarray, rows: np.ndarray) -> np.ndarray:
 
 
 def static_items(key: Hashable, build: Callable[[], list[tuple[str, Any]]]) -> list[tuple[str, dict]]:
-    """``[(entity, {descriptor: arrow array}), ...]`` of ``build()``'s ``[(entity, archetype), ...]``, built once per key.
+    """``[(entity, {descriptor: arrow array}), ...]`` of ``build()``'s ``[(entity, archetype or component
+    batches), ...]``, built once per key.
 
     For the static part of a recording, the same for every trial of a scene: ``key`` must name
     everything ``build`` reads. :func:`log_static` of an item logs what
@@ -219,7 +220,7 @@ def static_items(key: Hashable, build: Callable[[], list[tuple[str, Any]]]) -> l
     """
     items = _STATIC.get(key)
     if items is None:
-        items = [(entity, components_of(arch.as_component_batches())) for entity, arch in build()]
+        items = [(entity, components_of(batches_of(arch))) for entity, arch in build()]
         _STATIC[key] = items
         while len(_STATIC) > STATIC_KEPT:
             _STATIC.popitem(last=False)
@@ -306,9 +307,11 @@ def any_values(values: dict[str, Any]) -> list:
     return out
 
 
-def send_property(rec, name: str, batches: Iterable[Any]) -> None:
-    """``rec.send_property(name, batches)`` (static, under ``/__properties/<name>``)."""
+def send_property(rec, name: str, batches: Iterable[Any] | dict) -> None:
+    """``rec.send_property(name, batches)`` (static, under ``/__properties/<name>``); ``batches`` may be
+    their ``{descriptor: arrow array}`` already (:func:`components_of`, :func:`static_items`)."""
     import rerun_bindings
 
-    rerun_bindings.log_arrow_msg(rerun_bindings.new_property_entity_path([name]), components=components_of(batches),
+    comps = batches if isinstance(batches, dict) else components_of(batches)
+    rerun_bindings.log_arrow_msg(rerun_bindings.new_property_entity_path([name]), components=comps,
                                  static_=True, recording=rec.to_native())

@@ -221,7 +221,12 @@ class TrialRecorder:
         send_property(rec, "trial", _values({"scenario": sc.name, "gains": sc.guidance.mode, "seed": int(sc.seed),
                                             "scenario_digest": digest, "operator_profile": str(sc.operator_profile),
                                             "recording_id": self.recording_id, "tick_s": float(loop.tick_s)}))
-        send_property(rec, "scenario", _values({**_flatten(d), "json": json.dumps(d)}))
+        from shared_control.recording.columns import static_items
+
+        # the resolved scenario is the same for every trial of its digest: converted once per process and digest
+        for name, comps in static_items(("scenario property", digest),
+                                        lambda: [("scenario", _values({**_flatten(d), "json": json.dumps(d)}))]):
+            send_property(rec, name, comps)
         send_property(rec, "settings", _values(self.settings.to_dict()))
 
     def _log_static_estimate(self, rec) -> None:
