@@ -251,18 +251,17 @@ class SceneModel:
         qpos = np.asarray(qpos, dtype=float)
         n = len(qpos)
         ids, bodies, mount = self._ids, self._bodies, self._mount
-        bx, bp = np.empty((n, m.nbody, 4)), np.empty((n, m.nbody, 3))
+        gx, bx, bp = np.empty((n, m.ngeom, 3)), np.empty((n, m.nbody, 4)), np.empty((n, m.nbody, 3))
         kin = mujoco.mj_kinematics
-        q, xq, xp_ = d.qpos, d.xquat, d.xpos  # views of the private MjData's own arrays
-        for i in range(n):  # the bodies' poses copied per row; the geoms' are placed in them after the loop
+        q, g, xq, xp_ = d.qpos, d.geom_xpos, d.xquat, d.xpos  # views of the private MjData's own arrays
+        for i in range(n):  # whole arrays copied per row, the geoms and bodies picked after the loop
             q[:] = qpos[i]
             kin(m, d)
+            gx[i] = g
             bx[i] = xq
             bp[i] = xp_
-        bq, cq, cp = bx[:, bodies], bx[:, mount], bp[:, mount]
-        # a geom in the world, as MuJoCo places it: its body's pose times the geom's pose in its body
-        xp = bp[:, bodies] + np.einsum("ngij,gj->ngi", quat_to_R(bq), m.geom_pos[ids])
-        xq_wxyz = quat_mul(bq, m.geom_quat[ids][None])
+        xp, bq, cq, cp = gx[:, ids], bx[:, bodies], bx[:, mount], bp[:, mount]
+        xq_wxyz = quat_mul(bq, m.geom_quat[ids][None])  # body orientation times the geom's in its body
         # the camera: its mount's pose times the camera's in the mount (MuJoCo's frame, -z forward), then Rx(180)
         qc = quat_mul(quat_mul(cq, m.cam_quat[self.cam_id][None]), _RX180_Q[None])
         Tc = np.tile(np.eye(4), (n, 1, 1))
