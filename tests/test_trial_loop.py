@@ -313,6 +313,10 @@ def test_rows_filled_while_streaming_equal_the_rows_filled_at_the_end():
         assert np.count_nonzero(streamed.estimate_rows) > 100
         for key in plain.signals.arrays:
             np.testing.assert_array_equal(streamed.signals[key], plain.signals[key], err_msg=f"{blocks}: {key}")
+    # rows filled from row 0 on are final: asked again (the recorder's last block after the end), none is refilled
+    plain.signals.arrays["gain_diag"][plain.signals.used - 1] = -1.0
+    plain.fill_rows(plain.signals.used - 10, plain.signals.used)
+    assert (plain.signals.arrays["gain_diag"][plain.signals.used - 1] == -1.0).all()
 
 
 def test_the_tick_overload_resolved_once_is_the_dispatcher_s():
