@@ -238,9 +238,14 @@ class TrialRecorder:
         from shared_control.uncertainty import se3
 
         T = self.T_world_hole_true
-        q = rr.Quaternion(xyzw=xyzw(se3.rotation_to_quaternion(T[:3, :3])))
-        rec.log("world/hole_true", rr.Transform3D(translation=T[:3, 3], quaternion=q),
-                rr.TransformAxes3D(axis_length=0.03), static=True)
+
+        def hole_true() -> list[tuple[str, Any]]:  # as rec.log(entity, transform, axes, static=True) logs them
+            q = rr.Quaternion(xyzw=xyzw(se3.rotation_to_quaternion(T[:3, :3])))
+            return [("world/hole_true", [*rr.Transform3D(translation=T[:3, 3], quaternion=q).as_component_batches(),
+                                         *rr.TransformAxes3D(axis_length=0.03).as_component_batches()])]
+
+        for entity, comps in static_items(("hole_true", T.tobytes()), hole_true):  # the same for a scene's trials
+            log_static(rec, entity, comps)
         probs = self.settings.probabilities
 
         def build() -> list[tuple[str, Any]]:
