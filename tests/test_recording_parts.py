@@ -19,6 +19,7 @@ from shared_control.recording.camera import intrinsics
 from shared_control.recording.events import jam_intervals
 from shared_control.recording.uncertainty import (
     axis_cone,
+    largest_eigenvalue3,
     position_ellipsoids,
     precision_colors,
     precision_fraction,
@@ -155,6 +156,24 @@ def test_precision_fraction_and_colours():
     assert tuple(col[3]) == (128, 128, 128, 255)
 
 
+def test_closed_form_largest_eigenvalue_is_the_symmetric_solver_s():
+    """As ``eigvalsh`` to rounding for random covariances over many scales, nearly singular and
+    rank-deficient ones and multiples of the identity (``p = 0``); to ~sqrt(eps) where the two
+    largest eigenvalues coincide (``acos`` at -1), as its docstring says."""
+    rng = np.random.default_rng(7)
+    X = rng.normal(size=(3000, 3, 3)) * 10.0 ** rng.uniform(-8, 4, size=(3000, 1, 1))
+    S = X @ np.swapaxes(X, 1, 2)
+    w, free = np.array([1.0, 1e-6, 1e-12]), np.array([1.0, 1.0, 0.0])
+    cases = [(S, 1e-12), (S * w[:, None] * w[None, :], 1e-12), (S * free[:, None] * free[None, :], 1e-12),
+             (np.eye(3) * 10.0 ** rng.uniform(-8, 4, size=(50, 1, 1)), 1e-12), (np.zeros((1, 3, 3)), 0.0),
+             (np.array([[[2.0, 0.0, 0.0], [0.0, 2.0, 0.0], [0.0, 0.0, 1.0]]]), 1e-7)]
+    for M, tol in cases:
+        ref = np.linalg.eigvalsh(M)[..., -1]
+        assert np.all(np.abs(largest_eigenvalue3(M) - ref) <= tol * np.abs(M).max(axis=(-1, -2)))
+    R = se3.exp(np.array([0.0, 0.0, 0.0, 0.3, -0.2, 0.5]))[:3, :3]
+    assert largest_eigenvalue3(R @ np.diag([4.0, 1.0, 0.25]) @ R.T) == pytest.approx(4.0, rel=1e-13)
+
+
 def test_intrinsics_match_the_worlds_camera_matrix():
     from shared_control.sim.params import Scene
 
@@ -195,6 +214,34 @@ def test_scene_poses_equal_the_worlds():
     p, q = groups[ent]
     half = w.model.geom_size[g, 1] * w.data.geom_xmat[g].reshape(3, 3)[:, 2]
     np.testing.assert_allclose(p[1, 0], w.data.geom_xpos[g] - half, atol=1e-12)
+
+
+def test_a_released_scene_s_data_serves_the_next_scene_of_its_model_only():
+    """The next scene of the same model structure poses from the released ``MjData``, reset, exactly as
+    from a new one; a model of another structure gets its own."""
+    import mujoco
+
+    from shared_control.recording.scene import SceneModel
+    from shared_control.sim.world import World
+
+    w = World()
+    q = np.stack([w.data.qpos + 0.01 * k for k in range(3)])
+    first = SceneModel(w.model)
+    d = first.data
+    d.qpos[:] = 1.0  # a used data: the next scene must not see it
+    want = first.poses(q)
+    first.release()
+    again = SceneModel(w.model)
+    assert again.data is d and again.digest() == SceneModel(w.model).digest()
+    got = again.poses(q)
+    np.testing.assert_array_equal(got[1], want[1])
+    for entity in want[0]:
+        for a, b in zip(got[0][entity], want[0][entity]):
+            np.testing.assert_array_equal(a, b)
+    again.release()
+    other = mujoco.MjModel.from_xml_string(
+        "<mujoco><worldbody><camera name='camera'/><body><freejoint/><geom size='0.1'/></body></worldbody></mujoco>")
+    assert SceneModel(other).data is not d
 
 
 def test_jam_intervals_count_as_the_metrics_rule():
@@ -339,6 +386,8 @@ def test_fast_columns_are_the_archetypes_own():
     _columns_equal([column(rr.LineStrips3D, "colors", rgba[:n])], rr.LineStrips3D.columns(colors=rgba[:n]))
     s = rng.standard_normal((n, 5))
     _columns_equal([column(rr.Scalars, "scalars", s, np.full(n, 5))], rr.Scalars.columns(scalars=s))
+    _columns_equal([column(rr.Scalars, "scalars", s, 5)], rr.Scalars.columns(scalars=s))  # one width for all rows
+    _columns_equal(columns(rr.Arrows3D, m, vectors=v3), rr.Arrows3D.columns(vectors=v3).partition(lengths))
     strips = [rng.standard_normal((k + 2, 2)) for k in range(n * m)]
     strips[3] = np.zeros((0, 2))  # an outline not drawn
     _columns_equal(columns(rr.LineStrips2D, lengths, strips=strips, colors=rgba),
