@@ -261,7 +261,6 @@ class ChainEstimator:
         n = len(links)
         self._Ts = np.tile(np.eye(4), (n, 1, 1))
         self._covs = np.zeros((n, 6, 6))
-        self._ages = np.zeros(n)
         self._ages_i = np.zeros(n, dtype=np.int64)
         self._state = np.zeros((n, STATE_WIDTH), dtype=np.int64)  # the sources' state rows (views)
         self._src = [Source(lk.name, lk.parent, lk.child, self._Ts[k], self._covs[k], self._state[k])
@@ -281,7 +280,7 @@ class ChainEstimator:
         self._kernel = None
         if backend == "numba" and method == "first_order":
             self._kernel = EK.tick_chain
-            self._kernel_args = (self._Ts, self._covs, self._state, self._max_age, self._ages, self._ages_i,
+            self._kernel_args = (self._Ts, self._covs, self._state, self._max_age, self._ages_i,
                                  self._growth, self._floor, self.first)
 
     def publish(self, name: str, sample: Sample, now: int) -> Flag:
@@ -337,10 +336,10 @@ class ChainEstimator:
 
     def _tick_numpy(self, now: int, i: int) -> int:
         """The tick of the numpy backend and of the fourth order into row ``i``; returns the flag bits."""
-        bits = self._read(self._state, self._max_age, now, self._ages, self._ages_i)
+        bits = self._read(self._state, self._max_age, now, self._ages_i)
         if not bits & _MISSING:
             f = self.first
-            grown = self._covs[f:] + self._ages[f:, None, None] * self._growth[f:]
+            grown = self._covs[f:] + self._ages_i[f:, None, None] * self._growth[f:]
             if self.method == "first_order":
                 T, cov = compound_chain_first_order(self._Ts[f:], grown)
                 cov = 0.5 * (cov + cov.T)

@@ -16,7 +16,7 @@ distinct 3x3 blocks (:func:`_transport`). Fourth order transports the same way, 
 Furgale's terms (see :func:`.compound.fourth_order_terms`) written out on 3x3 blocks.
 
 Arrays are not validated here: :func:`.compound.compound_chain` and
-:func:`.montecarlo.sample_chain` validate and then call these. Compiled with ``cache=True``;
+:func:`.montecarlo.sample_chain` validate and then call these (:func:`chains`, :func:`sample_products`). Compiled with ``cache=True``;
 :func:`warm_up` compiles every signature once.
 """
 
@@ -26,12 +26,9 @@ import math
 
 import numba as nb
 import numpy as np
-from numpy.typing import NDArray
 
-from shared_control.sim._kernels import _cross, _mv
+from shared_control.sim._kernels import _cross
 from shared_control.uncertainty.se3 import _SMALL as SMALL_ANGLE
-
-Array = NDArray[np.float64]
 
 _jit = nb.njit(cache=True, nogil=True)
 _inline = nb.njit(cache=True, nogil=True, inline="always")
@@ -128,40 +125,29 @@ def exp_into(xi, E):  # pragma: no cover - compiled
     K, u = skew(x, y, z), _cross(x, y, z, xi)
     w = _cross(x, y, z, u)
     for i in range(3):
-        for j in range(3):
-            e = 1.0 if i == j else 0.0
-            E[i, j] = e + a * K[i][j] + b * (xi[3 + i] * xi[3 + j] - e * t2)
+        for j in range(3):  # I + a K + b K^2 = (1 - b t^2) I + a K + b phi phi^T
+            E[i, j] = (1.0 - b * t2 if i == j else 0.0) + a * K[i][j] + b * xi[3 + i] * xi[3 + j]
         E[i, 3] = xi[i] + b * u[i] + c * w[i]
     _last_row(E)
 
 
 # ---------------------------------------------------------------------------------- first order
 @_inline
-def _copy(src, dst):  # pragma: no cover - compiled
-    """``dst = src`` for 2-D arrays of one shape, element by element."""
-    for i in range(dst.shape[0]):
-        for j in range(dst.shape[1]):
+def _copy(src, dst, n):  # pragma: no cover - compiled
+    """``dst = src`` for (n, n) arrays, element by element (n a constant: the loops unroll)."""
+    for i in range(n):
+        for j in range(n):
             dst[i, j] = src[i, j]
 
 
 @_inline
-def _mirror(S):  # pragma: no cover - compiled
-    """The upper triangle of the square matrix S copied onto its lower triangle: S exactly symmetric."""
-    for i in range(S.shape[0]):
-        for j in range(i):
-            S[i, j] = S[j, i]
+def _transport(S, Ts, k, Y):  # pragma: no cover - compiled
+    """The upper triangle of ``Y = Ad(T^-1) S Ad(T^-1)^T``, T = Ts[k], for symmetric S (6, 6), which is
+    overwritten by its shear; Y (6, 6) scratch, its pr block (never read) holding ``S_ij R`` meanwhile.
 
-
-@_inline
-def _transport(S, Ts, k):  # pragma: no cover - compiled
-    """The upper triangle of ``S <- Ad(T^-1) S Ad(T^-1)^T``, T = Ts[k], for symmetric S, in place (the
-    lower triangle is left stale).
-
-    Written on flat indices (no array views of S) so that the 6x6 working matrix stays in L1 and
-    LLVM unrolls the fixed 3- and 6-trip loops.
+    Written on flat indices and fixed-size views, so that LLVM unrolls the fixed 3- and 6-trip loops.
     """
-    T = Ts[k]
-    q = T[:3, 3]
+    q = Ts[k, :3, 3]
     for c in range(6):  # shear K S K^T, K = [[I, -skew(q)], [0, I]]: -skew(q) a = a x q
         d = _cross(S[3, c], S[4, c], S[5, c], q)
         for m in range(3):
@@ -170,13 +156,13 @@ def _transport(S, Ts, k):  # pragma: no cover - compiled
         d = _cross(S[r, 3], S[r, 4], S[r, 5], q)
         for m in range(3):
             S[r, m] += d[m]
-    for bi, bj in ((0, 0), (0, 3), (3, 3)):  # S_ij <- R^T S_ij R on the distinct blocks, R = T[:3, :3]
-        for i in range(3):
-            for j in range(3):  # S_ij R into the block at (3, 0), not read after the shear
-                S[3 + i, j] = S[bi + i, bj] * T[0, j] + S[bi + i, bj + 1] * T[1, j] + S[bi + i, bj + 2] * T[2, j]
-        for i in range(3):
-            for j in range(i if bi == bj else 0, 3):  # upper triangles of the diagonal blocks
-                S[bi + i, bj + j] = T[0, i] * S[3, j] + T[1, i] * S[4, j] + T[2, i] * S[5, j]
+    R, t = Ts[k, :3, :3], Y[3:, :3]  # Y_ij = R^T S_ij R on the distinct blocks, S_ij R meanwhile in t
+    mat3_mul(S[:3, :3], R, t)
+    mat3_mul(R.T, t, Y[:3, :3])
+    mat3_mul(S[:3, 3:], R, t)
+    mat3_mul(R.T, t, Y[:3, 3:])
+    mat3_mul(S[3:, 3:], R, t)
+    mat3_mul(R.T, t, Y[3:, 3:])
 
 
 # --------------------------------------------------------------------------------- fourth order
@@ -216,58 +202,54 @@ def _a_into(S, A):  # pragma: no cover - compiled
 
 @_jit
 def _fourth_terms(S, C, W):  # pragma: no cover - compiled
-    """The upper triangle of ``S <- S1 + S2 + (A1 S2 + S2 A1^T + A2 S1 + S1 A2^T)/12 + B/4`` for S1 = S
-    (its upper triangle), S2 = C (Barfoot & Furgale 2014, sec. III; :mod:`.compound`'s equations); all
-    arrays C-contiguous, W (4, 6, 6) scratch.
+    """The upper triangle of the terms ``(A1 S2 + S2 A1^T + A2 S1 + S1 A2^T)/12 + B/4`` into W[0], for
+    S1 = S (its upper triangle given, mirrored here) and S2 = C (Barfoot & Furgale 2014, sec. III;
+    :mod:`.compound`'s equations); all arrays C-contiguous, W (5, 6, 6) scratch.
 
     The distinct blocks of B at (r, c) (offsets 0 for r, 3 for p) are sums over pairs of blocks,
     ``<<S1[a0, a1], S2[b0, b1]>>`` over ``a0 + b0 = c + 3`` and ``a1 + b1 = r + 3``, p before r:
     four pairs for B_rr, two for B_rp, one for B_pp.
     """
-    _mirror(S)
-    P, B, A1, A2 = W[0], W[1], W[2], W[3]
+    for i in range(6):
+        for j in range(i):
+            S[i, j] = S[j, i]
+    P, Q, B, A1, A2 = W[0], W[1], W[2], W[3], W[4]
     _a_into(S, A1)
     _a_into(C, A2)
-    for i in range(6):  # P = A1 S2 + A2 S1, skipping the zero block of A
-        for j in range(6):
-            acc = 0.0
-            for k in range(0 if i < 3 else 3, 6):
-                acc += A1[i, k] * C[k, j] + A2[i, k] * S[k, j]
-            P[i, j] = acc
-            B[i, j] = 0.0
+    mat_mul(A1, C, P)
+    mat_mul(A2, S, Q)
+    B[:, :] = 0.0
     for r, c in ((0, 0), (0, 3), (3, 3)):
         for a0 in range(3, c - 1, -3):
             for a1 in range(3, r - 1, -3):
                 _op2_add(S, a0, a1, C, c + 3 - a0, r + 3 - a1, B, r, c)
     for i in range(6):
         for j in range(i, 6):
-            S[i, j] = S[i, j] + C[i, j] + (P[i, j] + P[j, i]) / 12.0 + B[i, j] / 4.0
+            P[i, j] = (P[i, j] + Q[i, j] + P[j, i] + Q[j, i]) / 12.0 + B[i, j] / 4.0
 
 
 # ------------------------------------------------------------------------------------- chains
 @_inline
 def _chain(Ts, covs, first, fourth, T_out, S_out, W, Tn):  # pragma: no cover - compiled
     """Compound links ``first .. L-1`` of one chain Ts (L, 4, 4), covs (L, 6, 6) into T_out (4, 4),
-    S_out (6, 6) (the last link's child frame), first or (``fourth``) fourth order; W (4, 6, 6) (read
-    for the fourth order only) and Tn (4, 4) are scratch. The result is exactly symmetric.
+    S_out (6, 6) (the last link's child frame), first or (``fourth``) fourth order; W (6, 6, 6) (W[5]
+    only for the first order) and Tn (4, 4) are scratch. The result is exactly symmetric.
 
     Inlined into its callers, it compiles with their flags: the batched kernel's ``fastmath`` lets
     it contract multiply-adds (round-off differs from numpy at the 1e-16 level; inputs are validated
     finite before they get here); :func:`first_order_into` keeps IEEE arithmetic.
     """
-    _copy(Ts[first], T_out)
-    _copy(covs[first], S_out)
+    _copy(Ts[first], T_out, 4)
+    _copy(covs[first], S_out, 6)
     for k in range(first + 1, Ts.shape[0]):
-        _transport(S_out, Ts, k)
+        _transport(S_out, Ts, k, W[5])
         if fourth:
-            _fourth_terms(S_out, covs[k], W)
-        else:  # S <- S + C_k on the upper triangle
-            for i in range(6):
-                for j in range(i, 6):
-                    S_out[i, j] += covs[k, i, j]
-        _mirror(S_out)
+            _fourth_terms(W[5], covs[k], W)
+        for i in range(6):  # S <- Y + C_k (+ the fourth-order terms) from the upper triangle, mirrored
+            for j in range(i, 6):
+                S_out[i, j] = S_out[j, i] = W[5, i, j] + covs[k, i, j] + (W[0, i, j] if fourth else 0.0)
         rigid_mul(T_out, Ts[k], Tn)  # pose: T <- T T_k
-        _copy(Tn, T_out)
+        _copy(Tn, T_out, 4)
 
 
 @nb.njit(cache=True, nogil=True)
@@ -278,31 +260,19 @@ def first_order_into(Ts, covs, first, T_out, S_out):  # pragma: no cover - compi
     tick); not validated here (:func:`.compound.compound_chain` validates). Without ``fastmath``, so
     that a caller in another module gets the same result whether it was compiled in the process or
     loaded from numba's cache."""
-    _chain(Ts, covs, first, False, T_out, S_out, np.empty((1, 6, 6)), np.empty((4, 4)))
+    _chain(Ts, covs, first, False, T_out, S_out, np.empty((6, 6, 6)), np.empty((4, 4)))
 
 
 @nb.njit(cache=True, nogil=True, fastmath=True)
-def _chains(Ts, covs, fourth, T_out, S_out):  # pragma: no cover - compiled
-    """N chains (N, L, 4, 4)/(N, L, 6, 6) into (N, 4, 4), (N, 6, 6); first or (``fourth``) fourth order."""
-    W, Tn = np.empty((4, 6, 6)), np.empty((4, 4))
+def chains(Ts, covs, fourth, T_out, S_out):  # pragma: no cover - compiled
+    """N chains Ts (N, L, 4, 4), covs (N, L, 6, 6), C-contiguous, into T_out (N, 4, 4), S_out (N, 6, 6);
+    first or (``fourth``) fourth order (:func:`.compound.compiled_chain` calls it on any leading axes)."""
+    W, Tn = np.empty((6, 6, 6)), np.empty((4, 4))
     for n in range(Ts.shape[0]):  # the method as a constant in each inlined copy: no branch in the loop
         if fourth:
             _chain(Ts[n], covs[n], 0, True, T_out[n], S_out[n], W, Tn)
         else:
             _chain(Ts[n], covs[n], 0, False, T_out[n], S_out[n], W, Tn)
-
-
-def chain(Ts: Array, covs: Array, method: str = "first_order") -> tuple[Array, Array]:
-    """One chain, Ts (L, 4, 4), covs (L, 6, 6) -> (4, 4), (6, 6), or N chains, (N, L, ...) ->
-    (N, 4, 4), (N, 6, 6); ``method`` "first_order" or "fourth_order" (see :mod:`.compound`)."""
-    Ts = np.ascontiguousarray(Ts, dtype=np.float64)
-    covs = np.ascontiguousarray(covs, dtype=np.float64)
-    one = Ts.ndim == 3
-    if one:
-        Ts, covs = Ts[None], covs[None]
-    T_out, S_out = np.empty((Ts.shape[0], 4, 4)), np.empty((Ts.shape[0], 6, 6))
-    _chains(Ts, covs, method == "fourth_order", T_out, S_out)
-    return (T_out[0], S_out[0]) if one else (T_out, S_out)
 
 
 # ----------------------------------------------------------------------------- Monte-Carlo
@@ -316,7 +286,11 @@ def sample_products(Ts, F, z, linear, X):  # pragma: no cover - compiled
     xi, D, XT = np.empty(6), np.eye(4), np.empty((4, 4))
     for i in range(z.shape[1]):
         for k in range(Ts.shape[0]):
-            _mv(F[k], z[k, i], xi)
+            for r in range(6):  # xi = F_k z_k,i
+                acc = 0.0
+                for c in range(6):
+                    acc += F[k, r, c] * z[k, i, c]
+                xi[r] = acc
             if linear:  # I + hat(xi)
                 D[0, 1], D[0, 2], D[1, 2] = -xi[5], xi[4], -xi[3]
                 D[1, 0], D[2, 0], D[2, 1] = xi[5], -xi[4], xi[3]
@@ -330,5 +304,5 @@ def sample_products(Ts, F, z, linear, X):  # pragma: no cover - compiled
 def warm_up() -> None:
     """Compile (or load from the cache) every kernel signature once."""
     Ts, Cs = np.tile(np.eye(4), (1, 2, 1, 1)), np.tile(np.eye(6), (1, 2, 1, 1))
-    chain(Ts, Cs, "fourth_order")
+    chains(Ts, Cs, True, np.empty((1, 4, 4)), np.empty((1, 6, 6)))
     sample_products(Ts[0], Cs[0], np.zeros((2, 1, 6)), False, np.tile(np.eye(4), (1, 1, 1)))
