@@ -15,9 +15,9 @@ M^T; M is skew, so each product is a cross product) followed by ``R^T Y_ij R`` o
 distinct 3x3 blocks (:func:`_transport`). Fourth order transports the same way, then adds Barfoot &
 Furgale's terms (see :func:`.compound.fourth_order_terms`) written out on 3x3 blocks.
 
-Arrays are not validated here: :func:`.compound.compound_chain` and
-:func:`.montecarlo.sample_chain` validate and then call these (:func:`chains`, :func:`sample_products`). Compiled with ``cache=True``;
-:func:`warm_up` compiles every signature once.
+Arrays are not validated here: :func:`.compound.compound_chain` and :func:`.montecarlo.sample_chain`
+validate and then call these (:func:`chains`, :func:`sample_products`). Compiled with
+``cache=True``; :func:`warm_up` compiles every signature once.
 """
 
 from __future__ import annotations
