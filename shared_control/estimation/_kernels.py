@@ -58,9 +58,14 @@ def tick_chain(Ts, covs, state, max_age, ages, growth, floor, first, now, grow, 
     Returns the flag bits."""
     bits = read_sources(state, max_age, now, ages)
     if not bits & _MISSING:
+        G = np.empty(covs.shape)
+        for k in range(first, Ts.shape[0]):
+            for i in range(6):
+                for j in range(6):
+                    G[k, i, j] = covs[k, i, j] + ages[k] * growth[k, i, j]
         w = block[row]
         S = w[16:52].reshape((6, 6))
-        first_order_into(Ts, covs + ages.reshape((-1, 1, 1)) * growth, first, w[:16].reshape((4, 4)), S)
+        first_order_into(Ts, G, first, w[:16].reshape((4, 4)), S)
         precision_into(S, floor, w[52:88].reshape((6, 6)))
         if grow:
             grown_into(S, var_t, var_r, floor, w[88:124].reshape((6, 6)), w[124:].reshape((6, 6)))
@@ -71,7 +76,9 @@ def tick_chain(Ts, covs, state, max_age, ages, growth, floor, first, now, grow, 
 def precision_into(S, floor, P_out):  # pragma: no cover - compiled
     """The safeguarded precision ``(S + floor)^-1`` of a covariance ``S`` (6, 6), symmetrised, into ``P_out``."""
     P = np.linalg.inv(S + floor)
-    P_out[:, :] = 0.5 * (P + P.T)
+    for i in range(6):
+        for j in range(6):
+            P_out[i, j] = 0.5 * (P[i, j] + P[j, i])
 
 
 @nb.njit(cache=True, nogil=True)

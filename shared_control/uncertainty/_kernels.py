@@ -230,16 +230,17 @@ def _fourth_terms(S, C, W):  # pragma: no cover - compiled
 
 # ------------------------------------------------------------------------------------- chains
 @_inline
-def _chain(Ts, covs, first, fourth, T_out, S_out, W, Tn):  # pragma: no cover - compiled
+def _chain(Ts, covs, first, fourth, T_out, S_out, W, Tw):  # pragma: no cover - compiled
     """Compound links ``first .. L-1`` of one chain Ts (L, 4, 4), covs (L, 6, 6) into T_out (4, 4),
     S_out (6, 6) (the last link's child frame), first or (``fourth``) fourth order; W (6, 6, 6) (W[5]
-    only for the first order) and Tn (4, 4) are scratch. The result is exactly symmetric.
+    only for the first order) and Tw (2, 4, 4) are scratch. The result is exactly symmetric.
 
     Inlined into its callers, it compiles with their flags: the batched kernel's ``fastmath`` lets
     it contract multiply-adds (round-off differs from numpy at the 1e-16 level; inputs are validated
     finite before they get here); :func:`first_order_into` keeps IEEE arithmetic.
     """
-    _copy(Ts[first], T_out, 4)
+    T, Tn = Tw[0], Tw[1]
+    _copy(Ts[first], T, 4)
     _copy(covs[first], S_out, 6)
     for k in range(first + 1, Ts.shape[0]):
         _transport(S_out, Ts, k, W[5])
@@ -248,8 +249,9 @@ def _chain(Ts, covs, first, fourth, T_out, S_out, W, Tn):  # pragma: no cover - 
         for i in range(6):  # S <- Y + C_k (+ the fourth-order terms) from the upper triangle, mirrored
             for j in range(i, 6):
                 S_out[i, j] = S_out[j, i] = W[5, i, j] + covs[k, i, j] + (W[0, i, j] if fourth else 0.0)
-        rigid_mul(T_out, Ts[k], Tn)  # pose: T <- T T_k
-        _copy(Tn, T_out, 4)
+        rigid_mul(T, Ts[k], Tn)  # pose: T <- T T_k
+        T, Tn = Tn, T
+    _copy(T, T_out, 4)
 
 
 @nb.njit(cache=True, nogil=True)
@@ -260,19 +262,19 @@ def first_order_into(Ts, covs, first, T_out, S_out):  # pragma: no cover - compi
     tick); not validated here (:func:`.compound.compound_chain` validates). Without ``fastmath``, so
     that a caller in another module gets the same result whether it was compiled in the process or
     loaded from numba's cache."""
-    _chain(Ts, covs, first, False, T_out, S_out, np.empty((6, 6, 6)), np.empty((4, 4)))
+    _chain(Ts, covs, first, False, T_out, S_out, np.empty((6, 6, 6)), np.empty((2, 4, 4)))
 
 
 @nb.njit(cache=True, nogil=True, fastmath=True)
 def chains(Ts, covs, fourth, T_out, S_out):  # pragma: no cover - compiled
     """N chains Ts (N, L, 4, 4), covs (N, L, 6, 6), C-contiguous, into T_out (N, 4, 4), S_out (N, 6, 6);
     first or (``fourth``) fourth order (:func:`.compound.compiled_chain` calls it on any leading axes)."""
-    W, Tn = np.empty((6, 6, 6)), np.empty((4, 4))
+    W, Tw = np.empty((6, 6, 6)), np.empty((2, 4, 4))
     for n in range(Ts.shape[0]):  # the method as a constant in each inlined copy: no branch in the loop
         if fourth:
-            _chain(Ts[n], covs[n], 0, True, T_out[n], S_out[n], W, Tn)
+            _chain(Ts[n], covs[n], 0, True, T_out[n], S_out[n], W, Tw)
         else:
-            _chain(Ts[n], covs[n], 0, False, T_out[n], S_out[n], W, Tn)
+            _chain(Ts[n], covs[n], 0, False, T_out[n], S_out[n], W, Tw)
 
 
 # ----------------------------------------------------------------------------- Monte-Carlo
