@@ -108,8 +108,6 @@ def exp_into(xi, E):  # pragma: no cover - compiled
 
         exp(xi) = [[I + a K + b K^2, (I + b K + c K^2) rho], [0, 1]],   K = skew(phi),  t = |phi|,
         a = sin t / t,  b = (1 - cos t) / t^2,  c = (t - sin t) / t^3   (series below SMALL_ANGLE)
-
-    with ``K^2 = phi phi^T - t^2 I``, ``K rho = phi x rho``; nothing allocated.
     """
     x, y, z = xi[3], xi[4], xi[5]
     t2 = x * x + y * y + z * z
@@ -122,12 +120,16 @@ def exp_into(xi, E):  # pragma: no cover - compiled
         a = math.sin(t) / t
         b = (1.0 - math.cos(t)) / t2
         c = (t - math.sin(t)) / (t2 * t)
-    K, u = skew(x, y, z), _cross(x, y, z, xi)
-    w = _cross(x, y, z, u)
+    # K = skew(phi) and K^2 = K @ K (its products summed left to right), as scalars: nothing allocated
+    K = skew(x, y, z)
+    K2 = ((-z * z - y * y, y * x, z * x), (x * y, -z * z - x * x, z * y), (x * z, y * z, -y * y - x * x))
     for i in range(3):
-        for j in range(3):  # I + a K + b K^2 = (1 - b t^2) I + a K + b phi phi^T
-            E[i, j] = (1.0 - b * t2 if i == j else 0.0) + a * K[i][j] + b * xi[3 + i] * xi[3 + j]
-        E[i, 3] = xi[i] + b * u[i] + c * w[i]
+        s = 0.0
+        for j in range(3):
+            e = 1.0 if i == j else 0.0
+            E[i, j] = e + a * K[i][j] + b * K2[i][j]
+            s += (e + b * K[i][j] + c * K2[i][j]) * xi[j]
+        E[i, 3] = s
     _last_row(E)
 
 
