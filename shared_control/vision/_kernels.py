@@ -25,10 +25,16 @@ from shared_control.estimation.sources import COUNT0, LAST_STAMP, NOT_FOUND, SEQ
 from shared_control.uncertainty._kernels import exp_into, mat_mul, pose_into, rigid_inv, rigid_mul, skew
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, inline="always")
 def _n_cells(lo, hi, s):  # pragma: no cover - compiled
-    n = int(np.round((hi - lo) / s))
-    return max(1, n)
+    """The cell count of ``[lo, hi]`` at the spacing ``s`` (at least one)."""
+    return max(1, int(np.round((hi - lo) / s)))
+
+
+@nb.njit(cache=True, nogil=True, inline="always")
+def _centre(lo, hi, n, a):  # pragma: no cover - compiled
+    """The centre of cell ``a`` of ``n`` equal cells of ``[lo, hi]``."""
+    return lo + (a + 0.5) * (hi - lo) / n
 
 
 @nb.njit(cache=True, nogil=True, inline="always")
@@ -41,10 +47,11 @@ def _stereo_constants(sp):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, nogil=True, inline="always")
-def _stereo_variances_at(z, pitch, f, sd, zf, f_n, airy, fb):  # pragma: no cover - compiled
+def _stereo_variances_at(z, k):  # pragma: no cover - compiled
     """The lateral and depth variances [m^2] of a point at depth ``z`` [m] in the camera:
     :meth:`StereoParameters.sigma_lateral` / ``sigma_depth`` squared, with the defocus and Airy blur
-    (the factors of :func:`_stereo_constants`)."""
+    (``k`` the factors of :func:`_stereo_constants`)."""
+    pitch, f, sd, zf, f_n, airy, fb = k
     B = math.hypot(f_n * abs(z - zf) / z * f / (zf - f), airy) / pitch  # the blur in pixels
     lat = z * pitch / f * math.sqrt(sd * sd + B * B / 12.0)
     dep = z * z * sd * math.sqrt(1.0 + (0.5 * B) ** 2) / fb
@@ -52,24 +59,75 @@ def _stereo_variances_at(z, pitch, f, sd, zf, f_n, airy, fb):  # pragma: no cove
 
 
 @nb.njit(cache=True, nogil=True, inline="always")
-def _stereo_variances(z, sp):  # pragma: no cover - compiled
-    """:func:`_stereo_variances_at` with the factors of ``sp`` (:func:`_stereo_constants`)."""
-    pitch, f, sd, zf, f_n, airy, fb = _stereo_constants(sp)
-    return _stereo_variances_at(z, pitch, f, sd, zf, f_n, airy, fb)
+def _keep_if_facing(q, nrm, ut, cam, sin_graze, k_, pts, k):  # pragma: no cover - compiled
+    """Model point ``q`` (a 3-tuple, object frame, outward normal ``nrm``) as row ``k`` of ``pts``
+    (q, a, c) if it faces the camera ``cam`` (object frame) at more than the grazing limit, with ``a``
+    its lateral variance and ``c`` = depth - lateral variance at its depth ``u . q + tz`` in the camera
+    (``ut = (u, tz)``, row 2 of T_camera_object; ``k_`` the factors of :func:`_stereo_constants`);
+    returns the next free row."""
+    v0, v1, v2 = cam[0] - q[0], cam[1] - q[1], cam[2] - q[2]
+    if (nrm[0] * v0 + nrm[1] * v1 + nrm[2] * v2) / math.sqrt(v0 * v0 + v1 * v1 + v2 * v2) <= sin_graze:
+        return k
+    a, b = _stereo_variances_at(ut[0] * q[0] + ut[1] * q[1] + ut[2] * q[2] + ut[3], k_)
+    pts[k, 0], pts[k, 1], pts[k, 2], pts[k, 3], pts[k, 4] = q[0], q[1], q[2], a, b - a
+    return k + 1
 
 
 @nb.njit(cache=True, nogil=True, inline="always")
-def _keep_if_facing(q0, q1, q2, nx, ny, nz, cam, sin_graze, u0, u1, u2, tz, k_, pts, k):  # pragma: no cover - compiled
-    """Model point q (object frame, outward normal n) as row ``k`` of ``pts`` (q, a, c) if it faces the
-    camera ``cam`` (object frame) at more than the grazing limit, with ``a`` its lateral variance and
-    ``c`` = depth - lateral variance at its depth ``u . q + tz`` in the camera (``k_`` the factors of
-    :func:`_stereo_constants`); returns the next free row."""
-    v0, v1, v2 = cam[0] - q0, cam[1] - q1, cam[2] - q2
-    if (nx * v0 + ny * v1 + nz * v2) / math.sqrt(v0 * v0 + v1 * v1 + v2 * v2) <= sin_graze:
-        return k
-    a, b = _stereo_variances_at(u0 * q0 + u1 * q1 + u2 * q2 + tz, k_[0], k_[1], k_[2], k_[3], k_[4], k_[5], k_[6])
-    pts[k, 0], pts[k, 1], pts[k, 2], pts[k, 3], pts[k, 4] = q0, q1, q2, a, b - a
-    return k + 1
+def _grid(T, geom, sp, corr_width):  # pragma: no cover - compiled
+    """The cell counts ``(n, nu, nz)`` of the grid of :func:`_facing_points` at the spacing
+    ``correlation_width * Px(z)``: the floor's n x n cells of ``[-(w + t), w + t]^2``, each wall's
+    nu x nz cells of ``[-w, w] x [c, H]``."""
+    w, t, Hd, c = geom[0], geom[1], geom[2], geom[3]
+    s = corr_width * T[2, 3] * sp[0] / sp[1]
+    return _n_cells(-(w + t), w + t, s), _n_cells(-w, w, s), _n_cells(c, Hd, s)
+
+
+@nb.njit(cache=True, nogil=True)
+def _facing_points(T, geom, sp, corr_width, sin_graze, pts):  # pragma: no cover - compiled
+    """The grid's facing points, in grid order (``HoleSurface.surface_grid``'s: the floor around the
+    opening, then the walls at x = +w, -w, y = +w, -w), as rows (q, a, c) of ``pts`` (see
+    :func:`_keep_if_facing`); returns their count. ``pts`` needs a row for each grid point
+    (``n^2 + 4 nu nz`` of :func:`_grid`)."""
+    w, t, Hd, c = geom[0], geom[1], geom[2], geom[3]
+    n, nu, nz = _grid(T, geom, sp, corr_width)
+    cam = -(T[0, :3] * T[0, 3] + T[1, :3] * T[1, 3] + T[2, :3] * T[2, 3])  # the camera in the object frame: -R^T p
+    ut, k_ = (T[2, 0], T[2, 1], T[2, 2], T[2, 3]), _stereo_constants(sp)
+    k = 0
+    for a in range(n):
+        x = _centre(-(w + t), w + t, n, a)
+        for b in range(n):
+            y = _centre(-(w + t), w + t, n, b)
+            if max(abs(x), abs(y)) >= w + c:
+                k = _keep_if_facing((x, y, 0.0), (0.0, 0.0, -1.0), ut, cam, sin_graze, k_, pts, k)
+    for axis in range(2):
+        for sign in (1.0, -1.0):
+            for a in range(nu):
+                u = _centre(-w, w, nu, a)
+                for b in range(nz):
+                    zz = _centre(c, Hd, nz, b)
+                    q = (sign * w, u, zz) if axis == 0 else (u, sign * w, zz)
+                    nrm = (-sign, 0.0, 0.0) if axis == 0 else (0.0, -sign, 0.0)
+                    k = _keep_if_facing(q, nrm, ut, cam, sin_graze, k_, pts, k)
+    return k
+
+
+@nb.njit(cache=True, nogil=True, inline="always")
+def _normal_matrix(sa, sc, AQQ, CWW, u, out):  # pragma: no cover - compiled
+    """``out = sum_i A_i^T S_i A_i`` (6, 6) for ``S_i = a_i I + c_i u u^T``, ``A_i = [I, -skew(q_i)]``,
+    from the sums ``sa = (sum a, sum a q)``, ``sc = (sum c, sum c q)``, ``AQQ = sum a q q^T`` and
+    ``CWW = sum c w w^T`` (:func:`hole_fit_covariance`): ``[[sum S, -P], [P^T, tr(AQQ) I - AQQ + CWW]]``
+    with ``P = sum S skew(q) = skew(sum a q) + u u^T skew(sum c q)``."""
+    AQ, CQ = skew(sa[1], sa[2], sa[3]), skew(sc[1], sc[2], sc[3])
+    tr = AQQ[0, 0] + AQQ[1, 1] + AQQ[2, 2]
+    for i in range(3):
+        for j in range(3):
+            d = 1.0 if i == j else 0.0
+            out[i, j] = d * sa[0] + sc[0] * (u[i] * u[j])
+            out[3 + i, 3 + j] = d * tr - AQQ[i, j] + CWW[i, j]
+            p = AQ[i][j] + ((u[i] * u[0]) * CQ[0][j] + (u[i] * u[1]) * CQ[1][j] + (u[i] * u[2]) * CQ[2][j])
+            out[i, 3 + j] = -p
+            out[3 + j, i] = -p
 
 
 #: ``|H|_F |H^-1|_F`` below which ``cond_2(H) > 1e12`` cannot hold, even as SVD computes it: ten
@@ -95,48 +153,6 @@ def _ill_conditioned(H, Hi):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, nogil=True)
-def _facing_points(T, geom, sp, corr_width, sin_graze, pts):  # pragma: no cover - compiled
-    """The grid's facing points, in grid order, as rows (q, a, c) of ``pts`` (see :func:`_keep_if_facing`);
-    returns their count. ``pts`` needs a row for each grid point (:func:`_grid_size`)."""
-    w, t, Hd, c = geom[0], geom[1], geom[2], geom[3]
-    s = corr_width * T[2, 3] * sp[0] / sp[1]
-    # camera position in the object frame: -R^T p
-    cam = -(T[0, :3] * T[0, 3] + T[1, :3] * T[1, 3] + T[2, :3] * T[2, 3])
-    lo, hi = -(w + t), w + t
-    n, nu, nz = _n_cells(lo, hi, s), _n_cells(-w, w, s), _n_cells(c, Hd, s)
-    u0, u1, u2, tz = T[2, 0], T[2, 1], T[2, 2], T[2, 3]
-    k_ = _stereo_constants(sp)
-    k = 0
-    for a in range(n):
-        x = lo + (a + 0.5) * (hi - lo) / n
-        for b in range(n):
-            y = lo + (b + 0.5) * (hi - lo) / n
-            if max(abs(x), abs(y)) >= w + c:
-                k = _keep_if_facing(x, y, 0.0, 0.0, 0.0, -1.0, cam, sin_graze, u0, u1, u2, tz, k_, pts, k)
-    for axis in range(2):
-        for kk in range(2):
-            sign = 1.0 if kk == 0 else -1.0
-            for a in range(nu):
-                u = -w + (a + 0.5) * (2.0 * w) / nu
-                for b in range(nz):
-                    zz = c + (b + 0.5) * (Hd - c) / nz
-                    if axis == 0:
-                        k = _keep_if_facing(sign * w, u, zz, -sign, 0.0, 0.0, cam, sin_graze, u0, u1, u2, tz, k_, pts, k)
-                    else:
-                        k = _keep_if_facing(u, sign * w, zz, 0.0, -sign, 0.0, cam, sin_graze, u0, u1, u2, tz, k_, pts, k)
-    return k
-
-
-@nb.njit(cache=True, nogil=True, inline="always")
-def _grid_size(T, geom, sp, corr_width):  # pragma: no cover - compiled
-    """The number of grid points :func:`_facing_points` tests (an upper bound of the facing ones)."""
-    w, t, Hd, c = geom[0], geom[1], geom[2], geom[3]
-    s = corr_width * T[2, 3] * sp[0] / sp[1]
-    n, nu, nz = _n_cells(-(w + t), w + t, s), _n_cells(-w, w, s), _n_cells(c, Hd, s)
-    return n * n + 4 * nu * nz
-
-
-@nb.njit(cache=True, nogil=True)
 def hole_fit_covariance(T, geom, sp, corr_width, sin_graze, out):  # pragma: no cover - compiled
     """``Sigma_fit`` (6, 6) of the hole at ``T`` = T_camera_hole (4, 4) into ``out``; returns the point count.
 
@@ -148,81 +164,31 @@ def hole_fit_covariance(T, geom, sp, corr_width, sin_graze, out):  # pragma: no 
     variance, ``c = b - a``, ``u`` the line of sight in the object frame, row 2 of R), so with
     ``A = [I, -Q]``, ``Q = skew(q)``: ``A^T A = [[I, -Q], [Q, Q^T Q]]`` and
     ``A^T S A = [[S, -S Q], [Q S, Q^T S Q]]`` with ``Q^T S Q = a (|q|^2 I - q q^T) + c w w^T``,
-    ``w = Q^T u = u x q``: ``H`` and ``M`` from a few sums over the points (held in registers),
+    ``w = Q^T u = u x q``: ``H`` and ``M`` from a few sums over the points (:func:`_normal_matrix`),
     instead of two 6x6 products per point.
     """
-    pts = np.empty((_grid_size(T, geom, sp, corr_width), 5))
+    n, nu, nz = _grid(T, geom, sp, corr_width)
+    pts = np.empty((n * n + 4 * nu * nz, 5))
     count = _facing_points(T, geom, sp, corr_width, sin_graze, pts)
-    u0, u1, u2 = T[2, 0], T[2, 1], T[2, 2]
-    # the sums: n, a, c, a |q|^2, q, a q, c q, q q^T (symmetric: its upper triangle), a q q^T, c w w^T
-    sn = sa = sc = saq2 = 0.0
-    sq0 = sq1 = sq2 = saq0 = saq1 = saq2_ = scq0 = scq1 = scq2 = 0.0
-    qq00 = qq01 = qq02 = qq11 = qq12 = qq22 = 0.0
-    aqq00 = aqq01 = aqq02 = aqq10 = aqq11 = aqq12 = aqq20 = aqq21 = aqq22 = 0.0
-    cww00 = cww01 = cww02 = cww10 = cww11 = cww12 = cww20 = cww21 = cww22 = 0.0
-    for i in range(count):
-        q0, q1, q2, a, c = pts[i, 0], pts[i, 1], pts[i, 2], pts[i, 3], pts[i, 4]
-        w0, w1, w2 = u1 * q2 - u2 * q1, u2 * q0 - u0 * q2, u0 * q1 - u1 * q0
-        sn += 1.0
-        sa += a
-        sc += c
-        saq2 += a * (q0 * q0 + q1 * q1 + q2 * q2)
-        sq0 += q0
-        sq1 += q1
-        sq2 += q2
-        a0, a1, a2 = a * q0, a * q1, a * q2
-        saq0 += a0
-        saq1 += a1
-        saq2_ += a2
-        scq0 += c * q0
-        scq1 += c * q1
-        scq2 += c * q2
-        qq00 += q0 * q0
-        qq01 += q0 * q1
-        qq02 += q0 * q2
-        qq11 += q1 * q1
-        qq12 += q1 * q2
-        qq22 += q2 * q2
-        aqq00 += a0 * q0
-        aqq01 += a0 * q1
-        aqq02 += a0 * q2
-        aqq10 += a1 * q0
-        aqq11 += a1 * q1
-        aqq12 += a1 * q2
-        aqq20 += a2 * q0
-        aqq21 += a2 * q1
-        aqq22 += a2 * q2
-        c0, c1, c2 = c * w0, c * w1, c * w2
-        cww00 += c0 * w0
-        cww01 += c0 * w1
-        cww02 += c0 * w2
-        cww10 += c1 * w0
-        cww11 += c1 * w1
-        cww12 += c1 * w2
-        cww20 += c2 * w0
-        cww21 += c2 * w1
-        cww22 += c2 * w2
-    # assemble H = sum A^T A and M = sum A^T S A from the sums; sum S Q = skew(sum a q) + u u^T skew(sum c q),
-    # M12 = -sum S Q, M21 = sum Q S = M12^T
-    Q, AQ, CQ = skew(sq0, sq1, sq2), skew(saq0, saq1, saq2_), skew(scq0, scq1, scq2)
-    QQ = ((qq00, qq01, qq02), (qq01, qq11, qq12), (qq02, qq12, qq22))
-    AQQ = ((aqq00, aqq01, aqq02), (aqq10, aqq11, aqq12), (aqq20, aqq21, aqq22))
-    CWW = ((cww00, cww01, cww02), (cww10, cww11, cww12), (cww20, cww21, cww22))
-    tr = qq00 + qq11 + qq22
+    u = (T[2, 0], T[2, 1], T[2, 2])
+    # the sums (g, g q) into the rows of s and g x x^T into the blocks of S2 for the weights g = (1, a, c)
+    # and x = (q, q, w), w = u x q; row and block 3 stay zero
+    s, S2 = np.zeros((4, 4)), np.zeros((4, 3, 3))
+    for p in range(count):
+        q, g = (pts[p, 0], pts[p, 1], pts[p, 2]), (1.0, pts[p, 3], pts[p, 4])
+        w = (u[1] * q[2] - u[2] * q[1], u[2] * q[0] - u[0] * q[2], u[0] * q[1] - u[1] * q[0])
+        for k in range(3):
+            s[k, 0] += g[k]
+            for i in range(3):
+                s[k, 1 + i] += g[k] * q[i]
+        for i in range(3):
+            for j in range(3):
+                S2[0, i, j] += q[i] * q[j]
+                S2[1, i, j] += g[1] * q[i] * q[j]
+                S2[2, i, j] += g[2] * w[i] * w[j]
     H, M = np.empty((6, 6)), np.empty((6, 6))
-    for i in range(3):
-        ui = T[2, i]
-        for j in range(3):
-            d = 1.0 if i == j else 0.0
-            H[i, j] = d * sn
-            H[i, 3 + j] = 0.0 - Q[i][j]
-            H[3 + i, j] = Q[i][j]
-            H[3 + i, 3 + j] = d * tr - QQ[i][j]
-            M[i, j] = d * sa + sc * (ui * T[2, j])
-            M[3 + i, 3 + j] = d * saq2 - AQQ[i][j] + CWW[i][j]
-            sq = AQ[i][j] + ((ui * T[2, 0]) * CQ[0][j] + (ui * T[2, 1]) * CQ[1][j] + (ui * T[2, 2]) * CQ[2][j])
-            M[i, 3 + j] = -sq
-            M[3 + j, i] = -sq
+    _normal_matrix(s[0], s[3], S2[0], S2[3], u, H)  # S = I
+    _normal_matrix(s[1], s[2], S2[1], S2[2], u, M)
     Hi = np.empty((6, 6))
     if count < 3 or _ill_conditioned(H, Hi):
         out[:, :] = 0.0
@@ -241,7 +207,7 @@ def stereo_position_covariance(T, sp, out):  # pragma: no cover - compiled
     :meth:`shared_control.models.camera.CameraModel.pose` for ``method="stereo"``: the object's
     translational covariance rotated from camera axes into the object frame.
     """
-    a, b = _stereo_variances(T[2, 3], sp)
+    a, b = _stereo_variances_at(T[2, 3], _stereo_constants(sp))
     var = (a, a, b)
     out[:, :] = 0.0
     for i in range(3):
