@@ -272,13 +272,16 @@ def visibility_count(dist, idx, r, k, tol, seen):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, nogil=True)
-def inverse_site_link(pos, xmat, E_left, T_right, out):  # pragma: no cover - compiled
-    """``out = E_left [[R^T, -R^T p], [0, 1]] T_right`` with ``R = xmat`` (9,) row-major, ``p = pos`` (3,):
-    a chain link from the inverse of a MuJoCo site pose (arm 2's reported flange, inverted)."""
+def site_link(pos, xmat, invert, E_left, T_right, out):  # pragma: no cover - compiled
+    """``out = E_left S T_right``, or ``E_left S^-1 T_right`` when ``invert``, with the MuJoCo site pose
+    ``S = [[R, p], [0, 1]]``, ``R = xmat`` (9,) row-major, ``p = pos`` (3,): a chain link from a site
+    (arm 1's reported flange; arm 2's, inverted)."""
     S, Si, ES = np.empty((4, 4)), np.empty((4, 4)), np.empty((4, 4))
     pose_into(pos, xmat, S)
-    rigid_inv(S, Si)
-    rigid_mul(E_left, Si, ES)
+    if invert:
+        rigid_inv(S, Si)
+        S = Si
+    rigid_mul(E_left, S, ES)
     rigid_mul(ES, T_right, out)
 
 
@@ -293,9 +296,10 @@ def mark_delivered(state, tick, seq):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, nogil=True)
-def deliver_robot_link(pos, xmat, E_left, T_right, cov, T_src, cov_src, state, tick, seq):  # pragma: no cover - compiled
-    """:func:`inverse_site_link` into the source's ``T_src``, ``cov`` into ``cov_src``, the row marked."""
-    inverse_site_link(pos, xmat, E_left, T_right, T_src)
+def deliver_robot_link(pos, xmat, invert, E_left, T_right, cov, T_src, cov_src, state, tick,
+                       seq):  # pragma: no cover - compiled
+    """:func:`site_link` into the source's ``T_src``, ``cov`` into ``cov_src``, the row marked."""
+    site_link(pos, xmat, invert, E_left, T_right, T_src)
     cov_src[:, :] = cov
     mark_delivered(state, tick, seq)
 
@@ -335,12 +339,7 @@ def deliver_camera_frame(T_ch, cov, stereo, include_fit, geom, sp, corr_width, s
     perturb(T_ch, cov, z, cam_T)
     cam_cov[:, :] = cov
     mark_delivered(cam_state, tick, seq)
-    S, BS = np.empty((4, 4)), np.empty((4, 4))
-    pose_into(f1_pos, f1_xmat, S)
-    rigid_mul(T_base1_world, S, BS)
-    rigid_mul(BS, E1, r1_T)
-    r1_cov[:, :] = cov_r1
-    mark_delivered(r1_state, tick, seq)
+    deliver_robot_link(f1_pos, f1_xmat, False, T_base1_world, E1, cov_r1, r1_T, r1_cov, r1_state, tick, seq)
     return n
 
 

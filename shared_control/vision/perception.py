@@ -100,9 +100,9 @@ from shared_control.vision._kernels import (
     deliver_camera_frame,
     deliver_robot_link,
     hole_fit_covariance,
-    inverse_site_link,
     mark_delivered,
     perturb,
+    site_link,
     stereo_position_covariance,
     track_motion,
 )
@@ -338,8 +338,8 @@ class Perception:
         self._src = self.estimator.sources
         self._seq = {"robot2": 0, "camera": 0}
         r2 = self._src["robot2"]
-        self._r2_args = (self._f2_pos, self._f2_mat, self._E2_inv, self._T_world_base2, self._cov_r2_link, r2.T, r2.cov,
-                         r2.state)
+        self._r2_args = (self._f2_pos, self._f2_mat, True, self._E2_inv, self._T_world_base2, self._cov_r2_link, r2.T,
+                         r2.cov, r2.state)
         # a frame's compiled call: its arguments before the gain and the draw, and after them (see _camera_deliver)
         c, r1 = self._src["camera"], self._src["robot1"]
         self._frame_head = (self._cov_scratch, self._stereo, self._include_fit, self._geom, self._sp, self._corr_width,
@@ -424,7 +424,7 @@ class Perception:
                 self._deflect(tick)
             return
         L = self._link_r2
-        inverse_site_link(self._f2_pos, self._f2_mat, self._E2_inv, self._T_world_base2, L)
+        site_link(self._f2_pos, self._f2_mat, True, self._E2_inv, self._T_world_base2, L)
         if cov is None:  # a general covariance: Ad(T_rep) Sigma Ad(T_rep)^T, T_rep = L^-1
             A = se3.adjoint(se3.inv(L))
             cov = A @ self._cov_r2 @ A.T
