@@ -38,37 +38,29 @@ def _centre(lo, hi, n, a):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, nogil=True, inline="always")
-def _stereo_constants(sp):  # pragma: no cover - compiled
-    """The point-independent factors of :func:`_stereo_variances_at` from
-    sp = (pitch, focal_length, disparity_sigma, focus_distance, f_number, wavelength, baseline):
-    ``(pitch, f, sd, zf, f / N, 2.44 lambda N, (f / pitch) b)``."""
-    pitch, f, sd, zf, fn, lam, b = sp[0], sp[1], sp[2], sp[3], sp[4], sp[5], sp[6]
-    return pitch, f, sd, zf, f / fn, 2.44 * lam * fn, (f / pitch) * b
-
-
-@nb.njit(cache=True, nogil=True, inline="always")
-def _stereo_variances_at(z, k):  # pragma: no cover - compiled
+def _stereo_variances(z, sp):  # pragma: no cover - compiled
     """The lateral and depth variances [m^2] of a point at depth ``z`` [m] in the camera:
-    :meth:`StereoParameters.sigma_lateral` / ``sigma_depth`` squared, with the defocus and Airy blur
-    (``k`` the factors of :func:`_stereo_constants`)."""
-    pitch, f, sd, zf, f_n, airy, fb = k
-    B = math.hypot(f_n * abs(z - zf) / z * f / (zf - f), airy) / pitch  # the blur in pixels
+    :meth:`StereoParameters.sigma_lateral` / ``sigma_depth`` squared, with the defocus and Airy blur;
+    ``sp = (pitch, focal_length, disparity_sigma, focus_distance, f_number, wavelength, baseline)``
+    (an array, or a tuple: then a loop computes its point-independent factors once)."""
+    pitch, f, sd, zf, fn, lam, b = sp[0], sp[1], sp[2], sp[3], sp[4], sp[5], sp[6]
+    B = math.hypot(f / fn * abs(z - zf) / z * f / (zf - f), 2.44 * lam * fn) / pitch  # the blur in pixels
     lat = z * pitch / f * math.sqrt(sd * sd + B * B / 12.0)
-    dep = z * z * sd * math.sqrt(1.0 + (0.5 * B) ** 2) / fb
+    dep = z * z * sd * math.sqrt(1.0 + (0.5 * B) ** 2) / ((f / pitch) * b)
     return lat * lat, dep * dep
 
 
 @nb.njit(cache=True, nogil=True, inline="always")
-def _keep_if_facing(q, nrm, ut, cam, sin_graze, k_, pts, k):  # pragma: no cover - compiled
+def _keep_if_facing(q, nrm, ut, cam, sin_graze, spt, pts, k):  # pragma: no cover - compiled
     """Model point ``q`` (a 3-tuple, object frame, outward normal ``nrm``) as row ``k`` of ``pts``
     (q, a, c) if it faces the camera ``cam`` (object frame) at more than the grazing limit, with ``a``
     its lateral variance and ``c`` = depth - lateral variance at its depth ``u . q + tz`` in the camera
-    (``ut = (u, tz)``, row 2 of T_camera_object; ``k_`` the factors of :func:`_stereo_constants`);
+    (``ut = (u, tz)``, row 2 of T_camera_object; ``spt`` the camera's parameters, :func:`_stereo_variances`);
     returns the next free row."""
     v0, v1, v2 = cam[0] - q[0], cam[1] - q[1], cam[2] - q[2]
     if (nrm[0] * v0 + nrm[1] * v1 + nrm[2] * v2) / math.sqrt(v0 * v0 + v1 * v1 + v2 * v2) <= sin_graze:
         return k
-    a, b = _stereo_variances_at(ut[0] * q[0] + ut[1] * q[1] + ut[2] * q[2] + ut[3], k_)
+    a, b = _stereo_variances(ut[0] * q[0] + ut[1] * q[1] + ut[2] * q[2] + ut[3], spt)
     pts[k, 0], pts[k, 1], pts[k, 2], pts[k, 3], pts[k, 4] = q[0], q[1], q[2], a, b - a
     return k + 1
 
@@ -92,14 +84,14 @@ def _facing_points(T, geom, sp, corr_width, sin_graze, pts):  # pragma: no cover
     w, t, Hd, c = geom[0], geom[1], geom[2], geom[3]
     n, nu, nz = _grid(T, geom, sp, corr_width)
     cam = -(T[0, :3] * T[0, 3] + T[1, :3] * T[1, 3] + T[2, :3] * T[2, 3])  # the camera in the object frame: -R^T p
-    ut, k_ = (T[2, 0], T[2, 1], T[2, 2], T[2, 3]), _stereo_constants(sp)
+    ut, spt = (T[2, 0], T[2, 1], T[2, 2], T[2, 3]), (sp[0], sp[1], sp[2], sp[3], sp[4], sp[5], sp[6])
     k = 0
     for a in range(n):
         x = _centre(-(w + t), w + t, n, a)
         for b in range(n):
             y = _centre(-(w + t), w + t, n, b)
             if max(abs(x), abs(y)) >= w + c:
-                k = _keep_if_facing((x, y, 0.0), (0.0, 0.0, -1.0), ut, cam, sin_graze, k_, pts, k)
+                k = _keep_if_facing((x, y, 0.0), (0.0, 0.0, -1.0), ut, cam, sin_graze, spt, pts, k)
     for axis in range(2):
         for sign in (1.0, -1.0):
             for a in range(nu):
@@ -108,7 +100,7 @@ def _facing_points(T, geom, sp, corr_width, sin_graze, pts):  # pragma: no cover
                     zz = _centre(c, Hd, nz, b)
                     q = (sign * w, u, zz) if axis == 0 else (u, sign * w, zz)
                     nrm = (-sign, 0.0, 0.0) if axis == 0 else (0.0, -sign, 0.0)
-                    k = _keep_if_facing(q, nrm, ut, cam, sin_graze, k_, pts, k)
+                    k = _keep_if_facing(q, nrm, ut, cam, sin_graze, spt, pts, k)
     return k
 
 
@@ -126,8 +118,7 @@ def _normal_matrix(sa, sc, AQQ, CWW, u, out):  # pragma: no cover - compiled
             out[i, j] = d * sa[0] + sc[0] * (u[i] * u[j])
             out[3 + i, 3 + j] = d * tr - AQQ[i, j] + CWW[i, j]
             p = AQ[i][j] + ((u[i] * u[0]) * CQ[0][j] + (u[i] * u[1]) * CQ[1][j] + (u[i] * u[2]) * CQ[2][j])
-            out[i, 3 + j] = -p
-            out[3 + j, i] = -p
+            out[i, 3 + j] = out[3 + j, i] = -p
 
 
 #: ``|H|_F |H^-1|_F`` below which ``cond_2(H) > 1e12`` cannot hold, even as SVD computes it: ten
@@ -186,10 +177,9 @@ def hole_fit_covariance(T, geom, sp, corr_width, sin_graze, out):  # pragma: no 
                 S2[0, i, j] += q[i] * q[j]
                 S2[1, i, j] += g[1] * q[i] * q[j]
                 S2[2, i, j] += g[2] * w[i] * w[j]
-    H, M = np.empty((6, 6)), np.empty((6, 6))
+    H, M, Hi = np.empty((6, 6)), np.empty((6, 6)), np.empty((6, 6))
     _normal_matrix(s[0], s[3], S2[0], S2[3], u, H)  # S = I
     _normal_matrix(s[1], s[2], S2[1], S2[2], u, M)
-    Hi = np.empty((6, 6))
     if count < 3 or _ill_conditioned(H, Hi):
         out[:, :] = 0.0
         return -1 if count >= 3 else count
@@ -207,14 +197,11 @@ def stereo_position_covariance(T, sp, out):  # pragma: no cover - compiled
     :meth:`shared_control.models.camera.CameraModel.pose` for ``method="stereo"``: the object's
     translational covariance rotated from camera axes into the object frame.
     """
-    a, b = _stereo_variances_at(T[2, 3], _stereo_constants(sp))
-    var = (a, a, b)
+    a, b = _stereo_variances(T[2, 3], sp)
     out[:, :] = 0.0
     for i in range(3):
         for j in range(i, 3):  # symmetric by construction (bit for bit)
-            s = T[0, i] * var[0] * T[0, j] + T[1, i] * var[1] * T[1, j] + T[2, i] * var[2] * T[2, j]
-            out[i, j] = s
-            out[j, i] = s
+            out[i, j] = out[j, i] = T[0, i] * a * T[0, j] + T[1, i] * a * T[1, j] + T[2, i] * b * T[2, j]
 
 
 @nb.njit(cache=True, nogil=True)
@@ -222,12 +209,11 @@ def perturb(T, cov, z, out):  # pragma: no cover - compiled
     """``out = T exp(hat(-xi))`` with ``xi = V sqrt(max(w, 0)) z`` (``cov = V diag(w) V^T``): a measurement
     whose truth is ``out exp(hat(xi))``, ``xi ~ N(0, cov)`` for ``z ~ N(0, I_6)``. Returns nothing."""
     w, V = np.linalg.eigh(cov)
-    xi = np.zeros(6)
+    xi, E = np.zeros(6), np.empty((4, 4))
     for k in range(6):
         s = math.sqrt(max(w[k], 0.0)) * z[k]
         for i in range(6):
             xi[i] -= V[i, k] * s  # the negative of the error
-    E = np.empty((4, 4))
     exp_into(xi, E)
     rigid_mul(T, E, out)
 
@@ -241,8 +227,7 @@ def visibility_candidates(P, Nrm, T_wc, sin_graze, tan_x, tan_y, rays, idx, r): 
     k = 0
     for i in range(P.shape[0]):
         v0, v1, v2 = P[i, 0] - c0, P[i, 1] - c1, P[i, 2] - c2
-        ri = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
-        r[i] = ri
+        r[i] = ri = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
         if Nrm[i, 0] * v0 + Nrm[i, 1] * v1 + Nrm[i, 2] * v2 >= -sin_graze * ri:
             continue  # faces away or is seen below the grazing limit
         x = T_wc[0, 0] * v0 + T_wc[1, 0] * v1 + T_wc[2, 0] * v2  # R^T v
@@ -263,11 +248,9 @@ def visibility_count(dist, idx, r, k, tol, seen):  # pragma: no cover - compiled
     seen[:] = False
     n = 0
     for j in range(k):
-        i = idx[j]
-        d = dist[j]
-        if d < 0.0 or d * r[i] >= r[i] - tol:
-            seen[i] = True
-            n += 1
+        i, d = idx[j], dist[j]
+        seen[i] = d < 0.0 or d * r[i] >= r[i] - tol
+        n += seen[i]
     return n
 
 
