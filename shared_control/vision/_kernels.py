@@ -105,13 +105,12 @@ def _facing_points(T, geom, sp, corr_width, sin_graze, pts):  # pragma: no cover
 
 
 @nb.njit(cache=True, nogil=True, inline="always")
-def _normal_matrix(sa, sc, AQQ, CWW, u, out):  # pragma: no cover - compiled
+def _normal_matrix(sa, sc, tr, AQQ, CWW, u, out):  # pragma: no cover - compiled
     """``out = sum_i A_i^T S_i A_i`` (6, 6) for ``S_i = a_i I + c_i u u^T``, ``A_i = [I, -skew(q_i)]``,
-    from the sums ``sa = (sum a, sum a q)``, ``sc = (sum c, sum c q)``, ``AQQ = sum a q q^T`` and
-    ``CWW = sum c w w^T`` (:func:`hole_fit_covariance`): ``[[sum S, -P], [P^T, tr(AQQ) I - AQQ + CWW]]``
-    with ``P = sum S skew(q) = skew(sum a q) + u u^T skew(sum c q)``."""
+    from the sums ``sa = (sum a, sum a q)``, ``sc = (sum c, sum c q)``, ``tr = sum a |q|^2``,
+    ``AQQ = sum a q q^T`` and ``CWW = sum c w w^T`` (:func:`hole_fit_covariance`):
+    ``[[sum S, -P], [P^T, tr I - AQQ + CWW]]`` with ``P = sum S skew(q) = skew(sum a q) + u u^T skew(sum c q)``."""
     AQ, CQ = skew(sa[1], sa[2], sa[3]), skew(sc[1], sc[2], sc[3])
-    tr = AQQ[0, 0] + AQQ[1, 1] + AQQ[2, 2]
     for i in range(3):
         for j in range(3):
             d = 1.0 if i == j else 0.0
@@ -164,7 +163,7 @@ def hole_fit_covariance(T, geom, sp, corr_width, sin_graze, out):  # pragma: no 
     u = (T[2, 0], T[2, 1], T[2, 2])
     # the sums (g, g q) into the rows of s and g x x^T into the blocks of S2 for the weights g = (1, a, c)
     # and x = (q, q, w), w = u x q; row and block 3 stay zero
-    s, S2 = np.zeros((4, 4)), np.zeros((4, 3, 3))
+    s, S2, saq2 = np.zeros((4, 4)), np.zeros((4, 3, 3)), 0.0  # saq2 = sum a |q|^2
     for p in range(count):
         q, g = (pts[p, 0], pts[p, 1], pts[p, 2]), (1.0, pts[p, 3], pts[p, 4])
         w = (u[1] * q[2] - u[2] * q[1], u[2] * q[0] - u[0] * q[2], u[0] * q[1] - u[1] * q[0])
@@ -177,9 +176,10 @@ def hole_fit_covariance(T, geom, sp, corr_width, sin_graze, out):  # pragma: no 
                 S2[0, i, j] += q[i] * q[j]
                 S2[1, i, j] += g[1] * q[i] * q[j]
                 S2[2, i, j] += g[2] * w[i] * w[j]
+        saq2 += g[1] * (q[0] * q[0] + q[1] * q[1] + q[2] * q[2])
     H, M, Hi = np.empty((6, 6)), np.empty((6, 6)), np.empty((6, 6))
-    _normal_matrix(s[0], s[3], S2[0], S2[3], u, H)  # S = I
-    _normal_matrix(s[1], s[2], S2[1], S2[2], u, M)
+    _normal_matrix(s[0], s[3], S2[0, 0, 0] + S2[0, 1, 1] + S2[0, 2, 2], S2[0], S2[3], u, H)  # S = I
+    _normal_matrix(s[1], s[2], saq2, S2[1], S2[2], u, M)
     if count < 3 or _ill_conditioned(H, Hi):
         out[:, :] = 0.0
         return -1 if count >= 3 else count
