@@ -249,8 +249,9 @@ def visibility_count(dist, idx, r, k, tol, seen):  # pragma: no cover - compiled
     n = 0
     for j in range(k):
         i, d = idx[j], dist[j]
-        seen[i] = d < 0.0 or d * r[i] >= r[i] - tol
-        n += seen[i]
+        if d < 0.0 or d * r[i] >= r[i] - tol:
+            seen[i] = True
+            n += 1
     return n
 
 
