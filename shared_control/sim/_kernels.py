@@ -306,17 +306,12 @@ def is_rigid_transform(T, tol):  # pragma: no cover - compiled
     """True when ``T`` (4, 4) is finite, its rotation orthonormal to ``tol`` with det +1, last row 0 0 0 1."""
     for i in range(4):
         for j in range(4):
-            if not np.isfinite(T[i, j]):
+            e = 1.0 if i == j else 0.0  # the identity's entry: the last row's, the columns' dot products'
+            if not np.isfinite(T[i, j]) or (i == 3 and T[i, j] != e):
                 return False
-    if T[3, 0] != 0.0 or T[3, 1] != 0.0 or T[3, 2] != 0.0 or T[3, 3] != 1.0:
-        return False
-    for i in range(3):
-        for j in range(3):
-            if abs(_dot3(T[:3, i], T[:3, j]) - (1.0 if i == j else 0.0)) > tol:
+            if i < 3 and j < 3 and abs(_dot3(T[:3, i], T[:3, j]) - e) > tol:
                 return False
-    det = (T[0, 0] * (T[1, 1] * T[2, 2] - T[1, 2] * T[2, 1])
-           - T[0, 1] * (T[1, 0] * T[2, 2] - T[1, 2] * T[2, 0])
-           + T[0, 2] * (T[1, 0] * T[2, 1] - T[1, 1] * T[2, 0]))
+    det = _dot3(T[0], _cross(T[1, 0], T[1, 1], T[1, 2], T[2]))  # row 0 . (row 1 x row 2)
     return abs(det - 1.0) <= tol
 
 
@@ -329,15 +324,14 @@ def support_to_wrench(f_s, t_s, R_s, p_s, weight, com, point, out):  # pragma: n
     the body receives from its other contacts is ``-(f + weight)``, so its partner receives
     ``f + weight`` and, about ``p_s``, ``t + (com - p_s) x weight``; moved to ``point``.
     """
-    f, t = np.empty(3), np.empty(3)
-    for i in range(3):
-        f[i] = R_s[3 * i] * f_s[0] + R_s[3 * i + 1] * f_s[1] + R_s[3 * i + 2] * f_s[2] + weight[i]
-        t[i] = R_s[3 * i] * t_s[0] + R_s[3 * i + 1] * t_s[1] + R_s[3 * i + 2] * t_s[2]
+    f, t, R = np.empty(3), np.empty(3), R_s.reshape(3, 3)
+    _mv(R, f_s, f)
+    _mv(R, t_s, t)
     c = _cross(com[0] - p_s[0], com[1] - p_s[1], com[2] - p_s[2], weight)
     for i in range(3):
+        out[i] = f[i] = f[i] + weight[i]
         t[i] += c[i]
     r0, r1, r2 = p_s[0] - point[0], p_s[1] - point[1], p_s[2] - point[2]
-    out[:3] = f
     out[3] = t[0] + r1 * f[2] - r2 * f[1]
     out[4] = t[1] + r2 * f[0] - r0 * f[2]
     out[5] = t[2] + r0 * f[1] - r1 * f[0]
