@@ -227,12 +227,11 @@ def impedance_torque(jac, jminv, dof0, qpos, qvel, qpos0, bias, x, xmat, P, tau_
     """
     c0 = P[0]
     J, A, qd = jac[:, dof0:dof0 + 7], jminv[:, dof0:dof0 + 7], qvel[dof0:dof0 + 7]
-    Rd, V, k = c0.R_d, c0.V, c0.k_cur
-    buf = np.empty((16, 6))  # scratch: ten rows, then Li
-    e, ev, F, w, t, sv, lev, tmp, y, g = buf[0], buf[1], buf[2], buf[3], buf[4], buf[5], buf[6], buf[7], buf[8], buf[9]
+    Rd, V, k, F = c0.R_d, c0.V, c0.k_cur, c0.wrench
+    buf = np.empty((15, 6))  # scratch: nine rows, then Li
+    e, ev, w, t, sv, lev, tmp, y, g, Li = buf[0], buf[1], buf[2], buf[3], buf[4], buf[5], buf[6], buf[7], buf[8], buf[9:]
     m3, tau0 = np.empty((3, 3)), np.empty(7)
     # Lambda^-1 = J M^-1 J^T (Khatib 1987), eigen-decomposed: Lambda = V diag(1/w) V^T (V: the warm start)
-    Li = buf[10:]
     _mobility6(A, J, Li)
     sym_eig6(Li, V, w)
     for i in range(6):
@@ -283,7 +282,6 @@ def impedance_torque(jac, jminv, dof0, qpos, qvel, qpos0, bias, x, xmat, P, tau_
             _mv(Rd, lv, le)
             for i in range(3):
                 F[o + i] += le[i]
-    c0.wrench[:] = F
     # tau = J^T F + (I - J^T Lambda J M^-1) tau0 + bias, tau0 = Kn (qn - q) - Dn qd
     for c in range(7):
         tau0[c] = c0.k_null[c] * (c0.q_null[c] - qpos[qpos0 + c]) - c0.d_null[c] * qd[c]
