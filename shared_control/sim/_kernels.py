@@ -564,15 +564,12 @@ def bristle_friction(frs, patches, slots, ncon, con_geom, con_pos, con_frame, co
     # force as unit normal wrenches about ref (into body a) with 1 / R (0: not in the mobility)
     cs, cf, Wc = np.full(ncon, -1, dtype=np.int64), np.zeros(ncon), np.zeros((ncon, 7))  # slot, weight, wrench
     for i in range(ncon):
-        g1, g2 = con_geom[i, 0], con_geom[i, 1]
-        sgn = 1.0
-        if slots[0, g2] >= 0 and slots[1, g1] >= 0:
-            s = slots[0, g2] * fr.nb + slots[1, g1]
-        elif slots[0, g1] >= 0 and slots[1, g2] >= 0:
-            s, sgn = slots[0, g1] * fr.nb + slots[1, g2], -1.0  # the normal points from geom1 (body a) to geom2
-        else:
-            continue
-        cs[i] = s
+        ia, ib, sgn = slots[0, con_geom[i, 1]], slots[1, con_geom[i, 0]], 1.0
+        if ia < 0 or ib < 0:  # geom1 of body a: the normal points from geom1 to geom2, out of body a
+            ia, ib, sgn = slots[0, con_geom[i, 0]], slots[1, con_geom[i, 1]], -1.0
+            if ia < 0 or ib < 0:
+                continue
+        cs[i] = s = ia * fr.nb + ib
         a = off + i if off >= 0 else con_efc[i]
         f = max(0.0, efc_force[a])
         w = cf[i] = f if f > 0.0 else 1e-12  # a patch without force: the plain mean
@@ -580,19 +577,20 @@ def bristle_friction(frs, patches, slots, ncon, con_geom, con_pos, con_frame, co
         p.fn0 += f
         p.wsum += w
         for k in range(3):
+            Wc[i, k] = sgn * con_frame[i, k]
             p.c[k] += w * con_pos[i, k]
-            p.n[k] += w * sgn * con_frame[i, k]
+            p.n[k] += w * Wc[i, k]
         if p.ncon == 0:
             p.first = i
         p.ncon += 1
-        if efc_force[a] > 0.0:
-            Wc[i, :3] = sgn * con_frame[i, :3]
-            Wc[i, 3], Wc[i, 4], Wc[i, 5] = _cross(con_pos[i, 0] - ref[0], con_pos[i, 1] - ref[1], con_pos[i, 2] - ref[2],
-                                                  Wc[i])
-            Wc[i, 6] = 1.0 / efc_R[a]
-    # centres, normals, tangent bases (t1 from the first contact's frame, t2 = n x t1)
+        Wc[i, 3], Wc[i, 4], Wc[i, 5] = _cross(con_pos[i, 0] - ref[0], con_pos[i, 1] - ref[1], con_pos[i, 2] - ref[2], Wc[i])
+        Wc[i, 6] = 1.0 / efc_R[a] if efc_force[a] > 0.0 else 0.0
+    # per patch: centre, normal, tangent basis (t1 from the first contact's frame, t2 = n x t1), torsional
+    # radius, the rows S (as wrenches about ref), the bristle in this tick's patch coordinates clipped to the
+    # cone and the warm start from last tick's force (both zero for a patch new in contact: out of contact, a
+    # patch is relaxed)
     act = np.empty(nslot, dtype=np.int64)  # the slots in contact
-    npatch = 0
+    npatch, zmax = 0, mu / s0
     for s in range(nslot):
         p = patches[s]
         if p.ncon == 0:
@@ -600,7 +598,7 @@ def bristle_friction(frs, patches, slots, ncon, con_geom, con_pos, con_frame, co
             continue
         act[npatch] = s
         npatch += 1
-        n, t1, t2 = p.n, p.T[0], p.T[1]
+        n, t1, t2, S, Z, F = p.n, p.T[0], p.T[1], p.S, p.Z, p.F
         nn = np.sqrt(n[0] ** 2 + n[1] ** 2 + n[2] ** 2)
         for k in range(3):
             p.c[k] /= p.wsum
@@ -609,30 +607,10 @@ def bristle_friction(frs, patches, slots, ncon, con_geom, con_pos, con_frame, co
         na = np.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
         t1[0], t1[1], t1[2] = a0 / na, a1 / na, a2 / na
         t2[0], t2[1], t2[2] = _cross(n[0], n[1], n[2], t1)
-    if npatch == 0:  # contacts, none of them between a and b: nothing to apply
-        bristle_release(frs, patches, xfrc)
-        return
-    act = act[:npatch]
-    # torsional radius: sum_j fn_j |p_j - c|_t / fn (the moment arm of a full rotational slip)
-    for i in range(ncon):
-        if cs[i] >= 0:
-            p = patches[cs[i]]
-            e0, e1, e2 = _in_plane(con_pos[i, 0] - p.c[0], con_pos[i, 1] - p.c[1], con_pos[i, 2] - p.c[2], p.n)
-            p.r += cf[i] * np.sqrt(e0 * e0 + e1 * e1 + e2 * e2) / p.wsum
-    # constrained mobility of body a at ref: A6 = (Lambda + N^T R^-1 N)^-1, Lambda = (J M^-1 J^T)^-1
-    _mobility6(jminv, jac, H)
-    if not _spd_inv6(H, fr.Lam):
-        _mobility6(jminv, jac, H)
-        for i in range(6):  # a singular chain: treat the lost directions as very heavy
-            H[i, i] += 1e-9
-        _spd_inv6(H, fr.Lam)
-    # per patch: the rows S (as wrenches about ref), the bristle in this tick's patch coordinates
-    # clipped to the cone and the warm start from last tick's force (both zero for a patch new in
-    # contact: out of contact, a patch is relaxed)
-    zmax = mu / s0
-    for s in act:
-        p = patches[s]
-        n, S, Z, F = p.n, p.S, p.Z, p.F
+        for i in range(ncon):  # torsional radius: sum_j fn_j |p_j - c|_t / fn (the moment arm of a full rotational slip)
+            if cs[i] == s:
+                e0, e1, e2 = _in_plane(con_pos[i, 0] - p.c[0], con_pos[i, 1] - p.c[1], con_pos[i, 2] - p.c[2], n)
+                p.r += cf[i] * np.sqrt(e0 * e0 + e1 * e1 + e2 * e2) / p.wsum
         if p.r < fr.r_min:
             p.r = 0.0
         for j in range(2):
@@ -652,6 +630,17 @@ def bristle_friction(frs, patches, slots, ncon, con_geom, con_pos, con_frame, co
             Z[j], F[j] = _dot3(p.z, p.T[j]), _dot3(p.f, p.T[j])
         Z[2], F[2] = (p.r * p.theta, p.m / p.r) if p.r > 0.0 else (0.0, 0.0)
         p.sep, p.stick, p.fn = 0, 1, p.fn0
+    if npatch == 0:  # contacts, none of them between a and b: nothing to apply
+        bristle_release(frs, patches, xfrc)
+        return
+    act = act[:npatch]
+    # constrained mobility of body a at ref: A6 = (Lambda + N^T R^-1 N)^-1, Lambda = (J M^-1 J^T)^-1
+    _mobility6(jminv, jac, H)
+    if not _spd_inv6(H, fr.Lam):
+        _mobility6(jminv, jac, H)
+        for i in range(6):  # a singular chain: treat the lost directions as very heavy
+            H[i, i] += 1e-9
+        _spd_inv6(H, fr.Lam)
     v3 = np.empty((7, 3))  # scratch: b, Dg, rhs, x, then Mx (3, 3)
     b, Dg, rhs, x, Mx = v3[0], v3[1], v3[2], v3[3], v3[4:]
     sweeps = 0
