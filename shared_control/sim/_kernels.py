@@ -641,8 +641,8 @@ def bristle_friction(frs, patches, slots, ncon, con_geom, con_pos, con_frame, co
         for i in range(6):  # a singular chain: treat the lost directions as very heavy
             H[i, i] += 1e-9
         _spd_inv6(H, fr.Lam)
-    v3 = np.empty((7, 3))  # scratch: b, Dg, rhs, x, then Mx (3, 3)
-    b, Dg, rhs, x, Mx = v3[0], v3[1], v3[2], v3[3], v3[4:]
+    v3 = np.empty((6, 3))  # scratch: Dg, rhs, x, then Mx (3, 3)
+    Dg, rhs, x, Mx = v3[0], v3[1], v3[2], v3[3:]
     sweeps = 0
     # active set: solve; a patch whose normal force the friction under trial takes to zero separates, its
     # normal rows leave the constrained mobility and the friction is solved again (at most one pass per patch)
@@ -686,27 +686,22 @@ def bristle_friction(frs, patches, slots, ncon, con_geom, con_pos, con_frame, co
                         fnq -= p.NQ[r] * Y[r]
                     p.fn = fnq = max(0.0, fnq)
                     k_b, fmax = s0 * fnq, mu * fnq
-                    # b = patch velocity predicted without this patch's own trial force
-                    for j in range(3):
-                        s_ = 0.0
-                        for r in range(6):
-                            s_ += S[j, r] * (Vp[r] + dt * Y[r])
-                        for i in range(3):
-                            s_ -= dt * G[j, i] * F[i]
-                        b[j] = s_
                     gt = G[0, 0] + G[1, 1]
                     m_t = 2.0 / gt if gt > 1e-12 else 1e12
                     m_r = 1.0 / G[2, 2] if G[2, 2] > 1e-12 else 1e12
                     c_t = 2.0 * fr.zeta * np.sqrt(k_b * m_t)
                     Dg[0], Dg[1], Dg[2] = k_b * dt + c_t, k_b * dt + c_t, k_b * dt + 2.0 * fr.zeta * np.sqrt(k_b * m_r)
+                    # (I + dt Dg G) x = -(k Z + Dg b), b the patch velocity predicted without this patch's own
+                    # trial force; without torsion (r = 0) the rows S[2] and so G's row and column 2 are zero,
+                    # and the third direction decouples with x[2] = 0
                     for i in range(3):
+                        b = 0.0
+                        for r in range(6):
+                            b += S[i, r] * (Vp[r] + dt * Y[r])
                         for j in range(3):
+                            b -= dt * G[i, j] * F[j]
                             Mx[i, j] = (1.0 if i == j else 0.0) + dt * Dg[i] * G[i, j]
-                        rhs[i] = -(k_b * Z[i] + Dg[i] * b[i])
-                    if p.r == 0.0:  # no torsion: the third direction is out
-                        Mx[2, :] = 0.0
-                        Mx[:, 2] = 0.0
-                        Mx[2, 2], rhs[2] = 1.0, 0.0
+                        rhs[i] = -(k_b * Z[i] + Dg[i] * b)
                     _solve3(Mx, rhs, x)
                     fm = np.sqrt(_dot3(x, x))
                     p.stick = 1 if fm <= fmax else 0
