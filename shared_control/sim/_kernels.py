@@ -2,7 +2,7 @@
 :mod:`shared_control.sim.controller`), the bristle friction (:mod:`shared_control.sim.friction`), the
 world's loop reads, and the whole physics and control tick in one call.
 
-The 6x6 / 6x7 algebra runs in plain loops through a few small helpers (:func:`_mv`, :func:`_mvd`,
+The 6x6 / 6x7 algebra runs in plain loops through a few small helpers (:func:`_mv`,
 :func:`_mobility6`), without LAPACK or BLAS (a BLAS call costs more than these products) and with
 one scratch block per call; the per-patch working values of the friction solve live in the patch
 records (:data:`PATCH`) and its 6x6 matrices in the friction record (:data:`FRICTION`), so a tick
@@ -49,12 +49,13 @@ _JACOBI_SWEEPS = 12
 
 # ------------------------------------------------------------------------------------------ small algebra
 @njit(cache=True, inline="always")
-def _mv(A, x, out):  # pragma: no cover - compiled
-    """``out = A x`` for ``A`` (r, c) (a transposed view gives ``A^T x``), summed in column order."""
+def _mv(A, x, out, d=None):  # pragma: no cover - compiled
+    """``out = A x`` for ``A`` (r, c) (a transposed view gives ``A^T x``), summed in column order; with
+    ``d`` (c,), ``out = A diag(d) x`` (each term ``A_ij d_j x_j``)."""
     for i in range(A.shape[0]):
         s = 0.0
         for j in range(A.shape[1]):
-            s += A[i, j] * x[j]
+            s += A[i, j] * x[j] if d is None else A[i, j] * d[j] * x[j]
         out[i] = s
 
 
@@ -75,16 +76,6 @@ def _in_plane(a0, a1, a2, n):  # pragma: no cover - compiled
     """``a - (a . n) n`` (a tuple): ``a`` projected onto the plane of the unit normal ``n``."""
     d = a0 * n[0] + a1 * n[1] + a2 * n[2]
     return a0 - d * n[0], a1 - d * n[1], a2 - d * n[2]
-
-
-@njit(cache=True, inline="always")
-def _mvd(A, d, x, out):  # pragma: no cover - compiled
-    """``out = A diag(d) x`` (each term ``A_ij d_j x_j``)."""
-    for i in range(A.shape[0]):
-        s = 0.0
-        for j in range(A.shape[1]):
-            s += A[i, j] * d[j] * x[j]
-        out[i] = s
 
 
 @njit(cache=True)
@@ -269,14 +260,14 @@ def impedance_torque(jac, jminv, dof0, qpos, qvel, qpos0, bias, x, xmat, P, tau_
         for i in range(6):
             t[i] /= np.sqrt(w[i])
         _mv(V, t, lev)
-        _mvd(V.T, c0.zeta, sv, t)  # L Z (S ev)
+        _mv(V.T, sv, t, c0.zeta)  # L Z (S ev)
         for i in range(6):
             t[i] /= np.sqrt(w[i])
         _mv(V, t, tmp)
         for i in range(6):
             F[i] += tmp[i]
         for o in (0, 3):  # S Z (L ev)
-            _mvd(Rd.T, c0.zeta[o:o + 3], lev[o:o + 3], lv)
+            _mv(Rd.T, lev[o:o + 3], lv, c0.zeta[o:o + 3])
             for a in range(3):
                 lv[a] = np.sqrt(k[o + a]) * lv[a]
             _mv(Rd, lv, le)
