@@ -719,10 +719,10 @@ def bristle_friction(frs, patches, slots, ncon, con_geom, con_pos, con_frame, co
     W[:] = 0.0
     for s in act:
         p = patches[s]
-        p.f[:] = p.F[0] * p.T[0] + p.F[1] * p.T[1]
-        p.c_rel[:] = p.c - ref
         p.m, p.active = p.F[2] * p.r, 1
-        for j in range(3):
+        for j in range(3):  # j: the world axis of f and c_rel, the patch coordinate of F
+            p.f[j] = p.F[0] * p.T[0, j] + p.F[1] * p.T[1, j]
+            p.c_rel[j] = p.c[j] - ref[j]
             for r in range(6):
                 W[r] += p.S[j, r] * p.F[j]
     for body, sgn in ((fr.body_a, 1.0), (fr.body_b, -1.0)):
