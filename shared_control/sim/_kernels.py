@@ -144,18 +144,14 @@ def sym_eig6(A, V, w):  # pragma: no cover - compiled
 def _spd_inv6(A, out):  # pragma: no cover - compiled
     """``out = A^-1`` for the symmetric positive definite 6x6 ``A`` by Cholesky ``A = L L^T`` (``L``
     overwrites ``A``'s lower triangle); False (``out`` untouched) if ``A`` is not positive definite."""
-    for j in range(6):
-        s = A[j, j]
-        for k in range(j):
-            s -= A[j, k] * A[j, k]
-        if s <= 0.0:
-            return False
-        A[j, j] = np.sqrt(s)
-        for i in range(j + 1, 6):
+    for j in range(6):  # column j of L: s = A_ij - sum_k<j L_ik L_jk; L_jj = sqrt(s), L_ij = s / L_jj (i > j)
+        for i in range(j, 6):
             s = A[i, j]
             for k in range(j):
                 s -= A[i, k] * A[j, k]
-            A[i, j] = s / A[j, j]
+            if i == j and s <= 0.0:
+                return False
+            A[i, j] = np.sqrt(s) if i == j else s / A[j, j]
     for c in range(6):  # L y = e_c, then L^T x = y, in column c of out
         for i in range(6):
             s = 1.0 if i == c else 0.0
