@@ -779,7 +779,12 @@ STEP_ARGS = np.dtype([(name, _i8) for name in (
 @njit(cache=True)
 def world_step(n, tick, sa):  # pragma: no cover - compiled
     """``n`` physics and control ticks from ``tick`` on the arrays of the (1,) :data:`STEP_ARGS` record
-    ``sa`` (:func:`_ticks`); 0, or 1 when MuJoCo raised an error.
+    ``sa``; 0, or 1 when MuJoCo raised an error.
+
+    Per tick: ``mj_step1``, arm 1's joint targets (row ``clip(t - q1_start, 0, nq1 - 1)`` of its table at
+    tick ``t``), the impedance law (``mj_jacSite``, ``mj_solveM``, :func:`impedance_torque`), with
+    ``bristle`` :func:`_bristle_tick` (the reference point: the control site), ``mj_step2``. The same calls
+    in the same order as ``World.step``'s Python loop, bit for bit.
 
     With ``jmpbuf`` set (:func:`error_guard`), MuJoCo's ``mju_user_error`` (at ``user_error``) points
     to the guard's handler during the call: a MuJoCo error jumps back here (``_setjmp``/``_longjmp``,
@@ -794,19 +799,6 @@ def world_step(n, tick, sa):  # pragma: no cover - compiled
         if _setjmp(s.jmpbuf) != 0:
             hook[0] = old
             return 1
-    _ticks(n, tick, s)
-    if guarded:
-        hook[0] = old
-    return 0
-
-
-@njit(cache=True)
-def _ticks(n, tick, s):  # pragma: no cover - compiled
-    """The body of :func:`world_step` (``s`` its record), per tick: ``mj_step1``, arm 1's joint targets (row
-    ``clip(t - q1_start, 0, nq1 - 1)`` of its table at tick ``t``), the impedance law (``mj_jacSite``,
-    ``mj_solveM``, :func:`impedance_torque`), with ``bristle`` :func:`_bristle_tick` (the reference point:
-    the control site), ``mj_step2``. The same calls in the same order as ``World.step``'s Python loop, bit
-    for bit."""
     nv, f8 = s.nv, np.float64
     a = _at(s.api, 1, C_API)[0]
     jac, jminv, P = _at(s.jac, (6, nv), f8), _at(s.jminv, (6, nv), f8), _at(s.P, 1, IMPEDANCE)
@@ -825,6 +817,9 @@ def _ticks(n, tick, s):  # pragma: no cover - compiled
         if s.bristle != 0:
             _bristle_tick(a, frs, patches, slots, on, qvel, qacc, qwarm, jac, jminv, x, xipos, xfrc)
         _call(a.step2, a.m, a.d)
+    if guarded:
+        hook[0] = old
+    return 0
 
 
 #: :func:`loop_step`'s results: MuJoCo raised an error in the step (the tick not done); the step was
