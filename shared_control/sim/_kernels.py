@@ -2,7 +2,7 @@
 :mod:`shared_control.sim.controller`), the bristle friction (:mod:`shared_control.sim.friction`), the
 world's loop reads, and the whole physics and control tick in one call.
 
-The 6x6 / 6x7 algebra runs in plain loops through a few small helpers (:func:`_mv`, :func:`_mvd`,
+The 6x6 / 6x7 algebra runs in plain loops through a few small helpers (:func:`_mv`,
 :func:`_mobility6`), without LAPACK or BLAS (a BLAS call costs more than these products) and with
 one scratch block per call; the per-patch working values of the friction solve live in the patch
 records (:data:`PATCH`) and its 6x6 matrices in the friction record (:data:`FRICTION`), so a tick
@@ -49,12 +49,13 @@ _JACOBI_SWEEPS = 12
 
 # ------------------------------------------------------------------------------------------ small algebra
 @njit(cache=True, inline="always")
-def _mv(A, x, out):  # pragma: no cover - compiled
-    """``out = A x`` for ``A`` (r, c) (a transposed view gives ``A^T x``), summed in column order."""
+def _mv(A, x, out, d=None):  # pragma: no cover - compiled
+    """``out = A x`` for ``A`` (r, c) (a transposed view gives ``A^T x``), summed in column order; with
+    ``d`` (c,), ``out = A diag(d) x`` (each term ``A_ij d_j x_j``)."""
     for i in range(A.shape[0]):
         s = 0.0
         for j in range(A.shape[1]):
-            s += A[i, j] * x[j]
+            s += A[i, j] * x[j] if d is None else A[i, j] * d[j] * x[j]
         out[i] = s
 
 
@@ -75,16 +76,6 @@ def _in_plane(a0, a1, a2, n):  # pragma: no cover - compiled
     """``a - (a . n) n`` (a tuple): ``a`` projected onto the plane of the unit normal ``n``."""
     d = a0 * n[0] + a1 * n[1] + a2 * n[2]
     return a0 - d * n[0], a1 - d * n[1], a2 - d * n[2]
-
-
-@njit(cache=True, inline="always")
-def _mvd(A, d, x, out):  # pragma: no cover - compiled
-    """``out = A diag(d) x`` (each term ``A_ij d_j x_j``)."""
-    for i in range(A.shape[0]):
-        s = 0.0
-        for j in range(A.shape[1]):
-            s += A[i, j] * d[j] * x[j]
-        out[i] = s
 
 
 @njit(cache=True)
@@ -153,18 +144,14 @@ def sym_eig6(A, V, w):  # pragma: no cover - compiled
 def _spd_inv6(A, out):  # pragma: no cover - compiled
     """``out = A^-1`` for the symmetric positive definite 6x6 ``A`` by Cholesky ``A = L L^T`` (``L``
     overwrites ``A``'s lower triangle); False (``out`` untouched) if ``A`` is not positive definite."""
-    for j in range(6):
-        s = A[j, j]
-        for k in range(j):
-            s -= A[j, k] * A[j, k]
-        if s <= 0.0:
-            return False
-        A[j, j] = np.sqrt(s)
-        for i in range(j + 1, 6):
+    for j in range(6):  # column j of L: s = A_ij - sum_k<j L_ik L_jk; L_jj = sqrt(s), L_ij = s / L_jj (i > j)
+        for i in range(j, 6):
             s = A[i, j]
             for k in range(j):
                 s -= A[i, k] * A[j, k]
-            A[i, j] = s / A[j, j]
+            if i == j and s <= 0.0:
+                return False
+            A[i, j] = np.sqrt(s) if i == j else s / A[j, j]
     for c in range(6):  # L y = e_c, then L^T x = y, in column c of out
         for i in range(6):
             s = 1.0 if i == c else 0.0
@@ -227,12 +214,11 @@ def impedance_torque(jac, jminv, dof0, qpos, qvel, qpos0, bias, x, xmat, P, tau_
     """
     c0 = P[0]
     J, A, qd = jac[:, dof0:dof0 + 7], jminv[:, dof0:dof0 + 7], qvel[dof0:dof0 + 7]
-    Rd, V, k = c0.R_d, c0.V, c0.k_cur
-    buf = np.empty((16, 6))  # scratch: ten rows, then Li
-    e, ev, F, w, t, sv, lev, tmp, y, g = buf[0], buf[1], buf[2], buf[3], buf[4], buf[5], buf[6], buf[7], buf[8], buf[9]
+    Rd, V, k, F = c0.R_d, c0.V, c0.k_cur, c0.wrench
+    buf = np.empty((15, 6))  # scratch: nine rows, then Li
+    e, ev, w, t, sv, lev, tmp, y, g, Li = buf[0], buf[1], buf[2], buf[3], buf[4], buf[5], buf[6], buf[7], buf[8], buf[9:]
     m3, tau0 = np.empty((3, 3)), np.empty(7)
     # Lambda^-1 = J M^-1 J^T (Khatib 1987), eigen-decomposed: Lambda = V diag(1/w) V^T (V: the warm start)
-    Li = buf[10:]
     _mobility6(A, J, Li)
     sym_eig6(Li, V, w)
     for i in range(6):
@@ -270,20 +256,19 @@ def impedance_torque(jac, jminv, dof0, qpos, qvel, qpos0, bias, x, xmat, P, tau_
         for i in range(6):
             t[i] /= np.sqrt(w[i])
         _mv(V, t, lev)
-        _mvd(V.T, c0.zeta, sv, t)  # L Z (S ev)
+        _mv(V.T, sv, t, c0.zeta)  # L Z (S ev)
         for i in range(6):
             t[i] /= np.sqrt(w[i])
         _mv(V, t, tmp)
         for i in range(6):
             F[i] += tmp[i]
         for o in (0, 3):  # S Z (L ev)
-            _mvd(Rd.T, c0.zeta[o:o + 3], lev[o:o + 3], lv)
+            _mv(Rd.T, lev[o:o + 3], lv, c0.zeta[o:o + 3])
             for a in range(3):
                 lv[a] = np.sqrt(k[o + a]) * lv[a]
             _mv(Rd, lv, le)
             for i in range(3):
                 F[o + i] += le[i]
-    c0.wrench[:] = F
     # tau = J^T F + (I - J^T Lambda J M^-1) tau0 + bias, tau0 = Kn (qn - q) - Dn qd
     for c in range(7):
         tau0[c] = c0.k_null[c] * (c0.q_null[c] - qpos[qpos0 + c]) - c0.d_null[c] * qd[c]
@@ -306,17 +291,12 @@ def is_rigid_transform(T, tol):  # pragma: no cover - compiled
     """True when ``T`` (4, 4) is finite, its rotation orthonormal to ``tol`` with det +1, last row 0 0 0 1."""
     for i in range(4):
         for j in range(4):
-            if not np.isfinite(T[i, j]):
+            e = 1.0 if i == j else 0.0  # the identity's entry: the last row's, the columns' dot products'
+            if not np.isfinite(T[i, j]) or (i == 3 and T[i, j] != e):
                 return False
-    if T[3, 0] != 0.0 or T[3, 1] != 0.0 or T[3, 2] != 0.0 or T[3, 3] != 1.0:
-        return False
-    for i in range(3):
-        for j in range(3):
-            if abs(_dot3(T[:3, i], T[:3, j]) - (1.0 if i == j else 0.0)) > tol:
+            if i < 3 and j < 3 and abs(_dot3(T[:3, i], T[:3, j]) - e) > tol:
                 return False
-    det = (T[0, 0] * (T[1, 1] * T[2, 2] - T[1, 2] * T[2, 1])
-           - T[0, 1] * (T[1, 0] * T[2, 2] - T[1, 2] * T[2, 0])
-           + T[0, 2] * (T[1, 0] * T[2, 1] - T[1, 1] * T[2, 0]))
+    det = _dot3(T[0], _cross(T[1, 0], T[1, 1], T[1, 2], T[2]))  # row 0 . (row 1 x row 2)
     return abs(det - 1.0) <= tol
 
 
@@ -329,15 +309,14 @@ def support_to_wrench(f_s, t_s, R_s, p_s, weight, com, point, out):  # pragma: n
     the body receives from its other contacts is ``-(f + weight)``, so its partner receives
     ``f + weight`` and, about ``p_s``, ``t + (com - p_s) x weight``; moved to ``point``.
     """
-    f, t = np.empty(3), np.empty(3)
-    for i in range(3):
-        f[i] = R_s[3 * i] * f_s[0] + R_s[3 * i + 1] * f_s[1] + R_s[3 * i + 2] * f_s[2] + weight[i]
-        t[i] = R_s[3 * i] * t_s[0] + R_s[3 * i + 1] * t_s[1] + R_s[3 * i + 2] * t_s[2]
+    f, t, R = np.empty(3), np.empty(3), R_s.reshape(3, 3)
+    _mv(R, f_s, f)
+    _mv(R, t_s, t)
     c = _cross(com[0] - p_s[0], com[1] - p_s[1], com[2] - p_s[2], weight)
     for i in range(3):
+        out[i] = f[i] = f[i] + weight[i]
         t[i] += c[i]
     r0, r1, r2 = p_s[0] - point[0], p_s[1] - point[1], p_s[2] - point[2]
-    out[:3] = f
     out[3] = t[0] + r1 * f[2] - r2 * f[1]
     out[4] = t[1] + r2 * f[0] - r0 * f[2]
     out[5] = t[2] + r0 * f[1] - r1 * f[0]
@@ -572,15 +551,12 @@ def bristle_friction(frs, patches, slots, ncon, con_geom, con_pos, con_frame, co
     # force as unit normal wrenches about ref (into body a) with 1 / R (0: not in the mobility)
     cs, cf, Wc = np.full(ncon, -1, dtype=np.int64), np.zeros(ncon), np.zeros((ncon, 7))  # slot, weight, wrench
     for i in range(ncon):
-        g1, g2 = con_geom[i, 0], con_geom[i, 1]
-        sgn = 1.0
-        if slots[0, g2] >= 0 and slots[1, g1] >= 0:
-            s = slots[0, g2] * fr.nb + slots[1, g1]
-        elif slots[0, g1] >= 0 and slots[1, g2] >= 0:
-            s, sgn = slots[0, g1] * fr.nb + slots[1, g2], -1.0  # the normal points from geom1 (body a) to geom2
-        else:
-            continue
-        cs[i] = s
+        ia, ib, sgn = slots[0, con_geom[i, 1]], slots[1, con_geom[i, 0]], 1.0
+        if ia < 0 or ib < 0:  # geom1 of body a: the normal points from geom1 to geom2, out of body a
+            ia, ib, sgn = slots[0, con_geom[i, 0]], slots[1, con_geom[i, 1]], -1.0
+            if ia < 0 or ib < 0:
+                continue
+        cs[i] = s = ia * fr.nb + ib
         a = off + i if off >= 0 else con_efc[i]
         f = max(0.0, efc_force[a])
         w = cf[i] = f if f > 0.0 else 1e-12  # a patch without force: the plain mean
@@ -588,19 +564,20 @@ def bristle_friction(frs, patches, slots, ncon, con_geom, con_pos, con_frame, co
         p.fn0 += f
         p.wsum += w
         for k in range(3):
+            Wc[i, k] = sgn * con_frame[i, k]
             p.c[k] += w * con_pos[i, k]
-            p.n[k] += w * sgn * con_frame[i, k]
+            p.n[k] += w * Wc[i, k]
         if p.ncon == 0:
             p.first = i
         p.ncon += 1
-        if efc_force[a] > 0.0:
-            Wc[i, :3] = sgn * con_frame[i, :3]
-            Wc[i, 3], Wc[i, 4], Wc[i, 5] = _cross(con_pos[i, 0] - ref[0], con_pos[i, 1] - ref[1], con_pos[i, 2] - ref[2],
-                                                  Wc[i])
-            Wc[i, 6] = 1.0 / efc_R[a]
-    # centres, normals, tangent bases (t1 from the first contact's frame, t2 = n x t1)
+        Wc[i, 3], Wc[i, 4], Wc[i, 5] = _cross(con_pos[i, 0] - ref[0], con_pos[i, 1] - ref[1], con_pos[i, 2] - ref[2], Wc[i])
+        Wc[i, 6] = 1.0 / efc_R[a] if efc_force[a] > 0.0 else 0.0
+    # per patch: centre, normal, tangent basis (t1 from the first contact's frame, t2 = n x t1), torsional
+    # radius, the rows S (as wrenches about ref), the bristle in this tick's patch coordinates clipped to the
+    # cone and the warm start from last tick's force (both zero for a patch new in contact: out of contact, a
+    # patch is relaxed)
     act = np.empty(nslot, dtype=np.int64)  # the slots in contact
-    npatch = 0
+    npatch, zmax = 0, mu / s0
     for s in range(nslot):
         p = patches[s]
         if p.ncon == 0:
@@ -608,7 +585,7 @@ def bristle_friction(frs, patches, slots, ncon, con_geom, con_pos, con_frame, co
             continue
         act[npatch] = s
         npatch += 1
-        n, t1, t2 = p.n, p.T[0], p.T[1]
+        n, t1, t2, S, Z, F = p.n, p.T[0], p.T[1], p.S, p.Z, p.F
         nn = np.sqrt(n[0] ** 2 + n[1] ** 2 + n[2] ** 2)
         for k in range(3):
             p.c[k] /= p.wsum
@@ -617,30 +594,10 @@ def bristle_friction(frs, patches, slots, ncon, con_geom, con_pos, con_frame, co
         na = np.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
         t1[0], t1[1], t1[2] = a0 / na, a1 / na, a2 / na
         t2[0], t2[1], t2[2] = _cross(n[0], n[1], n[2], t1)
-    if npatch == 0:  # contacts, none of them between a and b: nothing to apply
-        bristle_release(frs, patches, xfrc)
-        return
-    act = act[:npatch]
-    # torsional radius: sum_j fn_j |p_j - c|_t / fn (the moment arm of a full rotational slip)
-    for i in range(ncon):
-        if cs[i] >= 0:
-            p = patches[cs[i]]
-            e0, e1, e2 = _in_plane(con_pos[i, 0] - p.c[0], con_pos[i, 1] - p.c[1], con_pos[i, 2] - p.c[2], p.n)
-            p.r += cf[i] * np.sqrt(e0 * e0 + e1 * e1 + e2 * e2) / p.wsum
-    # constrained mobility of body a at ref: A6 = (Lambda + N^T R^-1 N)^-1, Lambda = (J M^-1 J^T)^-1
-    _mobility6(jminv, jac, H)
-    if not _spd_inv6(H, fr.Lam):
-        _mobility6(jminv, jac, H)
-        for i in range(6):  # a singular chain: treat the lost directions as very heavy
-            H[i, i] += 1e-9
-        _spd_inv6(H, fr.Lam)
-    # per patch: the rows S (as wrenches about ref), the bristle in this tick's patch coordinates
-    # clipped to the cone and the warm start from last tick's force (both zero for a patch new in
-    # contact: out of contact, a patch is relaxed)
-    zmax = mu / s0
-    for s in act:
-        p = patches[s]
-        n, S, Z, F = p.n, p.S, p.Z, p.F
+        for i in range(ncon):  # torsional radius: sum_j fn_j |p_j - c|_t / fn (the moment arm of a full rotational slip)
+            if cs[i] == s:
+                e0, e1, e2 = _in_plane(con_pos[i, 0] - p.c[0], con_pos[i, 1] - p.c[1], con_pos[i, 2] - p.c[2], n)
+                p.r += cf[i] * np.sqrt(e0 * e0 + e1 * e1 + e2 * e2) / p.wsum
         if p.r < fr.r_min:
             p.r = 0.0
         for j in range(2):
@@ -660,8 +617,19 @@ def bristle_friction(frs, patches, slots, ncon, con_geom, con_pos, con_frame, co
             Z[j], F[j] = _dot3(p.z, p.T[j]), _dot3(p.f, p.T[j])
         Z[2], F[2] = (p.r * p.theta, p.m / p.r) if p.r > 0.0 else (0.0, 0.0)
         p.sep, p.stick, p.fn = 0, 1, p.fn0
-    v3 = np.empty((7, 3))  # scratch: b, Dg, rhs, x, then Mx (3, 3)
-    b, Dg, rhs, x, Mx = v3[0], v3[1], v3[2], v3[3], v3[4:]
+    if npatch == 0:  # contacts, none of them between a and b: nothing to apply
+        bristle_release(frs, patches, xfrc)
+        return
+    act = act[:npatch]
+    # constrained mobility of body a at ref: A6 = (Lambda + N^T R^-1 N)^-1, Lambda = (J M^-1 J^T)^-1
+    _mobility6(jminv, jac, H)
+    if not _spd_inv6(H, fr.Lam):
+        _mobility6(jminv, jac, H)
+        for i in range(6):  # a singular chain: treat the lost directions as very heavy
+            H[i, i] += 1e-9
+        _spd_inv6(H, fr.Lam)
+    v3 = np.empty((6, 3))  # scratch: Dg, rhs, x, then Mx (3, 3)
+    Dg, rhs, x, Mx = v3[0], v3[1], v3[2], v3[3:]
     sweeps = 0
     # active set: solve; a patch whose normal force the friction under trial takes to zero separates, its
     # normal rows leave the constrained mobility and the friction is solved again (at most one pass per patch)
@@ -705,27 +673,22 @@ def bristle_friction(frs, patches, slots, ncon, con_geom, con_pos, con_frame, co
                         fnq -= p.NQ[r] * Y[r]
                     p.fn = fnq = max(0.0, fnq)
                     k_b, fmax = s0 * fnq, mu * fnq
-                    # b = patch velocity predicted without this patch's own trial force
-                    for j in range(3):
-                        s_ = 0.0
-                        for r in range(6):
-                            s_ += S[j, r] * (Vp[r] + dt * Y[r])
-                        for i in range(3):
-                            s_ -= dt * G[j, i] * F[i]
-                        b[j] = s_
                     gt = G[0, 0] + G[1, 1]
                     m_t = 2.0 / gt if gt > 1e-12 else 1e12
                     m_r = 1.0 / G[2, 2] if G[2, 2] > 1e-12 else 1e12
                     c_t = 2.0 * fr.zeta * np.sqrt(k_b * m_t)
                     Dg[0], Dg[1], Dg[2] = k_b * dt + c_t, k_b * dt + c_t, k_b * dt + 2.0 * fr.zeta * np.sqrt(k_b * m_r)
+                    # (I + dt Dg G) x = -(k Z + Dg b), b the patch velocity predicted without this patch's own
+                    # trial force; without torsion (r = 0) the rows S[2] and so G's row and column 2 are zero,
+                    # and the third direction decouples with x[2] = 0
                     for i in range(3):
+                        b = 0.0
+                        for r in range(6):
+                            b += S[i, r] * (Vp[r] + dt * Y[r])
                         for j in range(3):
+                            b -= dt * G[i, j] * F[j]
                             Mx[i, j] = (1.0 if i == j else 0.0) + dt * Dg[i] * G[i, j]
-                        rhs[i] = -(k_b * Z[i] + Dg[i] * b[i])
-                    if p.r == 0.0:  # no torsion: the third direction is out
-                        Mx[2, :] = 0.0
-                        Mx[:, 2] = 0.0
-                        Mx[2, 2], rhs[2] = 1.0, 0.0
+                        rhs[i] = -(k_b * Z[i] + Dg[i] * b)
                     _solve3(Mx, rhs, x)
                     fm = np.sqrt(_dot3(x, x))
                     p.stick = 1 if fm <= fmax else 0
@@ -752,10 +715,10 @@ def bristle_friction(frs, patches, slots, ncon, con_geom, con_pos, con_frame, co
     W[:] = 0.0
     for s in act:
         p = patches[s]
-        p.f[:] = p.F[0] * p.T[0] + p.F[1] * p.T[1]
-        p.c_rel[:] = p.c - ref
         p.m, p.active = p.F[2] * p.r, 1
-        for j in range(3):
+        for j in range(3):  # j: the world axis of f and c_rel, the patch coordinate of F
+            p.f[j] = p.F[0] * p.T[0, j] + p.F[1] * p.T[1, j]
+            p.c_rel[j] = p.c[j] - ref[j]
             for r in range(6):
                 W[r] += p.S[j, r] * p.F[j]
     for body, sgn in ((fr.body_a, 1.0), (fr.body_b, -1.0)):
@@ -816,7 +779,12 @@ STEP_ARGS = np.dtype([(name, _i8) for name in (
 @njit(cache=True)
 def world_step(n, tick, sa):  # pragma: no cover - compiled
     """``n`` physics and control ticks from ``tick`` on the arrays of the (1,) :data:`STEP_ARGS` record
-    ``sa`` (:func:`_ticks`); 0, or 1 when MuJoCo raised an error.
+    ``sa``; 0, or 1 when MuJoCo raised an error.
+
+    Per tick: ``mj_step1``, arm 1's joint targets (row ``clip(t - q1_start, 0, nq1 - 1)`` of its table at
+    tick ``t``), the impedance law (``mj_jacSite``, ``mj_solveM``, :func:`impedance_torque`), with
+    ``bristle`` :func:`_bristle_tick` (the reference point: the control site), ``mj_step2``. The same calls
+    in the same order as ``World.step``'s Python loop, bit for bit.
 
     With ``jmpbuf`` set (:func:`error_guard`), MuJoCo's ``mju_user_error`` (at ``user_error``) points
     to the guard's handler during the call: a MuJoCo error jumps back here (``_setjmp``/``_longjmp``,
@@ -831,19 +799,6 @@ def world_step(n, tick, sa):  # pragma: no cover - compiled
         if _setjmp(s.jmpbuf) != 0:
             hook[0] = old
             return 1
-    _ticks(n, tick, s)
-    if guarded:
-        hook[0] = old
-    return 0
-
-
-@njit(cache=True)
-def _ticks(n, tick, s):  # pragma: no cover - compiled
-    """The body of :func:`world_step` (``s`` its record), per tick: ``mj_step1``, arm 1's joint targets (row
-    ``clip(t - q1_start, 0, nq1 - 1)`` of its table at tick ``t``), the impedance law (``mj_jacSite``,
-    ``mj_solveM``, :func:`impedance_torque`), with ``bristle`` :func:`_bristle_tick` (the reference point:
-    the control site), ``mj_step2``. The same calls in the same order as ``World.step``'s Python loop, bit
-    for bit."""
     nv, f8 = s.nv, np.float64
     a = _at(s.api, 1, C_API)[0]
     jac, jminv, P = _at(s.jac, (6, nv), f8), _at(s.jminv, (6, nv), f8), _at(s.P, 1, IMPEDANCE)
@@ -862,6 +817,9 @@ def _ticks(n, tick, s):  # pragma: no cover - compiled
         if s.bristle != 0:
             _bristle_tick(a, frs, patches, slots, on, qvel, qacc, qwarm, jac, jminv, x, xipos, xfrc)
         _call(a.step2, a.m, a.d)
+    if guarded:
+        hook[0] = old
+    return 0
 
 
 #: :func:`loop_step`'s results: MuJoCo raised an error in the step (the tick not done); the step was
