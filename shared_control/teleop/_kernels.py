@@ -127,39 +127,54 @@ def _stop(x, v, i, lim):  # pragma: no cover - compiled
     return True
 
 
+@njit(cache=True, inline="always")
+def norm_scale(x, k, limit):  # pragma: no cover - compiled
+    """The factor that brings the 3-vector ``x[k:k + 3]`` to the norm ``limit`` when its norm exceeds it
+    (0 if ``limit`` < 0), else 1: a saturation by norm that keeps the direction."""
+    n = math.sqrt(x[k] ** 2 + x[k + 1] ** 2 + x[k + 2] ** 2)
+    return (limit / n if n > 0.0 else 0.0) if n > limit else 1.0
+
+
+@njit(cache=True, inline="always")
+def _quantize(x, q):  # pragma: no cover - compiled
+    """An encoder's reading of ``x``: rounded to the nearest multiple of ``q`` (unchanged if ``q`` is 0)."""
+    return np.rint(x / q) * q if q > 0.0 else x
+
+
 # ------------------------------------------------------------------------------------------ masters
+@njit(cache=True, inline="always")
+def _stop_radial(p, v, n, lim):  # pragma: no cover - compiled
+    """Inelastic stop of ``p[:n]`` at the radius ``lim``: projected onto it along ``p[:n] / |p[:n]|``, the
+    rate ``v[:n]``'s outward normal component removed; True if it was beyond."""
+    r2 = 0.0
+    for i in range(n):
+        r2 += p[i] * p[i]
+    r = math.sqrt(r2)
+    if not r > lim:
+        return False
+    vn = 0.0
+    for i in range(n):
+        p[i] /= r  # the unit normal, for now
+        vn += v[i] * p[i]
+    for i in range(n):
+        if vn > 0.0:
+            v[i] -= vn * p[i]
+        p[i] *= lim
+    return True
+
+
 @njit(cache=True)
 def _clip_workspace(m):  # pragma: no cover - compiled
     """Inelastic stop at the workspace (box, sphere, cylinder about z): True if the handle was outside."""
     p, v, ws = m.p, m.v, m.workspace_m
+    if m.workspace == 1:
+        return _stop_radial(p, v, 3, ws[0])
+    if m.workspace == 2:
+        hit = _stop_radial(p, v, 2, ws[0])
+        return _stop(p, v, 2, ws[1]) or hit
     hit = False
-    if m.workspace == 0:
-        for i in range(3):
-            if _stop(p, v, i, ws[i]):
-                hit = True
-    elif m.workspace == 1:
-        r = math.sqrt(p[0] ** 2 + p[1] ** 2 + p[2] ** 2)
-        if r > ws[0]:
-            hit = True
-            vn = 0.0
-            for i in range(3):
-                p[i] *= ws[0] / r
-                vn += v[i] * p[i] / ws[0]
-            if vn > 0.0:
-                for i in range(3):
-                    v[i] -= vn * p[i] / ws[0]
-    else:
-        rxy = math.sqrt(p[0] ** 2 + p[1] ** 2)
-        if rxy > ws[0]:
-            hit = True
-            n0, n1 = p[0] / rxy, p[1] / rxy
-            p[0], p[1] = n0 * ws[0], n1 * ws[0]
-            vn = v[0] * n0 + v[1] * n1
-            if vn > 0.0:
-                v[0] -= vn * n0
-                v[1] -= vn * n1
-        if _stop(p, v, 2, ws[1]):
-            hit = True
+    for i in range(3):
+        hit = _stop(p, v, i, ws[i]) or hit
     return hit
 
 
@@ -182,14 +197,10 @@ def master6_step(m, f_cmd, t_cmd):  # pragma: no cover - compiled
     ``R+ = exp(dtheta) R`` with the damped inertia's exact rotation under the held torque and the hand's
     rotational spring sampled; the angle limits on ``log R``; the encoders (see ``Impedance6Dof``).
     """
-    h = m.hand
-    fn = math.sqrt(f_cmd[0] ** 2 + f_cmd[1] ** 2 + f_cmd[2] ** 2)
-    tn = math.sqrt(t_cmd[0] ** 2 + t_cmd[1] ** 2 + t_cmd[2] ** 2)
-    fs = m.max_force / fn if fn > m.max_force else 1.0
-    ts = (m.max_torque / tn if tn > 0.0 else 0.0) if tn > m.max_torque else 1.0
-    m.force_saturated = 1 if fn > m.max_force else 0
-    m.torque_saturated = 1 if tn > m.max_torque else 0
-    C = m.lin
+    h, C, Cr = m.hand, m.lin, m.rot
+    fs, ts = norm_scale(f_cmd, 0, m.max_force), norm_scale(t_cmd, 0, m.max_torque)
+    m.force_saturated = 1 if fs < 1.0 else 0
+    m.torque_saturated = 1 if ts < 1.0 else 0
     for i in range(3):
         m.f[i] = f_cmd[i] * fs
         m.t[i] = t_cmd[i] * ts
@@ -198,46 +209,28 @@ def master6_step(m, f_cmd, t_cmd):  # pragma: no cover - compiled
         m.p[i] = C[0] * x0 + C[1] * v0 + C[4] * u
         m.v[i] = C[2] * x0 + C[3] * v0 + C[5] * u
     m.at_workspace_limit = 1 if _clip_workspace(m) else 0
+    phi, d = np.zeros(3), np.empty(3)
+    hand_rotation_error(h, m.R, phi)  # the hand's rotational spring sampled (0 without one), the damping exact
     for i in range(3):
         m.f_hand[i] = h.f[i] + h.k * (h.p[i] - m.p[i]) - h.b * m.v[i]
-    # rotation: the hand's spring sampled, the damping exact
-    tau = np.empty(3)
-    for i in range(3):
-        tau[i] = m.t[i] + h.t[i]
-    phi = np.empty(3)
-    if hand_rotation_error(h, m.R, phi):
-        for i in range(3):
-            tau[i] += h.k_rot * phi[i]
-    Cr = m.rot
-    d = np.empty(3)
-    for i in range(3):
-        w0 = m.w[i]
-        d[i] = Cr[1] * w0 + Cr[4] * tau[i]
-        m.w[i] = Cr[3] * w0 + Cr[5] * tau[i]
-    Q = np.empty((3, 3))
+        tau = m.t[i] + h.t[i] + h.k_rot * phi[i]
+        d[i] = Cr[1] * m.w[i] + Cr[4] * tau
+        m.w[i] = Cr[3] * m.w[i] + Cr[5] * tau
+    Q, Rn = np.empty((3, 3)), np.empty((3, 3))
     rotvec_exp_into(d[0], d[1], d[2], Q)
-    Rn = np.empty((3, 3))
     mat3_mul(Q, m.R, Rn)
     rotation_log(Rn, phi)
     over = False
     for i in range(3):
-        lim = m.angle_limits[i]
-        if abs(phi[i]) > lim:
-            over = True
-            if m.w[i] * phi[i] > 0.0:
-                m.w[i] = 0.0
-            phi[i] = lim if phi[i] > 0 else -lim
+        over = _stop(phi, m.w, i, m.angle_limits[i]) or over
     if over:
         rotvec_exp_into(phi[0], phi[1], phi[2], Rn)
     m.at_angle_limit = 1 if over else 0
     m.R[:, :] = Rn
-    # encoders
-    q, qr = m.resolution_m, m.resolution_rad
-    for i in range(3):
-        m.p_meas[i] = np.round(m.p[i] / q) * q if q > 0.0 else m.p[i]
-    if qr > 0.0:
-        for i in range(3):
-            phi[i] = np.round(phi[i] / qr) * qr
+    for i in range(3):  # encoders
+        m.p_meas[i] = _quantize(m.p[i], m.resolution_m)
+        phi[i] = _quantize(phi[i], m.resolution_rad)
+    if m.resolution_rad > 0.0:
         rotvec_exp_into(phi[0], phi[1], phi[2], m.R_meas)
     else:
         m.R_meas[:, :] = m.R
@@ -280,8 +273,7 @@ def joystick_record_step(j, force_command, h_force, h_anchor, h_stiffness, h_dam
 @njit(cache=True)
 def joystick_measured(j):  # pragma: no cover - compiled
     """The encoder's reading [m]: the position rounded to ``j.encoder`` (unchanged if 0)."""
-    q = j.encoder
-    return np.rint(j.x / q) * q if q > 0.0 else j.x
+    return _quantize(j.x, j.encoder)
 
 
 # ------------------------------------------------------------------------------------------ channel
