@@ -277,6 +277,13 @@ def joystick_measured(j):  # pragma: no cover - compiled
 
 
 # ------------------------------------------------------------------------------------------ channel
+@njit(cache=True, inline="always")
+def _uniform(c, u):  # pragma: no cover - compiled
+    """The channel's next uniform ``u[c.ui]``, its index advanced."""
+    c.ui += 1
+    return u[c.ui - 1]
+
+
 @njit(cache=True)
 def channel_push(c, vals, send_ticks, u, tick, value):  # pragma: no cover - compiled
     """Offer a sample on the channel record ``c`` (see ``Channel.push``); draws from ``u`` at ``c.ui``."""
@@ -284,24 +291,13 @@ def channel_push(c, vals, send_ticks, u, tick, value):  # pragma: no cover - com
         return
     c.sent += 1
     if c.p_good_to_bad > 0.0:
-        r = u[c.ui]
-        c.ui += 1
-        if c.bad == 1:
-            if r < c.p_bad_to_good:
-                c.bad = 0
-        elif r < c.p_good_to_bad:
-            c.bad = 1
+        r = _uniform(c, u)
+        c.bad = (0 if r < c.p_bad_to_good else 1) if c.bad == 1 else (1 if r < c.p_good_to_bad else 0)
     p_loss = c.loss_bad if c.bad == 1 else c.loss_good
-    if p_loss > 0.0:
-        r = u[c.ui]
-        c.ui += 1
-        if r < p_loss:
-            c.lost += 1
-            return
-    extra = 0
-    if c.jitter > 0:
-        extra = int(u[c.ui] * (c.jitter + 1))
-        c.ui += 1
+    if p_loss > 0.0 and _uniform(c, u) < p_loss:
+        c.lost += 1
+        return
+    extra = int(_uniform(c, u) * (c.jitter + 1)) if c.jitter > 0 else 0
     slot = (tick + c.delay + extra) % c.size
     if tick > send_ticks[slot]:
         vals[slot, :] = value
