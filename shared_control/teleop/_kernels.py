@@ -326,43 +326,17 @@ def channel_transfer(c, vals, send_ticks, u, tick, value, held):  # pragma: no c
 
 # ------------------------------------------------------------------------------------------ passivity
 @njit(cache=True)
-def port_book_within(e, work, budget):  # pragma: no cover - compiled
-    """Book this tick's output work [J] unscaled when it needs no scaling: True if ``work <= 0`` (the
-    port absorbs: ``E_in`` grows) or ``work <= budget - E_out`` (``E_out`` grows), the controller idle;
-    False (nothing booked) when the output must be scaled."""
-    if not (work <= 0.0 or work <= budget - e.E_out):
-        return False
-    _book(e, work, budget - e.E_out)
-    e.active = 0.0
-    e.last_work = work
-    return True
-
-
-@njit(cache=True)
 def port_scale(e, power, budget):  # pragma: no cover - compiled
-    """Factor in [0, 1] for this tick's output given its power ``F . v`` and the budget (``EnergyPort.scale``)."""
-    work = power * e.tick
-    if port_book_within(e, work, budget):
-        return 1.0
-    scale = _book(e, work, budget - e.E_out)  # work > budget - E_out: scaled to what is left
-    e.active = 1.0
-    e.dissipated += work * (1.0 - scale)
-    e.last_work = work * scale
-    return scale
+    """Factor in [0, 1] for this tick's output given its power ``F . v`` and the budget (``EnergyPort.scale``):
+    :func:`port_scale_exact` with the work ``W(s) = F . v T s``."""
+    return port_scale_exact(e, power * e.tick, 0.0, budget)
 
 
 @njit(cache=True)
 def port_correct_work(e, work_true):  # pragma: no cover - compiled
     """Replace the last tick's predicted work by the exact one (``EnergyPort.correct_work``)."""
-    w_pred = e.last_work
-    if w_pred > 0.0:
-        e.E_out -= w_pred
-    else:
-        e.E_in += w_pred
-    if work_true > 0.0:
-        e.E_out += work_true
-    else:
-        e.E_in -= work_true
+    _add_work(e, e.last_work, -1.0)
+    _add_work(e, work_true, 1.0)
     e.last_work = work_true
 
 
@@ -373,28 +347,32 @@ def port_observe_input(e, power_in):  # pragma: no cover - compiled
         e.E_in += power_in * e.tick
 
 
+@njit(cache=True, inline="always")
+def _add_work(e, w, k):  # pragma: no cover - compiled
+    """Add ``k`` times the work ``w`` [J] a step does on the network at a port to its books: to the output
+    ``E_out`` if ``w`` is positive, else to the input ``E_in`` (``k`` -1 takes a booked work back)."""
+    if w > 0.0:
+        e.E_out += k * w
+    else:
+        e.E_in -= k * w
+
+
 @njit(cache=True)
 def _book(e, w, allowed):  # pragma: no cover - compiled
     """Book the work ``w`` [J] a step would do on the network at a port (input if negative) within
     ``allowed``; returns the factor in [0, 1] the step is scaled by to stay within it."""
-    if w <= 0.0:
-        e.E_in -= w
-        return 1.0
-    if w <= allowed:
-        e.E_out += w
-        return 1.0
-    a = max(allowed, 0.0) / w
-    e.E_out += a * w
+    a = 1.0 if w <= 0.0 or w <= allowed else max(allowed, 0.0) / w
+    _add_work(e, a * w, 1.0)
     return a
 
 
 @njit(cache=True)
-def _work(e, f_s, t_s, dp, dr):  # pragma: no cover - compiled
-    """The work [J] the setpoint's step ``dp``, ``dr`` (3,) does on the network against the wrist's reading
-    ``f_s``, ``t_s``: ``-(kf f_s . dp + kt t_s . dr)``, summed axis by axis."""
+def _work(e, f_s, t_s, dp, dr, k):  # pragma: no cover - compiled
+    """The work [J] the setpoint's step ``k dp``, ``k dr`` (``dp``, ``dr`` (3,)) does on the network against the
+    wrist's reading ``f_s``, ``t_s``: ``-k (kf f_s . dp + kt t_s . dr)``, summed axis by axis."""
     w = 0.0
     for i in range(3):
-        w -= e.kf * f_s[i] * dp[i] + e.kt * t_s[i] * dr[i]
+        w -= k * (e.kf * f_s[i] * dp[i] + e.kt * t_s[i] * dr[i])
     return w
 
 
@@ -416,8 +394,7 @@ def slave6_step(e, p_r, R_r, f_s, t_s, budget):  # pragma: no cover - compiled
     the rest left as drift. ``budget`` counts
     what the master port has given back (:func:`port_give_back`); the port's own spending is bounded by
     ``budget - e.returned``, and with ``e.give`` it gives back what exceeds ``e.reserve`` at the end."""
-    received = budget
-    budget = port_budget(e, received)
+    B = port_budget(e, budget)
     if e.started == 0.0:
         e.p_u[:] = p_r
         e.p_r[:] = p_r
@@ -429,36 +406,32 @@ def slave6_step(e, p_r, R_r, f_s, t_s, budget):  # pragma: no cover - compiled
     dp = np.empty(3)
     for i in range(3):
         dp[i] = p_r[i] - e.p_r[i]
-    w = _work(e, f_s, t_s, dp, dr)
-    g, toward, w_inc = e.gamma, e.toward > 0.0, w
+    w = w_inc = _work(e, f_s, t_s, dp, dr, 1.0)
+    g, toward = e.gamma, e.toward > 0.0
     if toward:  # one step toward the received setpoint: the increment and the drift's closure
         for i in range(3):
             dp[i] += g * e.drift[i]
             dr[i] += g * e.drift_rot[i]
-        w = _work(e, f_s, t_s, dp, dr)
-    alpha = _book(e, w, budget - e.E_out)
+        w = _work(e, f_s, t_s, dp, dr, 1.0)
+    alpha = _book(e, w, B - e.E_out)
     e.active = 1.0 if alpha < 1.0 else 0.0
     if alpha < 1.0 and w_inc > 0.0:  # the increment's own output (alpha < 1 only if w > 0)
         e.dissipated += (1.0 - alpha) * w_inc
     beta = 0.0
     if not toward and g > 0.0:  # the drift's closure, from what the budget has left
-        w2 = 0.0
-        for i in range(3):
-            w2 -= g * (e.kf * f_s[i] * e.drift[i] + e.kt * t_s[i] * e.drift_rot[i])
-        beta = _book(e, w2, budget - e.E_out)
+        beta = _book(e, _work(e, f_s, t_s, e.drift, e.drift_rot, g), B - e.E_out)
     for i in range(3):
         e.p_u[i] += alpha * dp[i] + beta * g * e.drift[i]
         dr[i] = alpha * dr[i] + beta * g * e.drift_rot[i]
+        e.drift[i] = p_r[i] - e.p_u[i]
+        e.p_r[i] = p_r[i]
     Q, E = np.empty((3, 3)), np.empty((3, 3))
     rotvec_exp_into(dr[0], dr[1], dr[2], Q)
     mat3_mul(Q, e.R_u, E)
     e.R_u[:, :] = E
-    e.p_r[:] = p_r
     e.R_r[:, :] = R_r
-    for i in range(3):
-        e.drift[i] = p_r[i] - e.p_u[i]
     rotation_error(R_r, e.R_u, e.drift_rot)
-    port_give_back(e, received)
+    port_give_back(e, budget)
     return alpha
 
 
@@ -524,20 +497,19 @@ def port_harvest(e, budget):  # pragma: no cover - compiled
 def port_scale_exact(e, a, b, budget):  # pragma: no cover - compiled
     """Factor ``s`` in [0, 1] for this tick's output whose exact work over the tick is ``W(s) = a s + b s^2``
     (``b >= 0``: the output's own effect on the device within the tick), the largest with
-    ``W(s) <= max(budget - E_out, 0)`` when ``W(1)`` exceeds it; the books as :func:`port_scale` keeps them."""
-    work = a + b
-    if port_book_within(e, work, budget):
-        return 1.0
-    A = max(budget - e.E_out, 0.0)
-    q = math.sqrt(a * a + 4.0 * b * A)  # the positive root of b s^2 + a s - A, in its stable form
-    s = 2.0 * A / (a + q) if a > 0.0 else ((q - a) / (2.0 * b) if b > 0.0 else 1.0)
-    s = min(max(s, 0.0), 1.0)
+    ``W(s) <= max(budget - E_out, 0)`` when ``W(1)`` exceeds it. Books ``W(s)`` (output ``E_out`` if positive,
+    else input ``E_in``), ``W(1) - W(s)`` as dissipated, ``W(s)`` as the tick's work ``last_work``, and whether
+    the controller acted (``active``)."""
+    work, A = a + b, budget - e.E_out
+    s, scaled = 1.0, not (work <= 0.0 or work <= A)
+    if scaled:
+        A = max(A, 0.0)
+        q = math.sqrt(a * a + 4.0 * b * A)  # the positive root of b s^2 + a s - A, in its stable form
+        s = 2.0 * A / (a + q) if a > 0.0 else ((q - a) / (2.0 * b) if b > 0.0 else 1.0)
+        s = min(max(s, 0.0), 1.0)
     w = a * s + b * s * s
-    e.active = 1.0
-    if w > 0.0:
-        e.E_out += w
-    else:
-        e.E_in -= w
+    _add_work(e, w, 1.0)
+    e.active = 1.0 if scaled else 0.0
     e.dissipated += work - w
     e.last_work = w
     return s
