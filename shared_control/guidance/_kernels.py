@@ -14,6 +14,7 @@ import numpy as np
 from numba import njit
 
 from shared_control.sim._kernels import is_rigid_transform, rotation_log
+from shared_control.teleop._kernels import norm_scale
 from shared_control.uncertainty._kernels import mat3_mul, mat3_vec, mat_mul
 
 f8 = np.float64
@@ -99,19 +100,13 @@ def blend(S_cur, S_tgt, step):  # pragma: no cover - compiled
     n2 = 0.0
     for i in range(6):
         for j in range(6):
-            d = S_tgt[i, j] - S_cur[i, j]
-            n2 += d * d
+            n2 += (S_tgt[i, j] - S_cur[i, j]) ** 2
     n = np.sqrt(n2)
-    if n <= step:
-        for i in range(6):
-            for j in range(6):
-                S_cur[i, j] = S_tgt[i, j]
-        return n
-    a = step / n
+    a = step / n if n > step else 1.0  # 1: the target is within the step
     for i in range(6):
         for j in range(6):
-            S_cur[i, j] += a * (S_tgt[i, j] - S_cur[i, j])
-    return step
+            S_cur[i, j] = S_tgt[i, j] if a == 1.0 else S_cur[i, j] + a * (S_tgt[i, j] - S_cur[i, j])
+    return n if a == 1.0 else step
 
 
 @njit(cache=True)
@@ -130,38 +125,35 @@ def wrench(g, T_peg, twist, tol):  # pragma: no cover - compiled
     for i in range(6):
         if not np.isfinite(twist[i]):
             return False
-    T_ref, S, k_sqrt, d_sqrt, f_max, t_max = g.T_ref, g.S, g.k_sqrt, g.d_sqrt, g.f_max, g.t_max
-    err, w_hole, w_world = g.err, g.w_hole, g.w_world
-    Rr, d = np.empty((3, 3)), np.empty(3)
+    T_ref, S, k_sqrt, d_sqrt, err, w_hole, w_world = g.T_ref, g.S, g.k_sqrt, g.d_sqrt, g.err, g.w_hole, g.w_world
+    Rr, d, a, b = np.empty((3, 3)), np.empty(3), np.empty(6), np.empty(6)
     for i in range(3):
         d[i] = T_peg[i, 3] - T_ref[i, 3]
     mat3_vec(T_ref.T, d, err)  # T_ref^-1 T_peg: R_ref^T (p_peg - p_ref), R_ref^T R_peg
     mat3_mul(T_ref.T, T_peg, Rr)
     rotation_log(Rr, err[3:])
-    b = np.empty(6)
-    mat3_vec(T_ref.T, twist, b)  # the twist in the hole frame
-    mat3_vec(T_ref.T, twist[3:], b[3:])
-    a = np.empty(6)
+    _rotate6(T_ref.T, twist, b)  # the twist in the hole frame
     for i in range(6):
         a[i] = k_sqrt[i] * err[i]
         b[i] *= d_sqrt[i]
     for i in range(6):
-        sa = 0.0
-        sb = 0.0
+        sa, sb = 0.0, 0.0
         for j in range(6):
             sa += S[i, j] * a[j]
             sb += S[i, j] * b[j]
         w_hole[i] = -(k_sqrt[i] * sa + d_sqrt[i] * sb)
-    fn = np.sqrt(w_hole[0] ** 2 + w_hole[1] ** 2 + w_hole[2] ** 2)
-    tn = np.sqrt(w_hole[3] ** 2 + w_hole[4] ** 2 + w_hole[5] ** 2)
-    mat3_vec(T_ref, w_hole, w_world)  # rotated into the world, force and torque clipped by norm
-    mat3_vec(T_ref, w_hole[3:], w_world[3:])
+    _rotate6(T_ref, w_hole, w_world)  # rotated into the world, force and torque clipped by norm
+    fs, ts = norm_scale(w_hole, 0, g.f_max), norm_scale(w_hole, 3, g.t_max)
     for i in range(6):
-        if i < 3 and fn > f_max:
-            w_world[i] *= f_max / fn
-        elif i >= 3 and tn > t_max:
-            w_world[i] *= t_max / tn
+        w_world[i] *= fs if i < 3 else ts
     return True
+
+
+@njit(cache=True, inline="always")
+def _rotate6(R, x, out):  # pragma: no cover - compiled
+    """``out = [R x[:3], R x[3:]]`` (6,) for the rotation ``R`` (the top-left 3x3 block of its argument)."""
+    mat3_vec(R, x, out)
+    mat3_vec(R, x[3:], out[3:])
 
 
 @njit(cache=True)
@@ -185,35 +177,23 @@ def covariance_status(C, psd_rtol, sym_rtol):  # pragma: no cover - compiled
     """0 if ``C`` (6, 6) is a covariance as :func:`shared_control.checks.as_covariance` accepts it,
     else 1 non-finite, 2 asymmetric beyond ``sym_rtol`` of the largest entry, 3 an eigenvalue below
     ``-psd_rtol`` times it (no Cholesky factor of ``C + psd_rtol max|C| I``)."""
-    scale = 0.0
-    for i in range(6):
-        for j in range(6):
-            v = C[i, j]
-            if not np.isfinite(v):
-                return 1
-            if abs(v) > scale:
-                scale = abs(v)
-    if scale == 0.0:
-        scale = 1e-300
-    for i in range(6):
-        for j in range(i + 1, 6):
-            if abs(C[i, j] - C[j, i]) > sym_rtol * scale:
-                return 2
+    if not np.all(np.isfinite(C)):
+        return 1
+    scale = max(np.abs(C).max(), 1e-300)
+    if np.abs(C - C.T).max() > sym_rtol * scale:
+        return 2
     # PSD: the smallest eigenvalue is >= -psd_rtol * scale iff C + psd_rtol * scale * I is positive
-    # definite, i.e. has a Cholesky factor
-    L = np.zeros((6, 6))
+    # definite, i.e. has a Cholesky factor L (lower, column by column)
+    M, L = 0.5 * (C + C.T), np.zeros((6, 6))
     for j in range(6):
-        d = 0.5 * (C[j, j] + C[j, j]) + psd_rtol * scale
-        for k in range(j):
-            d -= L[j, k] * L[j, k]
-        if d <= 0.0:
-            return 3
-        L[j, j] = np.sqrt(d)
-        for i in range(j + 1, 6):
-            a = 0.5 * (C[i, j] + C[j, i])
+        M[j, j] += psd_rtol * scale
+        for i in range(j, 6):
+            a = M[i, j]
             for k in range(j):
                 a -= L[i, k] * L[j, k]
-            L[i, j] = a / L[j, j]
+            if i == j and a <= 0.0:
+                return 3
+            L[i, j] = np.sqrt(a) if i == j else a / L[j, j]
     return 0
 
 
@@ -237,19 +217,12 @@ def precision_scale_unchecked(C, depth, w, idx, S):  # pragma: no cover - compil
     for i in range(6):  # columns: M <- M A^T
         M[i, 0] += depth * M[i, 4]
         M[i, 1] -= depth * M[i, 3]
-    n = idx.shape[0]
-    Z = np.empty((n, n))
-    for a in range(n):
-        for b in range(n):
-            i, j = idx[a], idx[b]
-            Z[a, b] = w[i] * w[j] * M[i, j]
+    n, wg = idx.shape[0], w[idx]
     S[:, :] = 0.0
     if n == 0:
         return 0
-    lam, V = np.linalg.eigh(Z)
-    f = np.empty(n)
-    for k in range(n):
-        f[k] = 1.0 / (1.0 + max(lam[k], 0.0))
+    lam, V = np.linalg.eigh(np.outer(wg, wg) * M[idx][:, idx])  # Z_g
+    f = 1.0 / (1.0 + np.maximum(lam, 0.0))
     for a in range(n):
         for b in range(a, n):
             acc = 0.0
