@@ -266,7 +266,8 @@ def test_compiled_scale_equals_the_closed_forms(C, depth):
     S = np.empty((6, 6))
     idx = np.flatnonzero(c.guided).astype(np.int64)
     w = 1 / c.tolerance
-    assert _kernels.precision_scale(C, depth, w, idx, PSD_RTOL, SYMMETRY_RTOL, S) == 0
+    assert _kernels.covariance_status(C, PSD_RTOL, SYMMETRY_RTOL) == 0
+    _kernels.precision_scale_unchecked(C, depth, w, idx, S)
     np.testing.assert_array_equal(scale_matrix(c, C, depth), S)  # the Python API runs the same code
     Z = (fixture_covariance(C, depth) * np.outer(w, w))[np.ix_(idx, idx)]
     lam, V = np.linalg.eigh(Z)
@@ -282,15 +283,19 @@ def test_compiled_target_scale_flags_bad_covariances():
     from shared_control.checks import PSD_RTOL, SYMMETRY_RTOL
     from shared_control.guidance import _kernels
 
-    idx = np.array([0, 1, 3, 4, 5])
-    S = np.empty((6, 6))
-    w = 1 / TOL
+    g = np.zeros(1, dtype=_kernels.GUIDANCE)
+    g["mode"], g["w"], g["guided"], g["gain"] = _kernels.TAKE_PRECISION, 1 / TOL, [1, 1, 0, 1, 1, 1], 1.0
+    g["S_tgt"] = 0.5 * np.eye(6)
     bad_nan, bad_sym, bad_psd = diag_cov([1.0] * 6), diag_cov([1.0] * 6), diag_cov([1.0] * 6)
     bad_nan[2, 2] = np.nan
     bad_sym[0, 1] = 1e-9
     bad_psd[4, 4] = -1e-6
     for C, code in ((bad_nan, 1), (bad_sym, 2), (bad_psd, 3)):
-        assert _kernels.precision_scale(C, 0.0, w, idx, PSD_RTOL, SYMMETRY_RTOL, S) == code
+        assert _kernels.covariance_status(C, PSD_RTOL, SYMMETRY_RTOL) == code
+        assert _kernels.take_on(g, np.eye(4), np.eye(4), C, True, 1e-9, PSD_RTOL, SYMMETRY_RTOL) == code
+        assert g["has_ref"][0] == 0.0 and np.array_equal(g["S_tgt"][0], 0.5 * np.eye(6))  # nothing written
+    assert _kernels.take_on(g, np.eye(4), np.eye(4), diag_cov([1.0] * 6), True, 1e-9, PSD_RTOL, SYMMETRY_RTOL) == 0
+    assert g["has_ref"][0] == 1.0 and g["S_tgt"][0, 2, 2] == 0.0 and 0.0 < g["S_tgt"][0, 0, 0] < 1.0
 
 
 def test_cross_block_uncertain_direction_is_nulled_when_energies_at_tolerance_match():

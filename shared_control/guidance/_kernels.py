@@ -46,8 +46,9 @@ def take(g, T_wp, T_ph, C, valid, tol, psd_rtol, sym_rtol):  # pragma: no cover 
     :mod:`shared_control.guidance.fixture`): anchored in the world at the peg's pose of its tick,
     ``T_ref = T_world_peg T_peg_hole_est`` (``T_wp``, ``T_ph`` (4, 4)), at the depth
     ``s = z_ref . (p_peg - p_ref)`` [m], and the policy's target scale for the hole covariance ``C``
-    (6, 6) there (``g.mode``: :func:`precision_scale` times ``g.gain``, or ``g.gain`` on the guided
-    directions). An invalid estimate (``valid`` False) or ``TAKE_NONE`` sets the target to 0.
+    (6, 6) there (``g.mode``: :func:`precision_scale_unchecked` times ``g.gain``, ``C`` first checked by
+    :func:`covariance_status`; or ``g.gain`` on the guided directions). An invalid estimate (``valid``
+    False) or ``TAKE_NONE`` sets the target to 0.
 
     Returns 0 (taken: ``S_tgt``, ``T_ref``, ``has_ref``, ``depth`` written), :data:`TAKE_NOT_RIGID`
     (a pose not rigid within ``tol``) or the covariance's status 1-3 (nothing written; the caller raises
@@ -67,9 +68,10 @@ def take(g, T_wp, T_ph, C, valid, tol, psd_rtol, sym_rtol):  # pragma: no cover 
     idx = np.flatnonzero(g.guided)
     S = np.zeros((6, 6))
     if g.mode == TAKE_PRECISION:
-        status = precision_scale(C, depth, g.w, idx, psd_rtol, sym_rtol, S)
+        status = covariance_status(C, psd_rtol, sym_rtol)
         if status:
             return status
+        precision_scale_unchecked(C, depth, g.w, idx, S)
         S *= g.gain
     elif g.mode == TAKE_FIXED:
         for i in idx:
@@ -154,22 +156,6 @@ def _rotate6(R, x, out):  # pragma: no cover - compiled
     """``out = [R x[:3], R x[3:]]`` (6,) for the rotation ``R`` (the top-left 3x3 block of its argument)."""
     mat3_vec(R, x, out)
     mat3_vec(R, x[3:], out[3:])
-
-
-@njit(cache=True)
-def precision_scale(C, depth, w, idx, psd_rtol, sym_rtol, S):  # pragma: no cover - compiled
-    """The ``precision`` mode's target scale, validated, in one call (the fixture's 100 Hz path).
-
-    ``C`` (6, 6) the hole covariance, ``depth`` [m], ``w`` (6,) = 1 / tolerance, ``idx`` the guided
-    directions. Checks ``C`` (:func:`covariance_status`), then writes ``S`` (6, 6) by
-    :func:`precision_scale_unchecked`. Returns 0, or 1 non-finite, 2 asymmetric, 3 not positive
-    semi-definite, ``S`` then unwritten (the caller raises with the message of
-    :func:`shared_control.checks.as_covariance`).
-    """
-    status = covariance_status(C, psd_rtol, sym_rtol)
-    if status == 0:
-        precision_scale_unchecked(C, depth, w, idx, S)
-    return status
 
 
 @njit(cache=True)

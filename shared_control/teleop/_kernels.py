@@ -117,17 +117,6 @@ def rotation_error(A, B, out):  # pragma: no cover - compiled
 
 
 @njit(cache=True, inline="always")
-def _stop(x, v, i, lim):  # pragma: no cover - compiled
-    """Inelastic stop of coordinate ``x[i]`` at ``+-lim`` (its rate ``v[i]`` zeroed if outward): True if it was beyond."""
-    if not abs(x[i]) > lim:
-        return False
-    if v[i] * x[i] > 0.0:
-        v[i] = 0.0
-    x[i] = lim if x[i] > 0 else -lim
-    return True
-
-
-@njit(cache=True, inline="always")
 def norm_scale(x, k, limit):  # pragma: no cover - compiled
     """The factor that brings the 3-vector ``x[k:k + 3]`` to the norm ``limit`` when its norm exceeds it
     (0 if ``limit`` < 0), else 1: a saturation by norm that keeps the direction."""
@@ -143,23 +132,24 @@ def _quantize(x, q):  # pragma: no cover - compiled
 
 # ------------------------------------------------------------------------------------------ masters
 @njit(cache=True, inline="always")
-def _stop_radial(p, v, n, lim):  # pragma: no cover - compiled
-    """Inelastic stop of ``p[:n]`` at the radius ``lim``: projected onto it along ``p[:n] / |p[:n]|``, the
-    rate ``v[:n]``'s outward normal component removed; True if it was beyond."""
+def _stop(x, v, k, n, lim):  # pragma: no cover - compiled
+    """Inelastic stop of the ``n`` coordinates ``x[k:k + n]`` at the radius ``lim`` (``n`` 1: at ``+-lim``):
+    projected onto it along ``x[k:k + n] / |x[k:k + n]|``, the outward normal component of their rate
+    ``v[k:k + n]`` removed (zeroed if ``n`` is 1); True if they were beyond."""
     r2 = 0.0
-    for i in range(n):
-        r2 += p[i] * p[i]
+    for i in range(k, k + n):
+        r2 += x[i] * x[i]
     r = math.sqrt(r2)
     if not r > lim:
         return False
     vn = 0.0
-    for i in range(n):
-        p[i] /= r  # the unit normal, for now
-        vn += v[i] * p[i]
-    for i in range(n):
+    for i in range(k, k + n):
+        x[i] /= r  # the unit normal, for now
+        vn += v[i] * x[i]
+    for i in range(k, k + n):
         if vn > 0.0:
-            v[i] -= vn * p[i]
-        p[i] *= lim
+            v[i] -= vn * x[i]
+        x[i] *= lim
     return True
 
 
@@ -168,13 +158,13 @@ def _clip_workspace(m):  # pragma: no cover - compiled
     """Inelastic stop at the workspace (box, sphere, cylinder about z): True if the handle was outside."""
     p, v, ws = m.p, m.v, m.workspace_m
     if m.workspace == 1:
-        return _stop_radial(p, v, 3, ws[0])
+        return _stop(p, v, 0, 3, ws[0])
     if m.workspace == 2:
-        hit = _stop_radial(p, v, 2, ws[0])
-        return _stop(p, v, 2, ws[1]) or hit
+        hit = _stop(p, v, 0, 2, ws[0])
+        return _stop(p, v, 2, 1, ws[1]) or hit
     hit = False
     for i in range(3):
-        hit = _stop(p, v, i, ws[i]) or hit
+        hit = _stop(p, v, i, 1, ws[i]) or hit
     return hit
 
 
@@ -222,7 +212,7 @@ def master6_step(m, f_cmd, t_cmd):  # pragma: no cover - compiled
     rotation_log(Rn, phi)
     over = False
     for i in range(3):
-        over = _stop(phi, m.w, i, m.angle_limits[i]) or over
+        over = _stop(phi, m.w, i, 1, m.angle_limits[i]) or over
     if over:
         rotvec_exp_into(phi[0], phi[1], phi[2], Rn)
     m.at_angle_limit = 1 if over else 0
@@ -253,10 +243,8 @@ def joystick_record_step(j, force_command, h_force, h_anchor, h_stiffness, h_dam
     """One tick of :class:`~shared_control.teleop.masters.Joystick1Dof` on its record ``j`` (``JOYSTICK``):
     saturation, :func:`~shared_control.teleop._axis.axis_step` with the hand in the plant (``j.lin`` the
     coefficients of ``ExactAxis.coefficients(h_stiffness, damping + h_damping)``), the end stops."""
-    f = force_command
-    saturated = abs(f) > j.max_force
-    if saturated:
-        f = math.copysign(j.max_force, f)
+    saturated = abs(force_command) > j.max_force
+    f = math.copysign(j.max_force, force_command) if saturated else force_command
     C = j.lin
     x, v, j.friction = axis_step(C[0], C[1], C[2], C[3], C[4], C[5], j.x, j.v, f + h_force, h_stiffness, h_anchor,
                                  j.coulomb)
@@ -488,9 +476,7 @@ def port_harvest(e, budget):  # pragma: no cover - compiled
     if e.harvest_b <= 0.0 or e.harvest_J <= 0.0:
         return 0.0
     a = port_budget(e, budget) - e.E_out
-    if a >= e.harvest_J:
-        return 0.0
-    return e.harvest_b * min(1.0, 1.0 - a / e.harvest_J)
+    return 0.0 if a >= e.harvest_J else e.harvest_b * min(1.0, 1.0 - a / e.harvest_J)
 
 
 @njit(cache=True)
@@ -545,8 +531,7 @@ def map6_setpoint(a, p_m, R_m):  # pragma: no cover - compiled
     mat3_vec(a.R_tm, d, dp)
     for i in range(3):
         a.p_t[i] = a.p_t0[i] + a.sp * dp[i]
-    X = np.empty((3, 3))
-    Y = np.empty((3, 3))
+    X, Y = np.empty((3, 3)), np.empty((3, 3))
     mat3_mul(R_m, a.R_m0.T, X)  # R_t = (R_tm (R_m R_m0^T) R_tm^T) R_t0
     mat3_mul(a.R_tm, X, Y)
     mat3_mul(Y, a.R_tm.T, X)
