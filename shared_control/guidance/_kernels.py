@@ -102,13 +102,19 @@ def blend(S_cur, S_tgt, step):  # pragma: no cover - compiled
     n2 = 0.0
     for i in range(6):
         for j in range(6):
-            n2 += (S_tgt[i, j] - S_cur[i, j]) ** 2
+            d = S_tgt[i, j] - S_cur[i, j]
+            n2 += d * d
     n = np.sqrt(n2)
-    a = step / n if n > step else 1.0  # 1: the target is within the step
+    if n <= step:
+        for i in range(6):
+            for j in range(6):
+                S_cur[i, j] = S_tgt[i, j]
+        return n
+    a = step / n
     for i in range(6):
         for j in range(6):
-            S_cur[i, j] = S_tgt[i, j] if a == 1.0 else S_cur[i, j] + a * (S_tgt[i, j] - S_cur[i, j])
-    return n if a == 1.0 else step
+            S_cur[i, j] += a * (S_tgt[i, j] - S_cur[i, j])
+    return step
 
 
 @njit(cache=True)
