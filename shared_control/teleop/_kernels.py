@@ -117,49 +117,54 @@ def rotation_error(A, B, out):  # pragma: no cover - compiled
 
 
 @njit(cache=True, inline="always")
-def _stop(x, v, i, lim):  # pragma: no cover - compiled
-    """Inelastic stop of coordinate ``x[i]`` at ``+-lim`` (its rate ``v[i]`` zeroed if outward): True if it was beyond."""
-    if not abs(x[i]) > lim:
-        return False
-    if v[i] * x[i] > 0.0:
-        v[i] = 0.0
-    x[i] = lim if x[i] > 0 else -lim
-    return True
+def norm_scale(x, k, limit):  # pragma: no cover - compiled
+    """The factor that brings the 3-vector ``x[k:k + 3]`` to the norm ``limit`` when its norm exceeds it
+    (0 if ``limit`` < 0), else 1: a saturation by norm that keeps the direction."""
+    n = math.sqrt(x[k] ** 2 + x[k + 1] ** 2 + x[k + 2] ** 2)
+    return (limit / n if n > 0.0 else 0.0) if n > limit else 1.0
+
+
+@njit(cache=True, inline="always")
+def _quantize(x, q):  # pragma: no cover - compiled
+    """An encoder's reading of ``x``: rounded to the nearest multiple of ``q`` (unchanged if ``q`` is 0)."""
+    return np.rint(x / q) * q if q > 0.0 else x
 
 
 # ------------------------------------------------------------------------------------------ masters
+@njit(cache=True, inline="always")
+def _stop(x, v, k, n, lim):  # pragma: no cover - compiled
+    """Inelastic stop of the ``n`` coordinates ``x[k:k + n]`` at the radius ``lim`` (``n`` 1: at ``+-lim``):
+    projected onto it along ``x[k:k + n] / |x[k:k + n]|``, the outward normal component of their rate
+    ``v[k:k + n]`` removed (zeroed if ``n`` is 1); True if they were beyond."""
+    r2 = 0.0
+    for i in range(k, k + n):
+        r2 += x[i] * x[i]
+    r = math.sqrt(r2)
+    if not r > lim:
+        return False
+    vn = 0.0
+    for i in range(k, k + n):
+        x[i] /= r  # the unit normal, for now
+        vn += v[i] * x[i]
+    for i in range(k, k + n):
+        if vn > 0.0:
+            v[i] -= vn * x[i]
+        x[i] *= lim
+    return True
+
+
 @njit(cache=True)
 def _clip_workspace(m):  # pragma: no cover - compiled
     """Inelastic stop at the workspace (box, sphere, cylinder about z): True if the handle was outside."""
     p, v, ws = m.p, m.v, m.workspace_m
+    if m.workspace == 1:
+        return _stop(p, v, 0, 3, ws[0])
+    if m.workspace == 2:
+        hit = _stop(p, v, 0, 2, ws[0])
+        return _stop(p, v, 2, 1, ws[1]) or hit
     hit = False
-    if m.workspace == 0:
-        for i in range(3):
-            if _stop(p, v, i, ws[i]):
-                hit = True
-    elif m.workspace == 1:
-        r = math.sqrt(p[0] ** 2 + p[1] ** 2 + p[2] ** 2)
-        if r > ws[0]:
-            hit = True
-            vn = 0.0
-            for i in range(3):
-                p[i] *= ws[0] / r
-                vn += v[i] * p[i] / ws[0]
-            if vn > 0.0:
-                for i in range(3):
-                    v[i] -= vn * p[i] / ws[0]
-    else:
-        rxy = math.sqrt(p[0] ** 2 + p[1] ** 2)
-        if rxy > ws[0]:
-            hit = True
-            n0, n1 = p[0] / rxy, p[1] / rxy
-            p[0], p[1] = n0 * ws[0], n1 * ws[0]
-            vn = v[0] * n0 + v[1] * n1
-            if vn > 0.0:
-                v[0] -= vn * n0
-                v[1] -= vn * n1
-        if _stop(p, v, 2, ws[1]):
-            hit = True
+    for i in range(3):
+        hit = _stop(p, v, i, 1, ws[i]) or hit
     return hit
 
 
@@ -182,14 +187,10 @@ def master6_step(m, f_cmd, t_cmd):  # pragma: no cover - compiled
     ``R+ = exp(dtheta) R`` with the damped inertia's exact rotation under the held torque and the hand's
     rotational spring sampled; the angle limits on ``log R``; the encoders (see ``Impedance6Dof``).
     """
-    h = m.hand
-    fn = math.sqrt(f_cmd[0] ** 2 + f_cmd[1] ** 2 + f_cmd[2] ** 2)
-    tn = math.sqrt(t_cmd[0] ** 2 + t_cmd[1] ** 2 + t_cmd[2] ** 2)
-    fs = m.max_force / fn if fn > m.max_force else 1.0
-    ts = (m.max_torque / tn if tn > 0.0 else 0.0) if tn > m.max_torque else 1.0
-    m.force_saturated = 1 if fn > m.max_force else 0
-    m.torque_saturated = 1 if tn > m.max_torque else 0
-    C = m.lin
+    h, C, Cr = m.hand, m.lin, m.rot
+    fs, ts = norm_scale(f_cmd, 0, m.max_force), norm_scale(t_cmd, 0, m.max_torque)
+    m.force_saturated = 1 if fs < 1.0 else 0
+    m.torque_saturated = 1 if ts < 1.0 else 0
     for i in range(3):
         m.f[i] = f_cmd[i] * fs
         m.t[i] = t_cmd[i] * ts
@@ -198,46 +199,28 @@ def master6_step(m, f_cmd, t_cmd):  # pragma: no cover - compiled
         m.p[i] = C[0] * x0 + C[1] * v0 + C[4] * u
         m.v[i] = C[2] * x0 + C[3] * v0 + C[5] * u
     m.at_workspace_limit = 1 if _clip_workspace(m) else 0
+    phi, d = np.zeros(3), np.empty(3)
+    hand_rotation_error(h, m.R, phi)  # the hand's rotational spring sampled (0 without one), the damping exact
     for i in range(3):
         m.f_hand[i] = h.f[i] + h.k * (h.p[i] - m.p[i]) - h.b * m.v[i]
-    # rotation: the hand's spring sampled, the damping exact
-    tau = np.empty(3)
-    for i in range(3):
-        tau[i] = m.t[i] + h.t[i]
-    phi = np.empty(3)
-    if hand_rotation_error(h, m.R, phi):
-        for i in range(3):
-            tau[i] += h.k_rot * phi[i]
-    Cr = m.rot
-    d = np.empty(3)
-    for i in range(3):
-        w0 = m.w[i]
-        d[i] = Cr[1] * w0 + Cr[4] * tau[i]
-        m.w[i] = Cr[3] * w0 + Cr[5] * tau[i]
-    Q = np.empty((3, 3))
+        tau = m.t[i] + h.t[i] + h.k_rot * phi[i]
+        d[i] = Cr[1] * m.w[i] + Cr[4] * tau
+        m.w[i] = Cr[3] * m.w[i] + Cr[5] * tau
+    Q, Rn = np.empty((3, 3)), np.empty((3, 3))
     rotvec_exp_into(d[0], d[1], d[2], Q)
-    Rn = np.empty((3, 3))
     mat3_mul(Q, m.R, Rn)
     rotation_log(Rn, phi)
     over = False
     for i in range(3):
-        lim = m.angle_limits[i]
-        if abs(phi[i]) > lim:
-            over = True
-            if m.w[i] * phi[i] > 0.0:
-                m.w[i] = 0.0
-            phi[i] = lim if phi[i] > 0 else -lim
+        over = _stop(phi, m.w, i, 1, m.angle_limits[i]) or over
     if over:
         rotvec_exp_into(phi[0], phi[1], phi[2], Rn)
     m.at_angle_limit = 1 if over else 0
     m.R[:, :] = Rn
-    # encoders
-    q, qr = m.resolution_m, m.resolution_rad
-    for i in range(3):
-        m.p_meas[i] = np.round(m.p[i] / q) * q if q > 0.0 else m.p[i]
-    if qr > 0.0:
-        for i in range(3):
-            phi[i] = np.round(phi[i] / qr) * qr
+    for i in range(3):  # encoders
+        m.p_meas[i] = _quantize(m.p[i], m.resolution_m)
+        phi[i] = _quantize(phi[i], m.resolution_rad)
+    if m.resolution_rad > 0.0:
         rotvec_exp_into(phi[0], phi[1], phi[2], m.R_meas)
     else:
         m.R_meas[:, :] = m.R
@@ -260,10 +243,8 @@ def joystick_record_step(j, force_command, h_force, h_anchor, h_stiffness, h_dam
     """One tick of :class:`~shared_control.teleop.masters.Joystick1Dof` on its record ``j`` (``JOYSTICK``):
     saturation, :func:`~shared_control.teleop._axis.axis_step` with the hand in the plant (``j.lin`` the
     coefficients of ``ExactAxis.coefficients(h_stiffness, damping + h_damping)``), the end stops."""
-    f = force_command
-    saturated = abs(f) > j.max_force
-    if saturated:
-        f = math.copysign(j.max_force, f)
+    saturated = abs(force_command) > j.max_force
+    f = math.copysign(j.max_force, force_command) if saturated else force_command
     C = j.lin
     x, v, j.friction = axis_step(C[0], C[1], C[2], C[3], C[4], C[5], j.x, j.v, f + h_force, h_stiffness, h_anchor,
                                  j.coulomb)
@@ -280,11 +261,17 @@ def joystick_record_step(j, force_command, h_force, h_anchor, h_stiffness, h_dam
 @njit(cache=True)
 def joystick_measured(j):  # pragma: no cover - compiled
     """The encoder's reading [m]: the position rounded to ``j.encoder`` (unchanged if 0)."""
-    q = j.encoder
-    return np.rint(j.x / q) * q if q > 0.0 else j.x
+    return _quantize(j.x, j.encoder)
 
 
 # ------------------------------------------------------------------------------------------ channel
+@njit(cache=True, inline="always")
+def _uniform(c, u):  # pragma: no cover - compiled
+    """The channel's next uniform ``u[c.ui]``, its index advanced."""
+    c.ui += 1
+    return u[c.ui - 1]
+
+
 @njit(cache=True)
 def channel_push(c, vals, send_ticks, u, tick, value):  # pragma: no cover - compiled
     """Offer a sample on the channel record ``c`` (see ``Channel.push``); draws from ``u`` at ``c.ui``."""
@@ -292,24 +279,13 @@ def channel_push(c, vals, send_ticks, u, tick, value):  # pragma: no cover - com
         return
     c.sent += 1
     if c.p_good_to_bad > 0.0:
-        r = u[c.ui]
-        c.ui += 1
-        if c.bad == 1:
-            if r < c.p_bad_to_good:
-                c.bad = 0
-        elif r < c.p_good_to_bad:
-            c.bad = 1
+        r = _uniform(c, u)
+        c.bad = (0 if r < c.p_bad_to_good else 1) if c.bad == 1 else (1 if r < c.p_good_to_bad else 0)
     p_loss = c.loss_bad if c.bad == 1 else c.loss_good
-    if p_loss > 0.0:
-        r = u[c.ui]
-        c.ui += 1
-        if r < p_loss:
-            c.lost += 1
-            return
-    extra = 0
-    if c.jitter > 0:
-        extra = int(u[c.ui] * (c.jitter + 1))
-        c.ui += 1
+    if p_loss > 0.0 and _uniform(c, u) < p_loss:
+        c.lost += 1
+        return
+    extra = int(_uniform(c, u) * (c.jitter + 1)) if c.jitter > 0 else 0
     slot = (tick + c.delay + extra) % c.size
     if tick > send_ticks[slot]:
         vals[slot, :] = value
@@ -338,43 +314,17 @@ def channel_transfer(c, vals, send_ticks, u, tick, value, held):  # pragma: no c
 
 # ------------------------------------------------------------------------------------------ passivity
 @njit(cache=True)
-def port_book_within(e, work, budget):  # pragma: no cover - compiled
-    """Book this tick's output work [J] unscaled when it needs no scaling: True if ``work <= 0`` (the
-    port absorbs: ``E_in`` grows) or ``work <= budget - E_out`` (``E_out`` grows), the controller idle;
-    False (nothing booked) when the output must be scaled."""
-    if not (work <= 0.0 or work <= budget - e.E_out):
-        return False
-    _book(e, work, budget - e.E_out)
-    e.active = 0.0
-    e.last_work = work
-    return True
-
-
-@njit(cache=True)
 def port_scale(e, power, budget):  # pragma: no cover - compiled
-    """Factor in [0, 1] for this tick's output given its power ``F . v`` and the budget (``EnergyPort.scale``)."""
-    work = power * e.tick
-    if port_book_within(e, work, budget):
-        return 1.0
-    scale = _book(e, work, budget - e.E_out)  # work > budget - E_out: scaled to what is left
-    e.active = 1.0
-    e.dissipated += work * (1.0 - scale)
-    e.last_work = work * scale
-    return scale
+    """Factor in [0, 1] for this tick's output given its power ``F . v`` and the budget (``EnergyPort.scale``):
+    :func:`port_scale_exact` with the work ``W(s) = F . v T s``."""
+    return port_scale_exact(e, power * e.tick, 0.0, budget)
 
 
 @njit(cache=True)
 def port_correct_work(e, work_true):  # pragma: no cover - compiled
     """Replace the last tick's predicted work by the exact one (``EnergyPort.correct_work``)."""
-    w_pred = e.last_work
-    if w_pred > 0.0:
-        e.E_out -= w_pred
-    else:
-        e.E_in += w_pred
-    if work_true > 0.0:
-        e.E_out += work_true
-    else:
-        e.E_in -= work_true
+    _add_work(e, e.last_work, -1.0)
+    _add_work(e, work_true, 1.0)
     e.last_work = work_true
 
 
@@ -385,28 +335,32 @@ def port_observe_input(e, power_in):  # pragma: no cover - compiled
         e.E_in += power_in * e.tick
 
 
+@njit(cache=True, inline="always")
+def _add_work(e, w, k):  # pragma: no cover - compiled
+    """Add ``k`` times the work ``w`` [J] a step does on the network at a port to its books: to the output
+    ``E_out`` if ``w`` is positive, else to the input ``E_in`` (``k`` -1 takes a booked work back)."""
+    if w > 0.0:
+        e.E_out += k * w
+    else:
+        e.E_in -= k * w
+
+
 @njit(cache=True)
 def _book(e, w, allowed):  # pragma: no cover - compiled
     """Book the work ``w`` [J] a step would do on the network at a port (input if negative) within
     ``allowed``; returns the factor in [0, 1] the step is scaled by to stay within it."""
-    if w <= 0.0:
-        e.E_in -= w
-        return 1.0
-    if w <= allowed:
-        e.E_out += w
-        return 1.0
-    a = max(allowed, 0.0) / w
-    e.E_out += a * w
+    a = 1.0 if w <= 0.0 or w <= allowed else max(allowed, 0.0) / w
+    _add_work(e, a * w, 1.0)
     return a
 
 
 @njit(cache=True)
-def _work(e, f_s, t_s, dp, dr):  # pragma: no cover - compiled
-    """The work [J] the setpoint's step ``dp``, ``dr`` (3,) does on the network against the wrist's reading
-    ``f_s``, ``t_s``: ``-(kf f_s . dp + kt t_s . dr)``, summed axis by axis."""
+def _work(e, f_s, t_s, dp, dr, k):  # pragma: no cover - compiled
+    """The work [J] the setpoint's step ``k dp``, ``k dr`` (``dp``, ``dr`` (3,)) does on the network against the
+    wrist's reading ``f_s``, ``t_s``: ``-k (kf f_s . dp + kt t_s . dr)``, summed axis by axis."""
     w = 0.0
     for i in range(3):
-        w -= e.kf * f_s[i] * dp[i] + e.kt * t_s[i] * dr[i]
+        w -= k * (e.kf * f_s[i] * dp[i] + e.kt * t_s[i] * dr[i])
     return w
 
 
@@ -428,8 +382,7 @@ def slave6_step(e, p_r, R_r, f_s, t_s, budget):  # pragma: no cover - compiled
     the rest left as drift. ``budget`` counts
     what the master port has given back (:func:`port_give_back`); the port's own spending is bounded by
     ``budget - e.returned``, and with ``e.give`` it gives back what exceeds ``e.reserve`` at the end."""
-    received = budget
-    budget = port_budget(e, received)
+    B = port_budget(e, budget)
     if e.started == 0.0:
         e.p_u[:] = p_r
         e.p_r[:] = p_r
@@ -441,36 +394,32 @@ def slave6_step(e, p_r, R_r, f_s, t_s, budget):  # pragma: no cover - compiled
     dp = np.empty(3)
     for i in range(3):
         dp[i] = p_r[i] - e.p_r[i]
-    w = _work(e, f_s, t_s, dp, dr)
-    g, toward, w_inc = e.gamma, e.toward > 0.0, w
+    w = w_inc = _work(e, f_s, t_s, dp, dr, 1.0)
+    g, toward = e.gamma, e.toward > 0.0
     if toward:  # one step toward the received setpoint: the increment and the drift's closure
         for i in range(3):
             dp[i] += g * e.drift[i]
             dr[i] += g * e.drift_rot[i]
-        w = _work(e, f_s, t_s, dp, dr)
-    alpha = _book(e, w, budget - e.E_out)
+        w = _work(e, f_s, t_s, dp, dr, 1.0)
+    alpha = _book(e, w, B - e.E_out)
     e.active = 1.0 if alpha < 1.0 else 0.0
     if alpha < 1.0 and w_inc > 0.0:  # the increment's own output (alpha < 1 only if w > 0)
         e.dissipated += (1.0 - alpha) * w_inc
     beta = 0.0
     if not toward and g > 0.0:  # the drift's closure, from what the budget has left
-        w2 = 0.0
-        for i in range(3):
-            w2 -= g * (e.kf * f_s[i] * e.drift[i] + e.kt * t_s[i] * e.drift_rot[i])
-        beta = _book(e, w2, budget - e.E_out)
+        beta = _book(e, _work(e, f_s, t_s, e.drift, e.drift_rot, g), B - e.E_out)
     for i in range(3):
         e.p_u[i] += alpha * dp[i] + beta * g * e.drift[i]
         dr[i] = alpha * dr[i] + beta * g * e.drift_rot[i]
+        e.drift[i] = p_r[i] - e.p_u[i]
+        e.p_r[i] = p_r[i]
     Q, E = np.empty((3, 3)), np.empty((3, 3))
     rotvec_exp_into(dr[0], dr[1], dr[2], Q)
     mat3_mul(Q, e.R_u, E)
     e.R_u[:, :] = E
-    e.p_r[:] = p_r
     e.R_r[:, :] = R_r
-    for i in range(3):
-        e.drift[i] = p_r[i] - e.p_u[i]
     rotation_error(R_r, e.R_u, e.drift_rot)
-    port_give_back(e, received)
+    port_give_back(e, budget)
     return alpha
 
 
@@ -527,29 +476,26 @@ def port_harvest(e, budget):  # pragma: no cover - compiled
     if e.harvest_b <= 0.0 or e.harvest_J <= 0.0:
         return 0.0
     a = port_budget(e, budget) - e.E_out
-    if a >= e.harvest_J:
-        return 0.0
-    return e.harvest_b * min(1.0, 1.0 - a / e.harvest_J)
+    return 0.0 if a >= e.harvest_J else e.harvest_b * min(1.0, 1.0 - a / e.harvest_J)
 
 
 @njit(cache=True)
 def port_scale_exact(e, a, b, budget):  # pragma: no cover - compiled
     """Factor ``s`` in [0, 1] for this tick's output whose exact work over the tick is ``W(s) = a s + b s^2``
     (``b >= 0``: the output's own effect on the device within the tick), the largest with
-    ``W(s) <= max(budget - E_out, 0)`` when ``W(1)`` exceeds it; the books as :func:`port_scale` keeps them."""
-    work = a + b
-    if port_book_within(e, work, budget):
-        return 1.0
-    A = max(budget - e.E_out, 0.0)
-    q = math.sqrt(a * a + 4.0 * b * A)  # the positive root of b s^2 + a s - A, in its stable form
-    s = 2.0 * A / (a + q) if a > 0.0 else ((q - a) / (2.0 * b) if b > 0.0 else 1.0)
-    s = min(max(s, 0.0), 1.0)
+    ``W(s) <= max(budget - E_out, 0)`` when ``W(1)`` exceeds it. Books ``W(s)`` (output ``E_out`` if positive,
+    else input ``E_in``), ``W(1) - W(s)`` as dissipated, ``W(s)`` as the tick's work ``last_work``, and whether
+    the controller acted (``active``)."""
+    work, A = a + b, budget - e.E_out
+    s, scaled = 1.0, not (work <= 0.0 or work <= A)
+    if scaled:
+        A = max(A, 0.0)
+        q = math.sqrt(a * a + 4.0 * b * A)  # the positive root of b s^2 + a s - A, in its stable form
+        s = 2.0 * A / (a + q) if a > 0.0 else ((q - a) / (2.0 * b) if b > 0.0 else 1.0)
+        s = min(max(s, 0.0), 1.0)
     w = a * s + b * s * s
-    e.active = 1.0
-    if w > 0.0:
-        e.E_out += w
-    else:
-        e.E_in -= w
+    _add_work(e, w, 1.0)
+    e.active = 1.0 if scaled else 0.0
     e.dissipated += work - w
     e.last_work = w
     return s
@@ -585,8 +531,7 @@ def map6_setpoint(a, p_m, R_m):  # pragma: no cover - compiled
     mat3_vec(a.R_tm, d, dp)
     for i in range(3):
         a.p_t[i] = a.p_t0[i] + a.sp * dp[i]
-    X = np.empty((3, 3))
-    Y = np.empty((3, 3))
+    X, Y = np.empty((3, 3)), np.empty((3, 3))
     mat3_mul(R_m, a.R_m0.T, X)  # R_t = (R_tm (R_m R_m0^T) R_tm^T) R_t0
     mat3_mul(a.R_tm, X, Y)
     mat3_mul(Y, a.R_tm.T, X)
