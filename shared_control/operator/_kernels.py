@@ -88,20 +88,17 @@ V_SEEN, V_INS_SEEN, V_P, V_R, V_F = 16, 17, 18, 21, 30
 #: decisions: ``prime`` (1 while the next tick primes the ring), ``glance_at`` (the first tick of the
 #: next glance), ``wake`` (the first tick a decision or the time-out can be due without a percept),
 #: ``done``. The hand's gains: ``arm_b`` [N s/m], ``arm_kr`` [N m/rad].
-OPERATOR = np.dtype([
-    ("phase", f8), ("seg_k0", f8), ("seg_n", f8), ("ins_k0", f8), ("phase_k", f8), ("seg_rot", f8),
-    ("seg_x0", f8), ("seg_dx", f8), ("x", f8), ("v", f8), ("a", f8), ("base_x", f8),
-    ("resist", f8), ("ring_i", f8), ("ring_n", f8), ("hand_f1", f8), ("hand_a1", f8),
-    ("dt", f8), ("v_ins", f8), ("pscale", f8), ("cap", f8), ("yield_rate", f8), ("omega", f8),
-    ("amp", f8), ("half", f8), ("angle", f8), ("ws_shape", f8), ("ws", f8, 3), ("margin", f8),
-    ("arm_k", f8), ("ff_b", f8), ("ff_m", f8), ("arm_lim", f8), ("arm_rb", f8), ("force_limit", f8),
-    ("p_int", f8, 3), ("v_int", f8, 3), ("a_int", f8, 3), ("R_int", f8, (3, 3)), ("w_int", f8, 3),
-    ("seg_p0", f8, 3), ("seg_dp", f8, 3), ("seg_R0", f8, (3, 3)), ("seg_phi", f8, 3), ("seg_w", f8, 3),
-    ("E", f8, (3, 3)), ("axis", f8, 3), ("lat1", f8, 3), ("lat2", f8, 3), ("base_p", f8, 3),
-    ("base_R", f8, (3, 3)), ("turn", f8, 3), ("hf", f8, 3), ("ht", f8, 3), ("anchor", f8, 3),
-    ("out", f8, W), ("flags", f8), ("prime", f8), ("glance_at", f8), ("wake", f8), ("done", f8),
-    ("arm_b", f8), ("arm_kr", f8),
-])
+OPERATOR = np.dtype(
+    [(name, f8) for name in (
+        "phase", "seg_k0", "seg_n", "ins_k0", "phase_k", "seg_rot", "seg_x0", "seg_dx", "x", "v", "a", "base_x",
+        "resist", "ring_i", "ring_n", "hand_f1", "hand_a1", "dt", "v_ins", "pscale", "cap", "yield_rate", "omega",
+        "amp", "half", "angle", "ws_shape", "margin", "arm_k", "ff_b", "ff_m", "arm_lim", "arm_rb", "force_limit",
+        "flags", "prime", "glance_at", "wake", "done", "arm_b", "arm_kr")]
+    + [(name, f8, 3) for name in (
+        "ws", "p_int", "v_int", "a_int", "w_int", "seg_p0", "seg_dp", "seg_phi", "seg_w", "axis", "lat1", "lat2",
+        "base_p", "turn", "hf", "ht", "anchor")]
+    + [(name, f8, (3, 3)) for name in ("R_int", "seg_R0", "E", "base_R")] + [("out", f8, W)]
+)
 
 
 def new_ring(n_delay: int) -> np.ndarray:

@@ -352,6 +352,12 @@ class TrialLoop:
 
     def _run(self, progress) -> tuple[str, str]:
         self.k = 0
+        st = self.state  # the blocks both sides have bound to the loop record, then the side's own
+        self.fill_arch(st[0]["arch"])
+        st[0]["setpoint"]["T"] = self.T_start
+        for block, name in ((self.fwd, "fwd"), (self.bwd, "bwd"), (self.port_m, "port_m"), (self.port_s, "port_s"),
+                            (self.guidance, "guidance"), (self.ft_wrist, "wrist"), (self.ft_board, "board")):
+            block.bind(st[name])
         return self._ticks(progress, one.Side1(self) if self.one_dof else six.Side6(self))
 
     def _ticks(self, progress, side: one.Side1 | six.Side6) -> tuple[str, str]:
@@ -472,11 +478,11 @@ class TrialLoop:
         return ch.ring, ch.send_ticks, ch.uniforms, ch.held
 
     def video_tick(self, k: int) -> None:
-        """The video channel's tick ``k`` in one compiled call (:func:`.tick.video_tick`, which the
+        """The video channel's tick ``k`` in one compiled call (:func:`.tick.video`, which the
         compiled tick runs for the ticks after the first): a frame pushed on its send ticks, what
         arrives shown on the operator's screen (the observation's ``T_peg_hole_seen`` views it;
         ``seen``, ``inserted_seen`` set here)."""
-        if TT.video_tick(k, self.state, self.channel_args(self.video), self.world_args):
+        if TT.video(k, self.state, self.channel_args(self.video), self.world_args):
             self.video.refill()
         s0 = self.state[0]
         self.obs.seen, self.obs.inserted_seen = bool(s0["obs_seen"] > 0.5), bool(s0["obs_ins"] > 0.5)

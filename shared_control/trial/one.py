@@ -27,17 +27,12 @@ class Side1:
         s, m = loop.scenario, loop.master
         st = loop.state
         r = st[0]
-        loop.fill_arch(r["arch"])
-        r["setpoint"]["T"] = r["T_ref"] = r["T_start"] = loop.T_start
+        r["T_ref"] = r["T_start"] = loop.T_start
         r["k_set"] = loop.arm_stiffness
         r["x0"], r["k_axial"] = loop.x0, float(s.arm.stiffness[2])
         r["floor"], r["k_nom"] = s.arm.alignment_floor, loop.guidance.config.stiffness
         r["f_guid_max"], r["guided"] = loop.guidance.config.max_force_N, s.guidance.mode != "none"
         r["obs_x"], r["obs_v"], r["obs_f"] = m.position_measured, m.velocity_m_s, m.force_applied_N
-        for name in ("fwd", "bwd", "port_m", "port_s", "guidance"):
-            getattr(loop, name).bind(st[name])
-        loop.ft_wrist.bind(st["wrist"])
-        loop.ft_board.bind(st["board"])
         m.bind(st["joystick"])
         self.master, self._r = m, r
         #: the operator's record the compiled tick reads the hand from; None when it is the operator's own

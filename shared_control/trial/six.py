@@ -26,12 +26,8 @@ class Side6:
 
     def __init__(self, loop: TrialLoop) -> None:
         st = loop.state
-        loop.fill_arch(st[0]["arch"])
-        st[0]["setpoint"]["T"] = loop.T_start
-        for name in ("master", "mapping", "fwd", "bwd", "port_m", "port_s", "guidance"):
-            getattr(loop, name).bind(st[name])
-        loop.ft_wrist.bind(st["wrist"])
-        loop.ft_board.bind(st["board"])
+        loop.master.bind(st["master"])
+        loop.mapping.bind(st["mapping"])
         TT.observe6(st[0])
         s0, obs = st[0], loop.obs  # (the operator protocol: copy what you keep)
         obs.p_m, obs.R_master, obs.v_m_s3 = s0["obs_p"], s0["obs_R"], s0["obs_v"]

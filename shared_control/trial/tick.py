@@ -59,7 +59,6 @@ from shared_control.sensing import ft_sensor as FS
 from shared_control.sim import _kernels as SK
 from shared_control.teleop import _kernels as TK
 from shared_control.teleop import architectures as AR
-from shared_control.trial.signals import ROW  # noqa: F401 (the rows' dtype)
 from shared_control.uncertainty import _kernels as UK
 
 f8, i8 = np.float64, np.int64
@@ -98,34 +97,34 @@ PC_TDPA, PC_TDPN = 1, 2
 #: The slave's setpoint as the world loads it: pose (4, 4) and twist (6,), world frame.
 SETPOINT = np.dtype([("T", f8, (4, 4)), ("twist", f8, 6)])
 
-#: The 6-DoF loop: every block's record (the wrist and taskboard F/T sensors among them), the world's
-#: reads, the setpoint, the packets, the master side's TDPA books (last force and torque, position and
-#: rotation, for the exact work), the operator's observation, the TDPN's slave port and the setpoint packet it
-#: passes on (``sp_u``).
-LOOP6 = np.dtype([
-    ("master", TK.MASTER6), ("mapping", TK.MAP6), ("fwd", TK.CHANNEL), ("bwd", TK.CHANNEL),
-    ("port_m", TK.PORT), ("port_s", TK.PORT), ("guidance", GK.GUIDANCE), ("wrist", FS.FT_SENSOR),
-    ("board", FS.FT_SENSOR), ("reads", READS), ("setpoint", SETPOINT), ("out", f8, FWD6), ("back", f8, BACK),
-    ("f_last", f8, 3), ("x_last", f8, 3), ("t_last", f8, 3), ("R_last", f8, (3, 3)),
-    ("obs_p", f8, 3), ("obs_R", f8, (3, 3)), ("obs_v", f8, 3), ("obs_w", f8, 3), ("obs_f", f8, 3),
-    ("obs_t", f8, 3), ("c", CONSTS), ("pc_s", TK.SLAVE6), ("sp_u", f8, FWD6), ("arch", AR.ARCH),
-    ("pkt", f8, FWD6), ("video", TK.CHANNEL), ("vb", f8, 17), ("obs_T", f8, (4, 4)), ("obs_seen", f8),
+#: The fields both loops have: the channels and their ports, the guidance, the wrist and taskboard F/T
+#: sensors, the world's reads, the setpoint, the packet back, the constants, the architecture, the video
+#: channel, its frame (``vb``) and the operator's screen (``obs_T``, ``obs_seen``, ``obs_ins``).
+_LOOP = [
+    ("fwd", TK.CHANNEL), ("bwd", TK.CHANNEL), ("port_m", TK.PORT), ("port_s", TK.PORT), ("guidance", GK.GUIDANCE),
+    ("wrist", FS.FT_SENSOR), ("board", FS.FT_SENSOR), ("reads", READS), ("setpoint", SETPOINT), ("back", f8, BACK),
+    ("c", CONSTS), ("arch", AR.ARCH), ("video", TK.CHANNEL), ("vb", f8, 17), ("obs_T", f8, (4, 4)), ("obs_seen", f8),
     ("obs_ins", f8),
+]
+
+#: The 6-DoF loop: :data:`_LOOP`, the master and the mapping, the packet out, the master side's TDPA books
+#: (last force and torque, position and rotation, for the exact work), the operator's observation, the
+#: TDPN's slave port and the setpoint packet it passes on (``sp_u``), the architecture's (``pkt``).
+LOOP6 = np.dtype(_LOOP + [
+    ("master", TK.MASTER6), ("mapping", TK.MAP6), ("out", f8, FWD6), ("f_last", f8, 3), ("x_last", f8, 3),
+    ("t_last", f8, 3), ("R_last", f8, (3, 3)), ("obs_p", f8, 3), ("obs_R", f8, (3, 3)), ("obs_v", f8, 3),
+    ("obs_w", f8, 3), ("obs_f", f8, 3), ("obs_t", f8, 3), ("pc_s", TK.SLAVE6), ("sp_u", f8, FWD6), ("pkt", f8, FWD6),
 ])
 
-#: The 1-DoF loop: as :data:`LOOP6` with the joystick, the alignment (the reference pose whose z axis
-#: is the joystick's axis, the stiffness wanted and the one last set in the world), the joystick's
-#: start, the start pose, the axial stiffness, the alignment floor, the nominal guidance stiffness
-#: and force limit, whether guidance is on, and the observation (encoder, velocity, motor force).
-LOOP1 = np.dtype([
-    ("joystick", TK.JOYSTICK), ("fwd", TK.CHANNEL), ("bwd", TK.CHANNEL), ("port_m", TK.PORT),
-    ("port_s", TK.PORT), ("guidance", GK.GUIDANCE), ("wrist", FS.FT_SENSOR), ("board", FS.FT_SENSOR),
-    ("reads", READS), ("setpoint", SETPOINT),
-    ("out", f8, FWD1), ("back", f8, BACK), ("f_last", f8), ("x_last", f8), ("T_ref", f8, (4, 4)),
-    ("k_align", f8, 6), ("k_set", f8, 6), ("x0", f8), ("T_start", f8, (4, 4)), ("k_axial", f8),
-    ("floor", f8, 6), ("k_nom", f8, 6), ("f_guid_max", f8), ("guided", i8), ("obs_x", f8), ("obs_v", f8),
-    ("obs_f", f8), ("c", CONSTS), ("arch", AR.ARCH), ("video", TK.CHANNEL), ("vb", f8, 17), ("obs_T", f8, (4, 4)),
-    ("obs_seen", f8), ("obs_ins", f8),
+#: The 1-DoF loop: :data:`_LOOP`, the joystick, the packet out, the TDPA books, the alignment (the
+#: reference pose whose z axis is the joystick's axis, the stiffness wanted and the one last set in the
+#: world), the joystick's start, the start pose, the axial stiffness, the alignment floor, the nominal
+#: guidance stiffness and force limit, whether guidance is on, and the observation (encoder, velocity,
+#: motor force).
+LOOP1 = np.dtype(_LOOP + [
+    ("joystick", TK.JOYSTICK), ("out", f8, FWD1), ("f_last", f8), ("x_last", f8), ("T_ref", f8, (4, 4)),
+    ("k_align", f8, 6), ("k_set", f8, 6), ("x0", f8), ("T_start", f8, (4, 4)), ("k_axial", f8), ("floor", f8, 6),
+    ("k_nom", f8, 6), ("f_guid_max", f8), ("guided", i8), ("obs_x", f8), ("obs_v", f8), ("obs_f", f8),
 ])
 
 # ---- the tick's flags (0: go on)
@@ -143,10 +142,13 @@ F_REFILL_V = 512   # the video channel used up its uniforms: refill before the n
 
 # ------------------------------------------------------------------------------------------ steps
 @njit(cache=True)
-def read_world(r, c, world):  # pragma: no cover - compiled
-    """The world's truth and loop signals after a step into the reads ``r``: the tip pose
+def read_world(st, world, sens):  # pragma: no cover - compiled
+    """The world's truth and loop signals after a step into the reads ``st.reads``: the tip pose
     (``World.T_world_peg_true``), ``World.read_loop_signals``, ``World.environment_wrench`` from the
-    taskboard sensor, the depth ``z_hole . p_tip - d_hole`` (``World.insertion_depth_m``)."""
+    taskboard sensor, the depth ``z_hole . p_tip - d_hole`` (``World.insertion_depth_m``); then the F/T
+    sensors read that truth (``FTSensor.step``, ``sens`` their noise blocks): the wrist sensor the
+    contact wrench ``reads.ft``, the taskboard sensor the environment wrench ``reads.env``."""
+    r, c = st.reads, st.c
     sd, site_xpos, site_xmat, xipos, cvel, subtree_com, P, Q, _ = world
     p_tip = site_xpos[int(Q[SK.Q_TIP])]
     tip_pose(site_xpos, site_xmat, Q, r.T_peg)
@@ -155,27 +157,14 @@ def read_world(r, c, world):  # pragma: no cover - compiled
     SK.support_to_wrench(sd[bf:bf + 3], sd[bt:bt + 3], site_xmat[bs], site_xpos[bs], c.board_weight, c.board_com,
                          p_tip, r.env)
     r.depth = np.sum(c.z_hole * p_tip) - c.d_hole
-
-
-@njit(cache=True)
-def sense(st, sens):  # pragma: no cover - compiled
-    """The F/T sensors read the world's truth: the wrist sensor the contact wrench ``reads.ft``, the
-    taskboard sensor the environment wrench ``reads.env`` (``FTSensor.step``); ``sens`` their noise blocks."""
-    FS.ft_sense(st.wrist, st.reads.ft, sens[0])
-    FS.ft_sense(st.board, st.reads.env, sens[1])
+    FS.ft_sense(st.wrist, r.ft, sens[0])
+    FS.ft_sense(st.board, r.env, sens[1])
 
 
 @njit(cache=True)
 def wrench_power(w, twist):  # pragma: no cover - compiled
     """``w . twist`` of a wrench ``[f, t]`` and a twist ``[v, w]`` (6,) [W]."""
     return np.sum(w * twist)
-
-
-@njit(cache=True)
-def slave_port_books(r, port_s):  # pragma: no cover - compiled
-    """TDPA's slave port counts the power into the network, ``-(F_cmd . v_peg + T_cmd . w_peg)``
-    (``EnergyPort.observe_input``)."""
-    TK.port_observe_input(port_s, -wrench_power(r.cmd, r.twist))
 
 
 @njit(cache=True)
@@ -192,7 +181,7 @@ def slave_side6(st, held):  # pragma: no cover - compiled
     ps = st.port_s
     ps.E_in, ps.E_out, ps.dissipated, ps.active, ps.returned = e.E_in, e.E_out, e.dissipated, e.active, e.returned
     ps.give = e.give
-    return u
+    return u[:]  # a view of the field as an array like the channel's ``held``
 
 
 @njit(cache=True)
@@ -211,15 +200,6 @@ def send_back(k, st, bwd, axial, axis):  # pragma: no cover - compiled
     ring, send_ticks, u, held = bwd
     TK.channel_transfer(st.bwd, ring, send_ticks, u, k, b, held)
     return held
-
-
-@njit(cache=True)
-def setpoint_from(sp, held, tol, P):  # pragma: no cover - compiled
-    """The 6-DoF setpoint from packet ``held`` (:data:`FWD6`) into ``sp``, checked and loaded as
-    ``World.set_setpoint`` does; False if refused (nothing loaded)."""
-    sp.T[:3, 3], sp.T[:3, :3] = held[FWD6_P:FWD6_P + 3], held[FWD6_R:FWD6_R + 9].reshape((3, 3))
-    sp.twist[:] = held[FWD6_V:FWD6_V + 6]  # v then w
-    return SK.load_setpoint(sp.T, sp.twist, tol, P)
 
 
 @njit(cache=True)
@@ -264,14 +244,16 @@ def tip_pose(site_xpos, site_xmat, Q, T):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def video(k, st, vid, world):  # pragma: no cover - compiled
-    """The video channel at tick ``k`` (its record ``st.video``, its arrays ``vid``): on its send ticks
+def video(k, loop_st, vid, world):  # pragma: no cover - compiled
+    """The video channel at tick ``k`` (its record ``video`` in the loop record, ``loop_st`` (1,)
+    :data:`LOOP6` or :data:`LOOP1`; its arrays ``vid``): on its send ticks
     a frame of the true peg-hole pose ``T_peg_hole = T_world_peg^-1 T_world_hole`` (16 values,
     row-major) and 1.0 when the peg is inserted to the goal (the depth ``z_hole . p_tip - d_hole``),
     else 0.0 (``Channel.push``); then what arrives (``Channel.pull``) is the operator's screen,
     ``obs_T``, ``obs_ins``, and ``obs_seen`` once a frame has arrived. Returns ``F_REFILL_V`` when
     the channel must be refilled before its next frame."""
     ring, send_ticks, u, held = vid
+    st = loop_st[0]
     c, ch, vb = st.c, st.video, st.vb
     if k % ch.period == 0:
         T = np.empty((4, 4))
@@ -288,12 +270,6 @@ def video(k, st, vid, world):  # pragma: no cover - compiled
     st.obs_ins = 1.0 if held[16] > 0.5 else 0.0
     st.obs_seen = 1.0 if ch.held_tick >= 0 else 0.0
     return F_REFILL_V if ch.ui > c.refill_at else 0
-
-
-@njit(cache=True)
-def video_tick(k, loop_st, vid, world):  # pragma: no cover - compiled
-    """:func:`video` on the loop record in ``loop_st`` ((1,) :data:`LOOP6` or :data:`LOOP1`)."""
-    return video(k, loop_st[0], vid, world)
 
 
 @njit(cache=True)
@@ -326,39 +302,36 @@ def take_estimate(k, loop_st, T_est, cov, valid, bias, site_xpos, site_xmat, Q, 
 @njit(cache=True)
 def outgoing6(k, st, fwd, P):  # pragma: no cover - compiled
     """The outgoing half of tick ``k``: master encoders -> mapping -> packet (:data:`FWD6`) over channel
-    m->s -> the slave setpoint, loaded into the world (``P`` the controller's record); False if refused.
+    m->s -> the slave setpoint (the architecture's, :func:`arch_slave6`; the TDPN slave port's,
+    :func:`slave_side6`), checked and loaded into the world as ``World.set_setpoint`` does (``P`` the
+    controller's record); False if refused (nothing loaded).
 
     The setpoint's twist is the mapping's derivative, ``[s_p R_tm v_m, R_tm w_m]`` (task frame; zero
-    while declutched, when the setpoint is frozen)."""
-    m, o, a = st.master, st.out, st.mapping
+    while declutched, when the setpoint is frozen); the architecture's fields of the packet the wave
+    ``u`` the master side made and the hand's force in the task frame scaled to the slave,
+    ``R_tm f_hand / s_f``."""
+    m, o, a, c = st.master, st.out, st.mapping, st.c
     TK.map6_setpoint(a, m.p_meas, m.R_meas)
     o[FWD6_P:FWD6_P + 3], o[FWD6_R:FWD6_R + 9], o[FWD6_V:FWD6_V + 6] = a.p_t, a.R_t.ravel(), 0.0
     if a.engaged > 0.0:
-        TK.mat3_vec(a.R_tm, m.v, o[FWD6_V:FWD6_V + 3])
-        TK.mat3_vec(a.R_tm, m.w, o[FWD6_W:FWD6_W + 3])
-        o[FWD6_V:FWD6_V + 3] *= st.c.sp
+        UK.mat3_vec(a.R_tm, m.v, o[FWD6_V:FWD6_V + 3])
+        UK.mat3_vec(a.R_tm, m.w, o[FWD6_W:FWD6_W + 3])
+        o[FWD6_V:FWD6_V + 3] *= c.sp
     o[FWD6_E] = TK.port_sent(st.port_m)
     if st.arch.kind != AR.PF:
-        arch_forward6(st, o)
+        o[FWD6_U:FWD6_U + 3] = st.arch.u_m
+        UK.mat3_vec(a.R_tm, m.f_hand, o[FWD6_FH:FWD6_FH + 3])
+        o[FWD6_FH:FWD6_FH + 3] /= c.sf
     ring, send_ticks, u, held = fwd
     TK.channel_transfer(st.fwd, ring, send_ticks, u, k, o, held)
     if st.arch.kind != AR.PF:
-        return setpoint_from(st.setpoint, arch_slave6(st, held), st.c.tol, P)
-    if st.c.tdpa == PC_TDPN:  # the slave port's controller on the setpoint
-        return setpoint_from(st.setpoint, slave_side6(st, held), st.c.tol, P)
-    return setpoint_from(st.setpoint, held, st.c.tol, P)
-
-
-@njit(cache=True)
-def arch_forward6(st, o):  # pragma: no cover - compiled
-    """The architecture's fields of the packet out (:data:`FWD6`): the wave ``u`` the master side made,
-    the hand's force in the task frame scaled to the slave, ``R_tm f_hand / s_f``."""
-    fh = np.empty(3)
-    TK.mat3_vec(st.mapping.R_tm, st.master.f_hand, fh)
-    for i in range(3):
-        o[FWD6_U + i] = st.arch.u_m[i]
-        o[FWD6_FH + i] = fh[i] / st.c.sf
-    return o
+        held = arch_slave6(st, held)
+    elif c.tdpa == PC_TDPN:  # the slave port's controller on the setpoint
+        held = slave_side6(st, held)
+    sp = st.setpoint
+    sp.T[:3, 3], sp.T[:3, :3] = held[FWD6_P:FWD6_P + 3], held[FWD6_R:FWD6_R + 9].reshape((3, 3))
+    sp.twist[:] = held[FWD6_V:FWD6_V + 6]  # v then w
+    return SK.load_setpoint(sp.T, sp.twist, c.tol, P)
 
 
 @njit(cache=True)
@@ -367,14 +340,9 @@ def arch_slave6(st, held):  # pragma: no cover - compiled
     (:func:`shared_control.teleop.architectures.slave_setpoint`), in the scratch ``st.pkt``."""
     q = st.pkt
     q[:] = held
-    p = np.empty(3)
-    v = np.empty(3)
     AR.slave_setpoint(st.arch, held[FWD6_P:FWD6_P + 3], held[FWD6_V:FWD6_V + 3], held[FWD6_U:FWD6_U + 3],
-                      held[FWD6_FH:FWD6_FH + 3], st.wrist.out[:3], p, v)
-    for i in range(3):
-        q[FWD6_P + i] = p[i]
-        q[FWD6_V + i] = v[i]
-    return q
+                      held[FWD6_FH:FWD6_FH + 3], st.wrist.out[:3], q[FWD6_P:FWD6_P + 3], q[FWD6_V:FWD6_V + 3])
+    return q[:]  # a view of the field as an array like the channel's ``held``
 
 
 @njit(cache=True)
@@ -388,17 +356,13 @@ def master_side6(k, st, held):  # pragma: no cover - compiled
     port's input energy the packet carries; the master's step (which saturates force and torque).
     Returns ``(f_fb, f_g, t_fb, t_g)``, the parts before TDPA and saturation."""
     m, sf, s_t = st.master, st.c.sf, st.mapping.st
-    if st.arch.kind == AR.PF:
-        f_fb = sf * held[BACK_F:BACK_F + 3]
-    else:
-        f_fb = np.empty(3)
-        arch_feedback6(st, held, f_fb)
+    f_fb = sf * held[BACK_F:BACK_F + 3] if st.arch.kind == AR.PF else arch_feedback6(st, held)
     f_g, t_fb, t_g = sf * held[BACK_G:BACK_G + 3], s_t * held[BACK_T:BACK_T + 3], sf * held[BACK_G + 3:BACK_G + 6]
     f, t = f_fb + f_g, t_fb + t_g
     if st.c.tdpa:
         if k:  # the last tick's wrench over the displacement and rotation it made (none before tick 0)
             E, phi = np.empty((3, 3)), np.empty(3)
-            TK.mat3_mul(m.R, st.R_last.T, E)
+            UK.mat3_mul(m.R, st.R_last.T, E)
             SK.rotation_log(E, phi)
             TK.port_correct_work(st.port_m, np.sum(np.concatenate((st.f_last * (m.p - st.x_last), st.t_last * phi))))
         st.x_last[:], st.R_last[:, :] = m.p, m.R
@@ -417,27 +381,25 @@ def master_side6(k, st, held):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def arch_feedback6(st, held, f_fb):  # pragma: no cover - compiled
-    """The architecture's force on the master ``f_fb = s_f R_tm^T F`` (3,), ``F`` from
+def arch_feedback6(st, held):  # pragma: no cover - compiled
+    """The architecture's force on the master ``f_fb = s_f R_tm^T F`` (3,), a new array, ``F`` from
     :func:`shared_control.teleop.architectures.master_force` at the master's mapped pose ``mapping.p_t``
     and velocity ``s_p R_tm v_m``."""
     m, a = st.master, st.mapping
-    v = np.empty(3)
-    TK.mat3_vec(a.R_tm, m.v, v)
-    for i in range(3):
-        v[i] *= st.c.sp
-    F = np.empty(3)
+    v, F, f_fb = np.empty(3), np.empty(3), np.empty(3)
+    UK.mat3_vec(a.R_tm, m.v, v)
+    v *= st.c.sp
     AR.master_force(st.arch, a.p_t, v, held, BACK_F, BACK_XS, BACK_VS, BACK_WS, BACK_M, F)
-    for i in range(3):
-        f_fb[i] = st.c.sf * (a.R_tm[0, i] * F[0] + a.R_tm[1, i] * F[1] + a.R_tm[2, i] * F[2])
+    UK.mat3_vec(a.R_tm.T, F, f_fb)
+    f_fb *= st.c.sf
+    return f_fb
 
 
 @njit(cache=True)
 def rendered_share(applied, wanted):  # pragma: no cover - compiled
     """``|applied| / |wanted|`` (0 if nothing was wanted): the factor TDPA and saturation left of a vector (3,)."""
-    a2 = applied[0] * applied[0] + applied[1] * applied[1] + applied[2] * applied[2]
-    w2 = wanted[0] * wanted[0] + wanted[1] * wanted[1] + wanted[2] * wanted[2]
-    return math.sqrt(a2 / w2) if w2 > 0.0 else 0.0
+    w2 = SK._dot3(wanted, wanted)
+    return math.sqrt(SK._dot3(applied, applied) / w2) if w2 > 0.0 else 0.0
 
 
 @njit(cache=True)
@@ -471,17 +433,17 @@ def tick6(k, st6, op1, ring, fwd, bwd, vid, world, sens, rows):  # pragma: no co
     ``(ring, send_ticks, uniforms, held)`` (the arrays of :class:`~shared_control.teleop.channel.Channel`
     whose lengths depend on its delay); ``world`` the world's ``(sensordata, site_xpos, site_xmat,
     xipos, cvel, subtree_com, P, Q, qpos)`` (``World.loop_kernel_args`` and ``qpos``); ``sens`` the
-    wrist and taskboard sensors' noise blocks (``FTSensor.noise``); ``rows`` the signals (:data:`ROW`).
+    wrist and taskboard sensors' noise blocks (``FTSensor.noise``); ``rows`` the signals
+    (:data:`shared_control.trial.signals.ROW`).
     """
     st, op = st6[0], op1[0]
     c = st.c
     P, qpos = world[6], world[8]  # the controller's vector, the joint positions
-    read_world(st.reads, c, world)                                            # the world's reads
-    sense(st, sens)                                                           # the F/T sensors
+    read_world(st, world, sens)                                               # the world's reads, F/T sensors
     if not GK.tick(st.guidance, st.reads.T_peg, st.reads.twist, c.tol):       # guidance
         return F_WRENCH
     if c.tdpa == PC_TDPA:
-        slave_port_books(st.reads, st.port_s)                                 # slave port's books
+        TK.port_observe_input(st.port_s, -wrench_power(st.reads.cmd, st.reads.twist))  # slave port's books
     held = send_back(k, st, bwd, 0.0, None)                                   # packet back, channel s->m
     TK.master6_set_hand(st.master, op.hf, op.ht, op.anchor, op.R_int, op.arm_kr)  # the operator's hand
     f_fb, f_g, t_fb, t_g = master_side6(k, st, held)                          # feedback, TDPA, master step
@@ -496,31 +458,12 @@ def tick6(k, st6, op1, ring, fwd, bwd, vid, world, sens, rows):  # pragma: no co
         row.drift[:3], row.drift[3:] = st.pc_s.drift, st.pc_s.drift_rot
     flags = end_flags(k, st, math.isfinite(m.p[0]) and math.isfinite(m.p[1]) and math.isfinite(m.p[2]))
     observe6(st)                                                              # the operator's next view
-    flags |= video(k + 1, st, vid, world) | operator6(k + 1, st, op, ring)   # its screen, its step
+    flags |= video(k + 1, st6, vid, world) | operator6(k + 1, st, op, ring)   # its screen, its step
     if st.fwd.ui > c.refill_at:
         return flags | F_OUT
     if not outgoing6(k + 1, st, fwd, P):                                      # next tick's setpoint out
         flags |= F_REFUSED
     return flags
-
-@njit(cache=True)
-def run6(k, k_end, tick, st6, op1, ring, fwd, bwd, vid, world, sens, rows, step):  # pragma: no cover
-    """Ticks ``k`` .. at most ``k_end - 1`` of the 6-DoF loop in one call, on which Python has nothing
-    to do before the step: each tick the world's step (``shared_control.sim._kernels.loop_step`` from
-    the world's tick ``tick`` before tick ``k``; ``step`` is ``World.loop_step_args``), then
-    :func:`tick6`; it stops after the first tick whose step's status or whose flags are not 0.
-    Returns ``(j, flags, status)``: the last tick begun, its flags (0 when its step stopped it) and
-    its step's status. The other arguments are :func:`tick6`'s."""
-    rec, warn, wq = step
-    j = k
-    while True:
-        status = SK.loop_step(tick + (j - k), rec, warn, wq)
-        if status != 0:
-            return j, 0, status
-        fl = tick6(j, st6, op1, ring, fwd, bwd, vid, world, sens, rows)
-        if fl != 0 or j + 1 >= k_end:
-            return j, fl, 0
-        j += 1
 
 
 # ------------------------------------------------------------------------------------------ 1-DoF
@@ -553,26 +496,27 @@ def outgoing1(k, st, fwd, P):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
+def _along(z, s, p0=None):  # pragma: no cover - compiled
+    """``s z`` (3,) on the axis ``z`` (3,), a new array; ``p0 + s z`` with a point ``p0`` (3,)."""
+    out = np.empty(3)
+    for i in range(3):
+        out[i] = s * z[i] if p0 is None else p0[i] + s * z[i]
+    return out
+
+
+@njit(cache=True)
 def arch_slave1(st, held):  # pragma: no cover - compiled
     """The 1-DoF slave's axial setpoint ``(q, v)`` from the architecture
     (:func:`shared_control.teleop.architectures.slave_setpoint` on vectors along the reference's axis
     ``z`` through the start, the wrist force projected on ``z``): ``q = z . (p - p_start)``, ``v = z . v``."""
-    sp, z = st.c.sp, st.T_ref[:3, 2]
-    x_md, v_md, u_d, fh_d, f_e, p, v = (np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3),
-                                        np.empty(3), np.empty(3))
-    fz = z[0] * st.wrist.out[0] + z[1] * st.wrist.out[1] + z[2] * st.wrist.out[2]
+    sp, z, p0 = st.c.sp, st.T_ref[:3, 2], st.T_start[:3, 3]
+    p, v = np.empty(3), np.empty(3)
+    AR.slave_setpoint(st.arch, _along(z, sp * (held[FWD1_X] - st.x0), p0), _along(z, sp * held[FWD1_V]),
+                      _along(z, held[FWD1_U]), _along(z, held[FWD1_FH]), _along(z, SK._dot3(z, st.wrist.out)), p, v)
+    q = 0.0
     for i in range(3):
-        x_md[i] = st.T_start[i, 3] + sp * (held[FWD1_X] - st.x0) * z[i]
-        v_md[i] = sp * held[FWD1_V] * z[i]
-        u_d[i] = held[FWD1_U] * z[i]
-        fh_d[i] = held[FWD1_FH] * z[i]
-        f_e[i] = fz * z[i]
-    AR.slave_setpoint(st.arch, x_md, v_md, u_d, fh_d, f_e, p, v)
-    q, vq = 0.0, 0.0
-    for i in range(3):
-        q += z[i] * (p[i] - st.T_start[i, 3])
-        vq += z[i] * v[i]
-    return q, vq
+        q += z[i] * (p[i] - p0[i])
+    return q, SK._dot3(z, v)
 
 
 @njit(cache=True)
@@ -580,20 +524,12 @@ def arch_feedback1(st, held):  # pragma: no cover - compiled
     """The joystick's architecture force ``s_f z . F`` along the packet's axis ``z``: ``F`` from
     :func:`shared_control.teleop.architectures.master_force` at ``p_start + s_p (x_enc - x0) z``, velocity
     ``s_p v z``; the wave going out ``u1 = z . u``."""
-    j, sp, a = st.joystick, st.c.sp, st.arch
-    x = TK.joystick_measured(j)
-    xm, vm, F = np.empty(3), np.empty(3), np.empty(3)
-    for i in range(3):
-        z = held[BACK_AXIS + i]
-        xm[i] = st.T_start[i, 3] + sp * (x - st.x0) * z
-        vm[i] = sp * j.v * z
-    AR.master_force(a, xm, vm, held, BACK_F, BACK_XS, BACK_VS, BACK_WS, BACK_M, F)
-    f, u1 = 0.0, 0.0
-    for i in range(3):
-        f += held[BACK_AXIS + i] * F[i]
-        u1 += held[BACK_AXIS + i] * a.u_m[i]
-    a.u1 = u1
-    return st.c.sf * f
+    j, a, sp, z = st.joystick, st.arch, st.c.sp, held[BACK_AXIS:BACK_AXIS + 3]
+    F = np.empty(3)
+    xm = _along(z, sp * (TK.joystick_measured(j) - st.x0), st.T_start[:3, 3])
+    AR.master_force(a, xm, _along(z, sp * j.v), held, BACK_F, BACK_XS, BACK_VS, BACK_WS, BACK_M, F)
+    a.u1 = SK._dot3(z, a.u_m)
+    return st.c.sf * SK._dot3(z, F)
 
 
 @njit(cache=True)
@@ -606,8 +542,7 @@ def alignment(k, st):  # pragma: no cover - compiled
         return 0
     g = st.guidance
     for i in range(6):
-        a = g.S[i, i] * st.k_nom[i]
-        b = st.floor[i]
+        a, b = g.S[i, i] * st.k_nom[i], st.floor[i]
         st.k_align[i] = a if (a >= b or a != a) else b  # np.maximum (NaN kept)
     st.k_align[2] = st.k_axial
     st.T_ref[:, :] = g.T_ref if g.has_ref != 0.0 else st.T_start
@@ -639,8 +574,7 @@ def tick1(k, st1, op1, ring, fwd, bwd, vid, world, sens, rows):  # pragma: no co
     st, op = st1[0], op1[0]
     c, g = st.c, st.guidance
     P, qpos = world[6], world[8]  # the controller's vector, the joint positions
-    read_world(st.reads, c, world)                                            # the world's reads
-    sense(st, sens)                                                           # the F/T sensors
+    read_world(st, world, sens)                                               # the world's reads, F/T sensors
     if not GK.tick(g, st.reads.T_peg, st.reads.twist, c.tol):                 # guidance
         return F_WRENCH
     lim, g_ax = st.f_guid_max, g.w_hole[2]
@@ -648,13 +582,10 @@ def tick1(k, st1, op1, ring, fwd, bwd, vid, world, sens, rows):  # pragma: no co
     g_ax = g_ax if g_ax > -lim else -lim
     flags = alignment(k, st)                                                  # the slave's alignment
     if c.tdpa:
-        slave_port_books(st.reads, st.port_s)                                 # slave port's books
+        TK.port_observe_input(st.port_s, -wrench_power(st.reads.cmd, st.reads.twist))  # slave port's books
     held = send_back(k, st, bwd, g_ax, st.T_ref[:3, 2])                      # packet back, channel s->m
     sf, j, z = c.sf, st.joystick, held[BACK_AXIS:BACK_AXIS + 3]               # the joystick side
-    if st.arch.kind == AR.PF:
-        f_fb = sf * (z[0] * held[BACK_F] + z[1] * held[BACK_F + 1] + z[2] * held[BACK_F + 2])
-    else:
-        f_fb = arch_feedback1(st, held)
+    f_fb = sf * SK._dot3(z, held[BACK_F:BACK_F + 3]) if st.arch.kind == AR.PF else arch_feedback1(st, held)
     f_g = sf * held[BACK_G]  # the axial guidance
     f = f_fb + f_g
     if c.tdpa:
@@ -672,7 +603,7 @@ def tick1(k, st1, op1, ring, fwd, bwd, vid, world, sens, rows):  # pragma: no co
     row.f_hand[0], row.v_master[0], row.p_master[0], row.stiffness[:] = j.f_hand, j.v, j.x, P[0].k_cur
     flags |= end_flags(k, st, math.isfinite(j.x))
     st.obs_x, st.obs_v, st.obs_f = TK.joystick_measured(j), j.v, j.f          # the operator's next view
-    flags |= video(k + 1, st, vid, world) | operator1(k + 1, st, op, ring)   # its screen, its step
+    flags |= video(k + 1, st1, vid, world) | operator1(k + 1, st, op, ring)   # its screen, its step
     if st.fwd.ui > c.refill_at:
         return flags | F_OUT
     if not outgoing1(k + 1, st, fwd, P):                                      # next tick's setpoint out
@@ -680,16 +611,31 @@ def tick1(k, st1, op1, ring, fwd, bwd, vid, world, sens, rows):  # pragma: no co
     return flags
 
 
-@njit(cache=True)
-def run1(k, k_end, tick, st1, op1, ring, fwd, bwd, vid, world, sens, rows, step):  # pragma: no cover
-    """:func:`run6` for the joystick: the world's steps and :func:`tick1`."""
-    rec, warn, wq = step
-    j = k
-    while True:
-        status = SK.loop_step(tick + (j - k), rec, warn, wq)
-        if status != 0:
-            return j, 0, status
-        fl = tick1(j, st1, op1, ring, fwd, bwd, vid, world, sens, rows)
-        if fl != 0 or j + 1 >= k_end:
-            return j, fl, 0
-        j += 1
+def _runner(one):
+    """The compiled run of the 6-DoF loop (``one`` False, :func:`tick6`) or the joystick's (:func:`tick1`):
+    one body; ``one`` is a constant of the closure, so each run compiles (and caches) its own branch."""
+
+    @njit(cache=True)
+    def run(k, k_end, tick, st1, op1, ring, fwd, bwd, vid, world, sens, rows, step):  # pragma: no cover
+        """Ticks ``k`` .. at most ``k_end - 1`` of the loop in one call, on which Python has nothing to do
+        before the step: each tick the world's step (``shared_control.sim._kernels.loop_step`` from the
+        world's tick ``tick`` before tick ``k``; ``step`` is ``World.loop_step_args``), then
+        :func:`tick6` (:func:`tick1`); it stops after the first tick whose step's status or whose flags
+        are not 0. Returns ``(j, flags, status)``: the last tick begun, its flags (0 when its step
+        stopped it) and its step's status. The other arguments are :func:`tick6`'s."""
+        rec, warn, wq = step
+        j = k
+        while True:
+            status = SK.loop_step(tick + (j - k), rec, warn, wq)
+            if status != 0:
+                return j, 0, status
+            fl = (tick1 if one else tick6)(j, st1, op1, ring, fwd, bwd, vid, world, sens, rows)
+            if fl != 0 or j + 1 >= k_end:
+                return j, fl, 0
+            j += 1
+
+    return run
+
+
+#: The compiled runs of the 6-DoF loop and of the joystick's (:func:`_runner`).
+run6, run1 = _runner(False), _runner(True)
