@@ -36,9 +36,9 @@ Packets (float vectors; a channel carries any vector):
   task frame over ``s_f`` (3) after the 19 above; 1-DoF (5) the same two along the axis.
 
 The architecture (:mod:`shared_control.teleop.architectures`, record ``arch``) acts at the packets'
-seams: :func:`arch_feedback6` / :func:`arch_feedback1` make the master's force, :func:`arch_forward6`
-and :func:`arch_slave6` / :func:`arch_slave1` the packet out and the slave's setpoint; position-force
-keeps the original path.
+seams: :func:`arch_feedback6` / :func:`arch_feedback1` make the master's force, :func:`outgoing6` /
+:func:`outgoing1` the packet's architecture fields and :func:`arch_slave6` / :func:`arch_slave1` the
+slave's setpoint; position-force keeps the original path.
 
 The feedback is the sensors' reading (:mod:`shared_control.sensing.ft_sensor`), never the truth: the
 wrist sensor's force and torque go back to the master, the taskboard sensor's reading is recorded
