@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from shared_control.checks import check_writable_folder
+from shared_control.checks import check_writable_folder, write_result
 from shared_control.errors import InputError
 
 COMMAND = "bench press"
@@ -406,9 +406,5 @@ def main(args: argparse.Namespace) -> int:
 
 
 def _save(out: str, name: str, data: Any) -> None:
-    folder = Path(out)
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        (folder / name).write_text(json.dumps(data, indent=1))
-    except OSError as exc:
-        raise InputError(f"--out {out!r}: cannot write {name} there ({exc.strerror}); give a writable folder") from None
+    """Save ``data`` as JSON in ``out`` (:func:`~shared_control.checks.write_result`: kept elsewhere if the write fails)."""
+    write_result(out, name, json.dumps(data, indent=1))
