@@ -204,7 +204,6 @@ class TrialLoop:
         self._bias4 = np.zeros((0, 4)) if self.bias_T is None else np.ascontiguousarray(self.bias_T)
         #: the world's arrays the compiled steps read (:func:`.tick.tick6`'s ``world``; live views)
         self.world_args = (*w.loop_kernel_args(), w.data.qpos)
-        self._site_args = (self.world_args[1], self.world_args[2], self.world_args[7])  # site_xpos, site_xmat, Q
         self.fill_consts(self.state[0]["c"])
         self.obs = OperatorObservation()
         self.obs.T_peg_hole_seen = self.state[0]["obs_T"]  # what the operator's screen shows (tick.video)
@@ -214,7 +213,7 @@ class TrialLoop:
 
     def _operator_record(self) -> None:
         """The operator's record and delay ring that the compiled tick steps
-        (:func:`.tick.operator6`): the operator's own when it offers them (``compiled_record``,
+        (:func:`.tick.tick6`): the operator's own when it offers them (``compiled_record``,
         :mod:`shared_control.operator.protocol`), else the loop's, never quiet (``prime`` set), into
         which :meth:`~.six.Side6.hand_args` writes each hand."""
         get = getattr(self.operator, "compiled_record", None)
@@ -499,7 +498,7 @@ class TrialLoop:
             self.guidance.take(None)
             return
         cov, valid = est.cov_hole, est.valid
-        status = TT.take_estimate(k, self.state, est.T_peg_hole_est, cov, valid, self._bias4, *self._site_args,
+        status = TT.take_estimate(k, self.state, est.T_peg_hole_est, cov, valid, self._bias4, self.world_args,
                                   self.signals.rows, self._T_est_rows, self._T_peg_rows, self.estimate_rows)
         if status == GK.TAKE_TARGET_LEFT:
             self.guidance.take_target(cov)

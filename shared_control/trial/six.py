@@ -1,6 +1,6 @@
 """The 6-DoF master's side of a trial's loop (:class:`Side6`, run by :class:`~shared_control.trial.loop.TrialLoop`).
 
-The loop record's 6-DoF fields, the operator's observation as views of it, and the hand handed to
+The loop record's 6-DoF fields, the operator's observation as views of its master's record, and the hand handed to
 the compiled tick :func:`shared_control.trial.tick.tick6` (through the operator's record).
 """
 
@@ -16,22 +16,21 @@ if TYPE_CHECKING:
 
 
 class Side6:
-    """The 6-DoF master's side of the loop: the loop record, the operator's observation as views of it,
-    and the hand of :func:`~shared_control.trial.tick.tick6`."""
+    """The 6-DoF master's side of the loop: the loop record, the operator's observation as views of
+    the master's record in it (encoders, twist, motor wrench), and the hand of :func:`~shared_control.trial.tick.tick6`."""
 
     tick = staticmethod(TT.tick6)
     run = staticmethod(TT.run6)
     outgoing = staticmethod(TT.outgoing6)
-    observe = None  # the observation's arrays are views of the loop record, refreshed by tick6
+    observe = None  # the observation's arrays are views of the master's record, stepped by tick6
 
     def __init__(self, loop: TrialLoop) -> None:
         st = loop.state
         loop.master.bind(st["master"])
         loop.mapping.bind(st["mapping"])
-        TT.observe6(st[0])
-        s0, obs = st[0], loop.obs  # (the operator protocol: copy what you keep)
-        obs.p_m, obs.R_master, obs.v_m_s3 = s0["obs_p"], s0["obs_R"], s0["obs_v"]
-        obs.omega_rad_s, obs.force_felt3_N, obs.torque_felt_Nm = s0["obs_w"], s0["obs_f"], s0["obs_t"]
+        m, obs = st[0]["master"], loop.obs  # (the operator protocol: copy what you keep)
+        obs.p_m, obs.R_master, obs.v_m_s3 = m["p_meas"], m["R_meas"], m["v"]
+        obs.omega_rad_s, obs.force_felt3_N, obs.torque_felt_Nm = m["w"], m["f"], m["t"]
         self.master = loop.master
         #: the operator's record the compiled tick reads the hand from; None when it is the operator's own
         self._op = None if loop.record_operator else loop.op_state[0]

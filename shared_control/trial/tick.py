@@ -7,15 +7,17 @@ the order of the data flow::
 
     world reads -> F/T sensors (wrist, taskboard) -> guidance -> slave port's books -> packet back over
     channel s->m -> master side (the operator's hand, feedback + guidance, TDPA, master step) -> signal
-    row -> next tick's observation -> its video frame (:func:`video`) -> the operator's compiled step when
-    its decisions are not due (:func:`operator6`) -> next tick's outgoing half (master pose -> mapping ->
-    packet over channel m->s -> slave setpoint)
+    row -> its video frame (:func:`video`) -> the operator's compiled step on the master's state when
+    its decisions are not due -> next tick's outgoing half (master pose -> mapping -> packet over
+    channel m->s -> slave setpoint)
 
 The video, the operator's step and the outgoing half of tick ``k + 1`` are done at the end of tick
 ``k``: they read the master's state and the world after step ``k``, as they would at the start of
-tick ``k + 1``, and not the next step. Every block's state is a field of one loop record
-(:data:`LOOP6`, :data:`LOOP1`); each step is a call by name on the block's record, the block's own
-compiled step (the methods of its Python class call the same one). The signals go into the row
+tick ``k + 1``, and not the next step. Both loops are one body (:func:`_ticker`); the master's side
+(:func:`master_side6`, :func:`joystick_side1`) and the slave's alignment (1-DoF) are each loop's own.
+Every block's state is a field of one loop record (:data:`LOOP6`, :data:`LOOP1`); each step is a call
+by name on the block's record, the block's own compiled step (the methods of its Python class call
+the same one). The signals go into the row
 ``rows[k]`` by field name (:data:`shared_control.trial.signals.ROW`). On the ticks where Python has
 nothing to do, :func:`run6` (:func:`run1`) does the world's step and :func:`tick6` (:func:`tick1`)
 tick after tick in one call, until a tick's flags ask for Python or the loop's bound.
@@ -74,9 +76,9 @@ ALIGN_EVERY = 10
 
 #: The world's reads after a step: the peg tip's pose, the wrist F/T wrench (weight removed, world,
 #: about the tip), the commanded wrench, the tip's twist, the environment wrench (taskboard sensor),
-#: the insertion depth [m].
+#: the insertion depth [m], the commanded wrench's power on the peg ``cmd . twist`` [W].
 READS = np.dtype([("T_peg", f8, (4, 4)), ("ft", f8, 6), ("cmd", f8, 6), ("twist", f8, 6), ("env", f8, 6),
-                  ("depth", f8)])
+                  ("depth", f8), ("power", f8)])
 
 #: What the tick needs of the world and the scenario, constant over the trial: the hole's axis and
 #: offset (depth = z . p_tip - d), the depth goal, the rotation tolerance of pose checks, the taskboard
@@ -108,12 +110,12 @@ _LOOP = [
 ]
 
 #: The 6-DoF loop: :data:`_LOOP`, the master and the mapping, the packet out, the master side's TDPA books
-#: (last force and torque, position and rotation, for the exact work), the operator's observation, the
-#: TDPN's slave port and the setpoint packet it passes on (``sp_u``), the architecture's (``pkt``).
+#: (last force and torque, position and rotation, for the exact work), the TDPN's slave port and the
+#: setpoint packet it passes on (``sp_u``), the architecture's (``pkt``). The operator's observation
+#: is the master's own record (its encoders, twist and motor wrench), read in place.
 LOOP6 = np.dtype(_LOOP + [
     ("master", TK.MASTER6), ("mapping", TK.MAP6), ("out", f8, FWD6), ("f_last", f8, 3), ("x_last", f8, 3),
-    ("t_last", f8, 3), ("R_last", f8, (3, 3)), ("obs_p", f8, 3), ("obs_R", f8, (3, 3)), ("obs_v", f8, 3),
-    ("obs_w", f8, 3), ("obs_f", f8, 3), ("obs_t", f8, 3), ("pc_s", TK.SLAVE6), ("sp_u", f8, FWD6), ("pkt", f8, FWD6),
+    ("t_last", f8, 3), ("R_last", f8, (3, 3)), ("pc_s", TK.SLAVE6), ("sp_u", f8, FWD6), ("pkt", f8, FWD6),
 ])
 
 #: The 1-DoF loop: :data:`_LOOP`, the joystick, the packet out, the TDPA books, the alignment (the
@@ -147,7 +149,8 @@ def read_world(st, world, sens):  # pragma: no cover - compiled
     (``World.T_world_peg_true``), ``World.read_loop_signals``, ``World.environment_wrench`` from the
     taskboard sensor, the depth ``z_hole . p_tip - d_hole`` (``World.insertion_depth_m``); then the F/T
     sensors read that truth (``FTSensor.step``, ``sens`` their noise blocks): the wrist sensor the
-    contact wrench ``reads.ft``, the taskboard sensor the environment wrench ``reads.env``."""
+    contact wrench ``reads.ft``, the taskboard sensor the environment wrench ``reads.env``; the
+    commanded wrench's power on the peg ``cmd . twist`` (``[f, t] . [v, w]``) [W]."""
     r, c = st.reads, st.c
     sd, site_xpos, site_xmat, xipos, cvel, subtree_com, P, Q, _ = world
     p_tip = site_xpos[int(Q[SK.Q_TIP])]
@@ -157,14 +160,9 @@ def read_world(st, world, sens):  # pragma: no cover - compiled
     SK.support_to_wrench(sd[bf:bf + 3], sd[bt:bt + 3], site_xmat[bs], site_xpos[bs], c.board_weight, c.board_com,
                          p_tip, r.env)
     r.depth = np.sum(c.z_hole * p_tip) - c.d_hole
+    r.power = np.sum(r.cmd * r.twist)
     FS.ft_sense(st.wrist, r.ft, sens[0])
     FS.ft_sense(st.board, r.env, sens[1])
-
-
-@njit(cache=True)
-def wrench_power(w, twist):  # pragma: no cover - compiled
-    """``w . twist`` of a wrench ``[f, t]`` and a twist ``[v, w]`` (6,) [W]."""
-    return np.sum(w * twist)
 
 
 @njit(cache=True)
@@ -185,18 +183,20 @@ def slave_side6(st, held):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def send_back(k, st, bwd, axial, axis):  # pragma: no cover - compiled
+def send_back(k, st, bwd, axis):  # pragma: no cover - compiled
     """The packet back ``[F/T force, guidance wrench, slave port's E_in, axis, F/T torque]`` (:data:`BACK`)
-    over channel s->m, the wrist sensor's reading; ``axial`` replaces ``f_x`` of the guidance wrench when
-    ``axis`` (1-DoF) is given."""
+    over channel s->m, the wrist sensor's reading; when ``axis`` (1-DoF) is given, the axial guidance
+    ``clip(w_hole[2], +-f_max)`` (``GuidanceField.axial_force``, ``f_max`` the loop's ``f_guid_max``)
+    replaces ``f_x`` of the guidance wrench."""
     b, y, r = st.back, st.wrist.out, st.reads
     b[BACK_F:BACK_F + 3], b[BACK_T:BACK_T + 3], b[BACK_G:BACK_G + 6] = y[:3], y[3:6], st.guidance.w_world
     b[BACK_E] = TK.port_sent(st.port_s)  # the slave port's input energy (TDPN: with its exchange)
     if st.arch.kind != AR.PF:  # the architecture's fields: the tip's position and velocity, wave, model
         b[BACK_XS:BACK_XS + 3], b[BACK_VS:BACK_VS + 3], b[BACK_WS:BACK_WS + 3] = r.T_peg[:3, 3], r.twist[:3], st.arch.w_s
         AR.slave_model(st.arch, r.T_peg[:3, 3], y[:3], b[BACK_M:BACK_M + 5])
-    if axis is not None:
-        b[BACK_G], b[BACK_AXIS:BACK_AXIS + 3] = axial, axis
+    if axis is not None:  # min before max: a NaN force gives f_max
+        lim = st.f_guid_max
+        b[BACK_G], b[BACK_AXIS:BACK_AXIS + 3] = max(-lim, min(lim, st.guidance.w_hole[2])), axis
     ring, send_ticks, u, held = bwd
     TK.channel_transfer(st.bwd, ring, send_ticks, u, k, b, held)
     return held
@@ -213,7 +213,7 @@ def record_common(row, st, qpos):  # pragma: no cover - compiled
     row.f_guid_slave[:], row.gain_scale[:] = g.w_world, np.diag(g.S)
     row.w_ft_sensed[:], row.w_env_sensed[:] = st.wrist.out, st.board.out
     row.ft_force_over[0], row.ft_force_over[1] = st.wrist.force_over, st.board.force_over
-    row.slave_power = wrench_power(r.cmd, r.twist)
+    row.slave_power = r.power
     if st.c.tdpa:
         pm, ps = st.port_m, st.port_s
         row.energy[0], row.energy[1], row.energy[2] = pm.E_in, pm.E_out, pm.dissipated
@@ -273,19 +273,18 @@ def video(k, loop_st, vid, world):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def take_estimate(k, loop_st, T_est, cov, valid, bias, site_xpos, site_xmat, Q, rows, T_est_rows, T_peg_rows,
-                  marks):  # pragma: no cover - compiled
+def take_estimate(k, loop_st, T_est, cov, valid, bias, world, rows, T_est_rows, T_peg_rows, marks):  # pragma: no cover
     """An estimator output at tick ``k`` (after ``World.step``), either loop: the scenario's bias applied,
     ``T_peg_hole_est exp(hat(b))`` (``bias`` (4, 4), or (0, 4) for none), the peg tip's pose now
     (``World.T_world_peg_true``), both kept for the held rows (``T_est_rows``, ``T_peg_rows`` (n, 4, 4),
     ``marks`` (n,) bool), row ``k``'s covariance ``cov`` (6, 6) and validity, then taken by the guidance
     anchored at that pose (:func:`shared_control.guidance._kernels.take`); ``loop_st`` (1,) :data:`LOOP6`
-    or :data:`LOOP1`, ``site_xpos``, ``site_xmat``, ``Q`` of ``World.loop_kernel_args``. Returns its
+    or :data:`LOOP1`, ``world`` the world's arrays as :func:`tick6` takes them. Returns its
     status (0: taken; ``TAKE_TARGET_LEFT``: the target for ``GuidanceField.take_target``; otherwise
     ``GuidanceField.take_arrays`` raises with the reason)."""
     st = loop_st[0]
     T_peg, T = T_peg_rows[k], T_est_rows[k]
-    tip_pose(site_xpos, site_xmat, Q, T_peg)
+    tip_pose(world[1], world[2], world[7], T_peg)
     if bias.shape[0] == 4:
         UK.mat_mul(T_est, bias, T)
     else:
@@ -346,16 +345,22 @@ def arch_slave6(st, held):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def master_side6(k, st, held):  # pragma: no cover - compiled
-    """The packet back on the master: the force ``f = s_f (f_back + f_guid)`` and the torque
+def master_side6(k, st, op, held, row):  # pragma: no cover - compiled
+    """The packet back on the master, with the operator's hand (``op``'s ``hf``, ``ht``, ``anchor``,
+    ``R_int``, ``arm_kr``, :func:`shared_control.teleop._kernels.master6_set_hand`): the force
+    ``f = s_f (f_back + f_guid)`` and the torque
     ``t = s_t t_back + s_f t_guid`` (``s_t`` the mapping's torque scale); with TDPA the exact work of the
     last tick's wrench over the displacement and the rotation ``log(R R_last^T)`` it made
     (``EnergyPort.correct_work``) and this tick's scale of the whole wrench from its power
     ``f . v + t . w`` (``EnergyPort.scale``), with the TDPN the scale on the exact work of the scaled wrench
     over the master's next step (``EnergyPort.scale_exact``, ``master6_work_terms``), both within the slave
     port's input energy the packet carries; the master's step (which saturates force and torque).
-    Returns ``(f_fb, f_g, t_fb, t_g)``, the parts before TDPA and saturation."""
+    Then the master's signals into ``row``: the feedback as the link carried it and the feedback,
+    guidance force and torque as rendered (their parts ``f_fb``, ``f_g``, ``t_fb``, ``t_g`` before TDPA
+    and saturation times :func:`rendered_share`), the pose and twist, the felt wrench, the hand's force,
+    the TDPN's drift. Returns whether the master's position is finite."""
     m, sf, s_t = st.master, st.c.sf, st.mapping.st
+    TK.master6_set_hand(m, op.hf, op.ht, op.anchor, op.R_int, op.arm_kr)  # the operator's hand
     f_fb = sf * held[BACK_F:BACK_F + 3] if st.arch.kind == AR.PF else arch_feedback6(st, held)
     f_g, t_fb, t_g = sf * held[BACK_G:BACK_G + 3], s_t * held[BACK_T:BACK_T + 3], sf * held[BACK_G + 3:BACK_G + 6]
     f, t = f_fb + f_g, t_fb + t_g
@@ -377,7 +382,14 @@ def master_side6(k, st, held):  # pragma: no cover - compiled
         t *= s
     TK.master6_step(m, f, t)
     st.f_last[:], st.t_last[:] = f, t
-    return f_fb, f_g, t_fb, t_g
+    r, rt = rendered_share(m.f, f_fb + f_g), rendered_share(m.t, t_fb + t_g)  # TDPA's and saturation's share
+    row.f_fb_link[:], row.f_fb[:], row.f_guid[:], row.t_fb[:], row.t_guid[:] = f_fb, r * f_fb, r * f_g, rt * t_fb, rt * t_g
+    row.p_master[:], row.v_master[:], row.w_master[:] = m.p, m.v, m.w
+    row.f_felt[:], row.t_felt[:], row.f_hand[:] = m.f, m.t, m.f_hand
+    SK.rotation_log(m.R, row.r_master)
+    if st.c.tdpa == PC_TDPN:
+        row.drift[:3], row.drift[3:] = st.pc_s.drift, st.pc_s.drift_rot
+    return math.isfinite(m.p[0]) and math.isfinite(m.p[1]) and math.isfinite(m.p[2])
 
 
 @njit(cache=True)
@@ -400,70 +412,6 @@ def rendered_share(applied, wanted):  # pragma: no cover - compiled
     """``|applied| / |wanted|`` (0 if nothing was wanted): the factor TDPA and saturation left of a vector (3,)."""
     w2 = SK._dot3(wanted, wanted)
     return math.sqrt(SK._dot3(applied, applied) / w2) if w2 > 0.0 else 0.0
-
-
-@njit(cache=True)
-def observe6(st):  # pragma: no cover - compiled
-    """The operator's observation of the next tick: the encoders, the twist and the felt wrench."""
-    m = st.master
-    st.obs_p[:], st.obs_R[:, :], st.obs_v[:], st.obs_w[:], st.obs_f[:], st.obs_t[:] = m.p_meas, m.R_meas, m.v, m.w, m.f, m.t
-
-
-@njit(cache=True)
-def operator6(k, st, op, ring):  # pragma: no cover - compiled
-    """The operator at tick ``k`` on the observation left by :func:`observe6` and :func:`video`: its
-    compiled step (:func:`shared_control.operator._kernels.step6`, the hand into its record) when its
-    decisions have nothing to do (:func:`~shared_control.operator._kernels.quiet`), else ``F_ACT``."""
-    if not OK.quiet(op, k):
-        return F_ACT
-    OK.step6(op, ring, k, st.obs_p, st.obs_R, st.obs_f, st.obs_t, st.obs_T, st.obs_seen > 0.5, st.obs_ins > 0.5)
-    return 0
-
-
-@njit(cache=True)
-def tick6(k, st6, op1, ring, fwd, bwd, vid, world, sens, rows):  # pragma: no cover
-    """Tick ``k`` of the 6-DoF loop after ``World.step`` (and the estimate taken by the guidance), then
-    the video, the operator's step and the outgoing half of tick ``k + 1``. Returns the ``F_*`` flags
-    (0: go on).
-
-    ``st6`` (1,) :data:`LOOP6`; ``op1`` (1,) the operator's record
-    (:data:`shared_control.operator._kernels.OPERATOR`, whose ``hf``, ``ht``, ``anchor``, ``R_int``,
-    ``arm_kr`` are this tick's hand; the hand's other gains and their step coefficients are in the
-    master's record) and ``ring`` its delay ring; ``fwd``, ``bwd``, ``vid`` the channels'
-    ``(ring, send_ticks, uniforms, held)`` (the arrays of :class:`~shared_control.teleop.channel.Channel`
-    whose lengths depend on its delay); ``world`` the world's ``(sensordata, site_xpos, site_xmat,
-    xipos, cvel, subtree_com, P, Q, qpos)`` (``World.loop_kernel_args`` and ``qpos``); ``sens`` the
-    wrist and taskboard sensors' noise blocks (``FTSensor.noise``); ``rows`` the signals
-    (:data:`shared_control.trial.signals.ROW`).
-    """
-    st, op = st6[0], op1[0]
-    c = st.c
-    P, qpos = world[6], world[8]  # the controller's vector, the joint positions
-    read_world(st, world, sens)                                               # the world's reads, F/T sensors
-    if not GK.tick(st.guidance, st.reads.T_peg, st.reads.twist, c.tol):       # guidance
-        return F_WRENCH
-    if c.tdpa == PC_TDPA:
-        TK.port_observe_input(st.port_s, -wrench_power(st.reads.cmd, st.reads.twist))  # slave port's books
-    held = send_back(k, st, bwd, 0.0, None)                                   # packet back, channel s->m
-    TK.master6_set_hand(st.master, op.hf, op.ht, op.anchor, op.R_int, op.arm_kr)  # the operator's hand
-    f_fb, f_g, t_fb, t_g = master_side6(k, st, held)                          # feedback, TDPA, master step
-    row, m = rows[k], st.master                                               # the signal row
-    r, rt = rendered_share(m.f, f_fb + f_g), rendered_share(m.t, t_fb + t_g)  # TDPA's and saturation's share
-    row.f_fb_link[:], row.f_fb[:], row.f_guid[:], row.t_fb[:], row.t_guid[:] = f_fb, r * f_fb, r * f_g, rt * t_fb, rt * t_g
-    row.p_master[:], row.v_master[:], row.w_master[:] = m.p, m.v, m.w
-    row.f_felt[:], row.t_felt[:], row.f_hand[:] = m.f, m.t, m.f_hand
-    SK.rotation_log(m.R, row.r_master)
-    record_common(row, st, qpos)
-    if c.tdpa == PC_TDPN:
-        row.drift[:3], row.drift[3:] = st.pc_s.drift, st.pc_s.drift_rot
-    flags = end_flags(k, st, math.isfinite(m.p[0]) and math.isfinite(m.p[1]) and math.isfinite(m.p[2]))
-    observe6(st)                                                              # the operator's next view
-    flags |= video(k + 1, st6, vid, world) | operator6(k + 1, st, op, ring)   # its screen, its step
-    if st.fwd.ui > c.refill_at:
-        return flags | F_OUT
-    if not outgoing6(k + 1, st, fwd, P):                                      # next tick's setpoint out
-        flags |= F_REFUSED
-    return flags
 
 
 # ------------------------------------------------------------------------------------------ 1-DoF
@@ -553,42 +501,20 @@ def alignment(k, st):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def operator1(k, st, op, ring):  # pragma: no cover - compiled
-    """:func:`operator6` for the joystick (:func:`shared_control.operator._kernels.step1`)."""
-    if not OK.quiet(op, k):
-        return F_ACT
-    OK.step1(op, ring, k, st.obs_x, st.obs_f, st.obs_T, st.obs_seen > 0.5, st.obs_ins > 0.5)
-    return 0
-
-
-@njit(cache=True)
-def tick1(k, st1, op1, ring, fwd, bwd, vid, world, sens, rows):  # pragma: no cover
-    """Tick ``k`` of the 1-DoF loop after ``World.step``, then the video, the operator's step and the
-    outgoing half of tick ``k + 1``. Returns the ``F_*`` flags (0: go on). Arguments as :func:`tick6`,
-    the hand the operator record's ``hand_f1``, ``hand_a1``, ``arm_k``, ``arm_b``.
-
-    The master side: the axial guidance ``clip(w_hole[2], +-f_max)`` (``GuidanceField.axial_force``),
-    ``f = s_f z . f_back + s_f f_axial`` (``f_back`` the wrist sensor's force), with TDPA the exact work
-    and the port's scale, then the joystick's step (``Joystick1Dof.step``).
-    """
-    st, op = st1[0], op1[0]
-    c, g = st.c, st.guidance
-    P, qpos = world[6], world[8]  # the controller's vector, the joint positions
-    read_world(st, world, sens)                                               # the world's reads, F/T sensors
-    if not GK.tick(g, st.reads.T_peg, st.reads.twist, c.tol):                 # guidance
-        return F_WRENCH
-    lim, g_ax = st.f_guid_max, g.w_hole[2]
-    g_ax = g_ax if g_ax < lim else lim
-    g_ax = g_ax if g_ax > -lim else -lim
-    flags = alignment(k, st)                                                  # the slave's alignment
-    if c.tdpa:
-        TK.port_observe_input(st.port_s, -wrench_power(st.reads.cmd, st.reads.twist))  # slave port's books
-    held = send_back(k, st, bwd, g_ax, st.T_ref[:3, 2])                      # packet back, channel s->m
-    sf, j, z = c.sf, st.joystick, held[BACK_AXIS:BACK_AXIS + 3]               # the joystick side
+def joystick_side1(k, st, op, held, row, P):  # pragma: no cover - compiled
+    """The packet back on the joystick, with the operator's hand (``op``'s ``hand_f1``, ``hand_a1``,
+    ``arm_k``, ``arm_b``): the force ``f = s_f z . f_back + s_f f_axial`` along the packet's axis ``z``
+    (``f_back`` the wrist sensor's force, or the architecture's, :func:`arch_feedback1`; ``f_axial`` the
+    axial guidance), with TDPA the exact work of the last tick's force over the displacement it made and
+    the port's scale, then the joystick's step (``Joystick1Dof.step``). Then its signals into ``row`` (the
+    feedback and guidance as rendered, the parts times ``|f_applied| / |f|``; the controller's stiffness
+    from ``P``) and the operator's next view (encoder, velocity, motor force). Returns whether the
+    joystick's position is finite."""
+    sf, j, z = st.c.sf, st.joystick, held[BACK_AXIS:BACK_AXIS + 3]
     f_fb = sf * SK._dot3(z, held[BACK_F:BACK_F + 3]) if st.arch.kind == AR.PF else arch_feedback1(st, held)
     f_g = sf * held[BACK_G]  # the axial guidance
     f = f_fb + f_g
-    if c.tdpa:
+    if st.c.tdpa:
         if k:  # the last tick's force over the displacement it made (none before tick 0)
             TK.port_correct_work(st.port_m, st.f_last * (j.x - st.x_last))
         st.x_last = j.x
@@ -596,19 +522,73 @@ def tick1(k, st1, op1, ring, fwd, bwd, vid, world, sens, rows):  # pragma: no co
     TK.joystick_record_step(j, f, op.hand_f1, op.hand_a1, op.arm_k, op.arm_b)  # the operator's hand
     st.f_last = f
     r = j.f / (f_fb + f_g) if f_fb + f_g != 0.0 else 0.0
-    row = rows[k]                                                             # the signal row
-    record_common(row, st, qpos)
     row.f_felt[:], row.f_fb[:], row.f_fb_link[:], row.f_guid[:], row.axis[:] = j.f * z, (r * f_fb) * z, f_fb * z, (
         r * f_g) * z, z
     row.f_hand[0], row.v_master[0], row.p_master[0], row.stiffness[:] = j.f_hand, j.v, j.x, P[0].k_cur
-    flags |= end_flags(k, st, math.isfinite(j.x))
-    st.obs_x, st.obs_v, st.obs_f = TK.joystick_measured(j), j.v, j.f          # the operator's next view
-    flags |= video(k + 1, st1, vid, world) | operator1(k + 1, st, op, ring)   # its screen, its step
-    if st.fwd.ui > c.refill_at:
-        return flags | F_OUT
-    if not outgoing1(k + 1, st, fwd, P):                                      # next tick's setpoint out
-        flags |= F_REFUSED
-    return flags
+    st.obs_x, st.obs_v, st.obs_f = TK.joystick_measured(j), j.v, j.f  # the operator's next view
+    return math.isfinite(j.x)
+
+
+# ------------------------------------------------------------------------------------------ the tick
+def _ticker(one):
+    """The tick of the 6-DoF loop (``one`` False, :func:`tick6`) or of the joystick's (:func:`tick1`): one
+    body; ``one`` is a constant of the closure, so each compiles (and caches) only its own branches."""
+
+    @njit(cache=True)
+    def tick(k, st1, op1, ring, fwd, bwd, vid, world, sens, rows):  # pragma: no cover
+        """Tick ``k`` of the loop after ``World.step`` (and the estimate taken by the guidance), then the
+        video, the operator's step and the outgoing half of tick ``k + 1``. Returns the ``F_*`` flags
+        (0: go on).
+
+        ``st1`` (1,) :data:`LOOP6` (:data:`LOOP1`); ``op1`` (1,) the operator's record
+        (:data:`shared_control.operator._kernels.OPERATOR`, whose ``hf``, ``ht``, ``anchor``, ``R_int``,
+        ``arm_kr`` are this tick's hand, the joystick's ``hand_f1``, ``hand_a1``, ``arm_k``, ``arm_b``; the
+        hand's other gains and their step coefficients are in the master's record) and ``ring`` its delay
+        ring; ``fwd``, ``bwd``, ``vid`` the channels' ``(ring, send_ticks, uniforms, held)`` (the arrays of
+        :class:`~shared_control.teleop.channel.Channel` whose lengths depend on its delay); ``world`` the
+        world's ``(sensordata, site_xpos, site_xmat, xipos, cvel, subtree_com, P, Q, qpos)``
+        (``World.loop_kernel_args`` and ``qpos``); ``sens`` the wrist and taskboard sensors' noise blocks
+        (``FTSensor.noise``); ``rows`` the signals (:data:`shared_control.trial.signals.ROW`).
+
+        The operator's step: when its decisions have nothing to do at tick ``k + 1``
+        (:func:`~shared_control.operator._kernels.quiet`), its compiled step
+        (:func:`shared_control.operator._kernels.step6`, :func:`~shared_control.operator._kernels.step1`;
+        the hand into its record) on the master's encoders and felt wrench (the joystick's view) and the
+        screen :func:`video` left, else ``F_ACT``.
+        """
+        st, op, row = st1[0], op1[0], rows[k]
+        c = st.c
+        read_world(st, world, sens)                                               # the world's reads, F/T sensors
+        if not GK.tick(st.guidance, st.reads.T_peg, st.reads.twist, c.tol):       # guidance
+            return F_WRENCH
+        flags = alignment(k, st) if one else 0                                    # the 1-DoF slave's alignment
+        if c.tdpa == PC_TDPA:
+            TK.port_observe_input(st.port_s, -st.reads.power)                     # slave port's books
+        held = send_back(k, st, bwd, st.T_ref[:3, 2] if one else None)            # packet back, channel s->m
+        if one:                                                    # the hand, feedback, TDPA, step, signals
+            finite = joystick_side1(k, st, op, held, row, world[6])
+        else:
+            finite = master_side6(k, st, op, held, row)
+        record_common(row, st, world[8])                                          # the signals both record
+        flags |= end_flags(k, st, finite) | video(k + 1, st1, vid, world)         # the operator's screen
+        if not OK.quiet(op, k + 1):                                               # the operator's step
+            flags |= F_ACT
+        elif one:
+            OK.step1(op, ring, k + 1, st.obs_x, st.obs_f, st.obs_T, st.obs_seen > 0.5, st.obs_ins > 0.5)
+        else:
+            m = st.master
+            OK.step6(op, ring, k + 1, m.p_meas, m.R_meas, m.f, m.t, st.obs_T, st.obs_seen > 0.5, st.obs_ins > 0.5)
+        if st.fwd.ui > c.refill_at:
+            return flags | F_OUT
+        if not (outgoing1 if one else outgoing6)(k + 1, st, fwd, world[6]):     # next tick's setpoint out
+            flags |= F_REFUSED
+        return flags
+
+    return tick
+
+
+#: The compiled ticks of the 6-DoF loop and of the joystick's (:func:`_ticker`).
+tick6, tick1 = _ticker(False), _ticker(True)
 
 
 def _runner(one):
