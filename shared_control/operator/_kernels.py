@@ -125,15 +125,12 @@ def glance_pose(T, xi, out):  # pragma: no cover - compiled
 def _observe(row, p_m, R_m, f3, t3, T, seen, ins, one):  # pragma: no cover - compiled
     """A ring row: ``T_peg_hole_seen`` row-major, its two flags, the handle (1-DoF: ``x`` at V_P, ``p_m``
     (1,)) and the felt wrench (1-DoF: the force at V_F, ``f3`` (1,))."""
-    for i in range(16):
-        row[i] = T[i // 4, i % 4]
+    row[:16] = T.ravel()
     row[V_SEEN], row[V_INS_SEEN] = (1.0 if seen else 0.0), (1.0 if ins else 0.0)
     n = 1 if one else 3
     row[V_P:V_P + n], row[V_F:V_F + n] = p_m[:n], f3[:n]
     if not one:
-        row[V_F + 3:V_F + 6] = t3
-        for i in range(9):
-            row[V_R + i] = R_m[i // 3, i % 3]
+        row[V_F + 3:V_F + 6], row[V_R:V_R + 9] = t3, R_m.ravel()
 
 
 @njit(cache=True)

@@ -32,16 +32,15 @@ class Side1:
         r["x0"], r["k_axial"] = loop.x0, float(s.arm.stiffness[2])
         r["floor"], r["k_nom"] = s.arm.alignment_floor, loop.guidance.config.stiffness
         r["f_guid_max"], r["guided"] = loop.guidance.config.max_force_N, s.guidance.mode != "none"
-        r["obs_x"], r["obs_v"], r["obs_f"] = m.position_measured, m.velocity_m_s, m.force_applied_N
         m.bind(st["joystick"])
-        self.master, self._r = m, r
+        self.master = m
         #: the operator's record the compiled tick reads the hand from; None when it is the operator's own
         self._op = None if loop.record_operator else loop.op_state[0]
 
     def observe(self, obs) -> None:
         """The joystick's encoder, velocity and motor force for the operator (scalars)."""
-        r = self._r
-        obs.x_m, obs.v_m_s, obs.force_felt_N = float(r["obs_x"]), float(r["obs_v"]), float(r["obs_f"])
+        m = self.master
+        obs.x_m, obs.v_m_s, obs.force_felt_N = m.position_measured, m.velocity_m_s, m.force_applied_N
 
     def hand_args(self, hand) -> None:
         """A new hand: the joystick takes its gains' step coefficients, and its fields go into the

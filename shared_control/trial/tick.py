@@ -13,7 +13,7 @@ the order of the data flow::
 
 The video, the operator's step and the outgoing half of tick ``k + 1`` are done at the end of tick
 ``k``: they read the master's state and the world after step ``k``, as they would at the start of
-tick ``k + 1``, and not the next step. Both loops are one body (:func:`_ticker`); the master's side
+tick ``k + 1``, and not the next step. Both loops are one body (:func:`_loop`); the master's side
 (:func:`master_side6`, :func:`joystick_side1`) and the slave's alignment (1-DoF) are each loop's own.
 Every block's state is a field of one loop record (:data:`LOOP6`, :data:`LOOP1`); each step is a call
 by name on the block's record, the block's own compiled step (the methods of its Python class call
@@ -121,12 +121,12 @@ LOOP6 = np.dtype(_LOOP + [
 #: The 1-DoF loop: :data:`_LOOP`, the joystick, the packet out, the TDPA books, the alignment (the
 #: reference pose whose z axis is the joystick's axis, the stiffness wanted and the one last set in the
 #: world), the joystick's start, the start pose, the axial stiffness, the alignment floor, the nominal
-#: guidance stiffness and force limit, whether guidance is on, and the observation (encoder, velocity,
-#: motor force).
+#: guidance stiffness and force limit, whether guidance is on. The operator's observation is the
+#: joystick's own record (its encoder's reading, velocity and motor force), read in place.
 LOOP1 = np.dtype(_LOOP + [
     ("joystick", TK.JOYSTICK), ("out", f8, FWD1), ("f_last", f8), ("x_last", f8), ("T_ref", f8, (4, 4)),
     ("k_align", f8, 6), ("k_set", f8, 6), ("x0", f8), ("T_start", f8, (4, 4)), ("k_axial", f8), ("floor", f8, 6),
-    ("k_nom", f8, 6), ("f_guid_max", f8), ("guided", i8), ("obs_x", f8), ("obs_v", f8), ("obs_f", f8),
+    ("k_nom", f8, 6), ("f_guid_max", f8), ("guided", i8),
 ])
 
 # ---- the tick's flags (0: go on)
@@ -265,8 +265,7 @@ def video(k, loop_st, vid, world):  # pragma: no cover - compiled
         vb[16] = 1.0 if np.sum(c.z_hole * T[:3, 3]) - c.d_hole >= c.goal else 0.0
         TK.channel_push(ch, ring, send_ticks, u, k, vb)
     TK.channel_pull(ch, ring, send_ticks, k, held)
-    for i in range(16):
-        st.obs_T[i // 4, i % 4] = held[i]
+    st.obs_T[:, :] = held[:16].reshape((4, 4))
     st.obs_ins = 1.0 if held[16] > 0.5 else 0.0
     st.obs_seen = 1.0 if ch.held_tick >= 0 else 0.0
     return F_REFILL_V if ch.ui > c.refill_at else 0
@@ -290,9 +289,7 @@ def take_estimate(k, loop_st, T_est, cov, valid, bias, world, rows, T_est_rows, 
     else:
         T[:, :] = T_est
     row = rows[k]
-    row.cov[:, :] = cov
-    if valid:
-        row.est_valid = 1.0
+    row.cov[:, :], row.est_valid = cov, 1.0 if valid else 0.0
     marks[k] = True
     return GK.take(st.guidance, T_peg, T, cov, valid, st.c.tol, checks.PSD_RTOL, checks.SYMMETRY_RTOL)
 
@@ -424,11 +421,11 @@ def outgoing1(k, st, fwd, P):  # pragma: no cover - compiled
     (the joystick's start ``x0`` is the start's depth along the axis), the reference's rotation, the
     twist ``[(s_p v_held) z, 0]``.
     """
-    o = st.out
-    o[FWD1_X], o[FWD1_V], o[FWD1_E] = st.obs_x, st.obs_v, st.port_m.E_in
+    o, j = st.out, st.joystick
+    o[FWD1_X], o[FWD1_V], o[FWD1_E] = TK.joystick_measured(j), j.v, st.port_m.E_in
     a = st.arch
     if a.kind != AR.PF:
-        o[FWD1_U], o[FWD1_FH] = a.u1, st.joystick.f_hand / st.c.sf
+        o[FWD1_U], o[FWD1_FH] = a.u1, j.f_hand / st.c.sf
     ring, send_ticks, u, held = fwd
     TK.channel_transfer(st.fwd, ring, send_ticks, u, k, o, held)
     T_ref, T, tw, sp = st.T_ref, st.setpoint.T, st.setpoint.twist, st.c.sp
@@ -444,27 +441,15 @@ def outgoing1(k, st, fwd, P):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def _along(z, s, p0=None):  # pragma: no cover - compiled
-    """``s z`` (3,) on the axis ``z`` (3,), a new array; ``p0 + s z`` with a point ``p0`` (3,)."""
-    out = np.empty(3)
-    for i in range(3):
-        out[i] = s * z[i] if p0 is None else p0[i] + s * z[i]
-    return out
-
-
-@njit(cache=True)
 def arch_slave1(st, held):  # pragma: no cover - compiled
     """The 1-DoF slave's axial setpoint ``(q, v)`` from the architecture
     (:func:`shared_control.teleop.architectures.slave_setpoint` on vectors along the reference's axis
     ``z`` through the start, the wrist force projected on ``z``): ``q = z . (p - p_start)``, ``v = z . v``."""
     sp, z, p0 = st.c.sp, st.T_ref[:3, 2], st.T_start[:3, 3]
     p, v = np.empty(3), np.empty(3)
-    AR.slave_setpoint(st.arch, _along(z, sp * (held[FWD1_X] - st.x0), p0), _along(z, sp * held[FWD1_V]),
-                      _along(z, held[FWD1_U]), _along(z, held[FWD1_FH]), _along(z, SK._dot3(z, st.wrist.out)), p, v)
-    q = 0.0
-    for i in range(3):
-        q += z[i] * (p[i] - p0[i])
-    return q, SK._dot3(z, v)
+    AR.slave_setpoint(st.arch, p0 + sp * (held[FWD1_X] - st.x0) * z, sp * held[FWD1_V] * z, held[FWD1_U] * z,
+                      held[FWD1_FH] * z, SK._dot3(z, st.wrist.out) * z, p, v)
+    return SK._dot3(z, p - p0), SK._dot3(z, v)
 
 
 @njit(cache=True)
@@ -474,8 +459,8 @@ def arch_feedback1(st, held):  # pragma: no cover - compiled
     ``s_p v z``; the wave going out ``u1 = z . u``."""
     j, a, sp, z = st.joystick, st.arch, st.c.sp, held[BACK_AXIS:BACK_AXIS + 3]
     F = np.empty(3)
-    xm = _along(z, sp * (TK.joystick_measured(j) - st.x0), st.T_start[:3, 3])
-    AR.master_force(a, xm, _along(z, sp * j.v), held, BACK_F, BACK_XS, BACK_VS, BACK_WS, BACK_M, F)
+    xm = st.T_start[:3, 3] + sp * (TK.joystick_measured(j) - st.x0) * z
+    AR.master_force(a, xm, sp * j.v * z, held, BACK_F, BACK_XS, BACK_VS, BACK_WS, BACK_M, F)
     a.u1 = SK._dot3(z, a.u_m)
     return st.c.sf * SK._dot3(z, F)
 
@@ -489,9 +474,7 @@ def alignment(k, st):  # pragma: no cover - compiled
     if st.guided == 0:
         return 0
     g = st.guidance
-    for i in range(6):
-        a, b = g.S[i, i] * st.k_nom[i], st.floor[i]
-        st.k_align[i] = a if (a >= b or a != a) else b  # np.maximum (NaN kept)
+    st.k_align[:] = np.maximum(np.diag(g.S) * st.k_nom, st.floor)
     st.k_align[2] = st.k_axial
     st.T_ref[:, :] = g.T_ref if g.has_ref != 0.0 else st.T_start
     if k % ALIGN_EVERY != 0 or np.all(st.k_align == st.k_set):
@@ -508,8 +491,7 @@ def joystick_side1(k, st, op, held, row, P):  # pragma: no cover - compiled
     axial guidance), with TDPA the exact work of the last tick's force over the displacement it made and
     the port's scale, then the joystick's step (``Joystick1Dof.step``). Then its signals into ``row`` (the
     feedback and guidance as rendered, the parts times ``|f_applied| / |f|``; the controller's stiffness
-    from ``P``) and the operator's next view (encoder, velocity, motor force). Returns whether the
-    joystick's position is finite."""
+    from ``P``). Returns whether the joystick's position is finite."""
     sf, j, z = st.c.sf, st.joystick, held[BACK_AXIS:BACK_AXIS + 3]
     f_fb = sf * SK._dot3(z, held[BACK_F:BACK_F + 3]) if st.arch.kind == AR.PF else arch_feedback1(st, held)
     f_g = sf * held[BACK_G]  # the axial guidance
@@ -525,14 +507,14 @@ def joystick_side1(k, st, op, held, row, P):  # pragma: no cover - compiled
     row.f_felt[:], row.f_fb[:], row.f_fb_link[:], row.f_guid[:], row.axis[:] = j.f * z, (r * f_fb) * z, f_fb * z, (
         r * f_g) * z, z
     row.f_hand[0], row.v_master[0], row.p_master[0], row.stiffness[:] = j.f_hand, j.v, j.x, P[0].k_cur
-    st.obs_x, st.obs_v, st.obs_f = TK.joystick_measured(j), j.v, j.f  # the operator's next view
     return math.isfinite(j.x)
 
 
 # ------------------------------------------------------------------------------------------ the tick
-def _ticker(one):
-    """The tick of the 6-DoF loop (``one`` False, :func:`tick6`) or of the joystick's (:func:`tick1`): one
-    body; ``one`` is a constant of the closure, so each compiles (and caches) only its own branches."""
+def _loop(one):
+    """The tick and the run of the 6-DoF loop (``one`` False: :func:`tick6`, :func:`run6`) or of the
+    joystick's (:func:`tick1`, :func:`run1`): one body each; ``one`` is a constant of the closure, so
+    each compiles (and caches) only its own branches."""
 
     @njit(cache=True)
     def tick(k, st1, op1, ring, fwd, bwd, vid, world, sens, rows):  # pragma: no cover
@@ -553,8 +535,8 @@ def _ticker(one):
         The operator's step: when its decisions have nothing to do at tick ``k + 1``
         (:func:`~shared_control.operator._kernels.quiet`), its compiled step
         (:func:`shared_control.operator._kernels.step6`, :func:`~shared_control.operator._kernels.step1`;
-        the hand into its record) on the master's encoders and felt wrench (the joystick's view) and the
-        screen :func:`video` left, else ``F_ACT``.
+        the hand into its record) on the master's encoders and felt wrench (the joystick's encoder and
+        motor force) and the screen :func:`video` left, else ``F_ACT``.
         """
         st, op, row = st1[0], op1[0], rows[k]
         c = st.c
@@ -574,7 +556,8 @@ def _ticker(one):
         if not OK.quiet(op, k + 1):                                               # the operator's step
             flags |= F_ACT
         elif one:
-            OK.step1(op, ring, k + 1, st.obs_x, st.obs_f, st.obs_T, st.obs_seen > 0.5, st.obs_ins > 0.5)
+            j = st.joystick
+            OK.step1(op, ring, k + 1, TK.joystick_measured(j), j.f, st.obs_T, st.obs_seen > 0.5, st.obs_ins > 0.5)
         else:
             m = st.master
             OK.step6(op, ring, k + 1, m.p_meas, m.R_meas, m.f, m.t, st.obs_T, st.obs_seen > 0.5, st.obs_ins > 0.5)
@@ -583,17 +566,6 @@ def _ticker(one):
         if not (outgoing1 if one else outgoing6)(k + 1, st, fwd, world[6]):     # next tick's setpoint out
             flags |= F_REFUSED
         return flags
-
-    return tick
-
-
-#: The compiled ticks of the 6-DoF loop and of the joystick's (:func:`_ticker`).
-tick6, tick1 = _ticker(False), _ticker(True)
-
-
-def _runner(one):
-    """The compiled run of the 6-DoF loop (``one`` False, :func:`tick6`) or the joystick's (:func:`tick1`):
-    one body; ``one`` is a constant of the closure, so each run compiles (and caches) its own branch."""
 
     @njit(cache=True)
     def run(k, k_end, tick, st1, op1, ring, fwd, bwd, vid, world, sens, rows, step):  # pragma: no cover
@@ -614,8 +586,9 @@ def _runner(one):
                 return j, fl, 0
             j += 1
 
-    return run
+    return tick, run
 
 
-#: The compiled runs of the 6-DoF loop and of the joystick's (:func:`_runner`).
-run6, run1 = _runner(False), _runner(True)
+#: The compiled tick and run of the 6-DoF loop and of the joystick's (:func:`_loop`).
+tick6, run6 = _loop(False)
+tick1, run1 = _loop(True)
