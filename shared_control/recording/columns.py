@@ -9,8 +9,10 @@ would build, made directly from numpy for the arrow types a recording uses (floa
 float32 vectors of fixed size, packed RGBA colours from uint8, 2D line strips, strings; anything
 else through the batch class itself), and the row lengths. :func:`send` hands such columns with
 their ``sim_time`` to the recording stream's native ``send_arrow_chunk``, which is what
-``send_columns`` ends in; :func:`log_static` does the same for ``log(..., static=True)``
-(``log_arrow_msg``). The arrow data, the descriptors and so the recording are those of
+``send_columns`` ends in; :func:`log_static` sends what ``log(..., static=True)`` logs as the
+one-row static chunk (no time column) that Rerun's batcher would make of it, straight to the same
+``send_arrow_chunk`` (the batcher's thread then has nothing to do for the static part).
+The arrow data, the descriptors and so the recording are those of
 ``Archetype.columns(field=data).partition(lengths)`` and ``rec.send_columns`` (``tests/test_recording_parts.py``
 compares them field by field, ``tests/test_recording_content.py`` whole recordings).
 
@@ -188,11 +190,20 @@ def components_of(batches: Iterable[Any]) -> dict:
     return out
 
 
-def log_static(rec, entity: str, components: dict) -> None:
-    """``rec.log(entity, batches, static=True)`` of the ``{descriptor: array}`` :func:`static_items` keeps."""
+def one_row(components: dict) -> dict:
+    """``{descriptor: one-row list array}`` of ``{descriptor: arrow array}``: each batch as the single
+    row of a static chunk's column, as the batcher builds it from a static log call."""
+    import pyarrow as pa
+
+    return {d: pa.ListArray.from_arrays(pa.array([0, len(a)], pa.int32()), a) for d, a in components.items()}
+
+
+def log_static(rec, entity: str, rows: dict) -> None:
+    """``rec.log(entity, batches, static=True)`` of the ``{descriptor: one-row list array}`` :func:`static_items`
+    keeps: the static chunk (no time column) Rerun's batcher would build of it, sent directly."""
     import rerun_bindings
 
-    rerun_bindings.log_arrow_msg(entity, components=components, static_=True, recording=rec.to_native())
+    rerun_bindings.send_arrow_chunk(entity, timelines={}, components=rows, recording=rec.to_native())
 
 
 def take(a: np.ndarray, rows: np.ndarray) -> np.ndarray:
@@ -211,8 +222,8 @@ def take(a: np.ndarray, rows: np.ndarray) -> np.ndarray:
 
 
 def static_items(key: Hashable, build: Callable[[], list[tuple[str, Any]]]) -> list[tuple[str, dict]]:
-    """``[(entity, {descriptor: arrow array}), ...]`` of ``build()``'s ``[(entity, archetype or component
-    batches), ...]``, built once per key.
+    """``[(entity, {descriptor: one-row list array}), ...]`` (:func:`one_row`) of ``build()``'s
+    ``[(entity, archetype or component batches), ...]``, built once per key.
 
     For the static part of a recording, the same for every trial of a scene: ``key`` must name
     everything ``build`` reads. :func:`log_static` of an item logs what
@@ -220,7 +231,7 @@ def static_items(key: Hashable, build: Callable[[], list[tuple[str, Any]]]) -> l
     """
     items = _STATIC.get(key)
     if items is None:
-        items = [(entity, components_of(batches_of(arch))) for entity, arch in build()]
+        items = [(entity, one_row(components_of(batches_of(arch)))) for entity, arch in build()]
         _STATIC[key] = items
         while len(_STATIC) > STATIC_KEPT:
             _STATIC.popitem(last=False)
@@ -308,10 +319,9 @@ def any_values(values: dict[str, Any]) -> list:
 
 
 def send_property(rec, name: str, batches: Iterable[Any] | dict) -> None:
-    """``rec.send_property(name, batches)`` (static, under ``/__properties/<name>``); ``batches`` may be
-    their ``{descriptor: arrow array}`` already (:func:`components_of`, :func:`static_items`)."""
+    """``rec.send_property(name, batches)`` (static, under ``/__properties/<name>``) as :func:`log_static`
+    sends a static log; ``batches`` may be their one-row columns already (:func:`static_items`)."""
     import rerun_bindings
 
-    comps = batches if isinstance(batches, dict) else components_of(batches)
-    rerun_bindings.log_arrow_msg(rerun_bindings.new_property_entity_path([name]), components=comps,
-                                 static_=True, recording=rec.to_native())
+    log_static(rec, rerun_bindings.new_property_entity_path([name]),
+               batches if isinstance(batches, dict) else one_row(components_of(batches)))
