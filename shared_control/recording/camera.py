@@ -121,11 +121,12 @@ class CameraView:
         """Images (if on) and overlays at ``times`` [s]; the inputs are the rows at those ticks. Returns images sent."""
         import rerun as rr
 
-        from shared_control.recording.columns import column, columns, send
+        from shared_control.recording.columns import column, columns, send, timeline
 
         n = len(times)
         if n == 0:
             return 0
+        t = timeline(times)  # one time column for the overlays
         blobs, bt = [], []
         for i in range(n):
             b = self._render(qpos[i])
@@ -157,11 +158,11 @@ class CameraView:
             at = np.repeat(valid, m) * m + np.tile(np.arange(m), len(valid))  # row-major (row, probability)
             for j in np.flatnonzero(ok):
                 ell[int(at[j])] = pts[j]
-        send(rec, "world/camera/image/hole_true", times,
+        send(rec, "world/camera/image/hole_true", t,
              columns(rr.LineStrips2D, strips=rims, colors=np.tile(np.array([60, 220, 60, 255], np.uint8), (n, 1))))
-        send(rec, "world/camera/image/hole_est", times,
+        send(rec, "world/camera/image/hole_est", t,
              [column(rr.Points2D, "positions", np.concatenate(est_pts), [len(p) for p in est_pts])])
-        send(rec, "world/camera/image/ellipses", times, columns(
+        send(rec, "world/camera/image/ellipses", t, columns(
             rr.LineStrips2D, m, strips=ell, colors=np.repeat(color, m, axis=0)))
         return len(blobs)
 

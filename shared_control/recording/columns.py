@@ -29,7 +29,7 @@ from __future__ import annotations
 
 from collections import OrderedDict
 from collections.abc import Callable, Hashable, Iterable
-from functools import cache
+from functools import cache, lru_cache
 from typing import Any
 
 import numpy as np
@@ -133,15 +133,25 @@ def column(archetype: type, field: str, data: Any, lengths: Any = None) -> Colum
     desc, batch, t = _field(archetype, field)
     values = batch_array(batch, t, data)
     if lengths is None:
-        offsets = np.arange(len(values) + 1, dtype=np.int32)
+        offsets = _even_offsets(len(values), 1)
     elif isinstance(lengths, (int, np.integer)):
         if lengths < 1 or len(values) % lengths:
             raise ValueError(f"{field}: {len(values)} elements are not rows of {lengths}")
-        offsets = np.arange(0, len(values) + 1, int(lengths), dtype=np.int32)
+        offsets = _even_offsets(len(values), int(lengths))
     else:
-        offsets = np.zeros(len(lengths) + 1, dtype=np.int32)
-        np.cumsum(lengths, out=offsets[1:])
-    return Column(desc, pa.ListArray.from_arrays(pa.array(offsets), values))
+        off = np.zeros(len(lengths) + 1, dtype=np.int32)
+        np.cumsum(lengths, out=off[1:])
+        offsets = pa.array(off)
+    return Column(desc, pa.ListArray.from_arrays(offsets, values))
+
+
+@lru_cache(maxsize=64)
+def _even_offsets(count: int, every: int):
+    """The int32 list offsets ``0, every, 2 every, ..., count`` (rows of ``every`` elements), kept: a
+    block's columns share their row counts and widths, and arrow arrays are immutable."""
+    import pyarrow as pa
+
+    return pa.array(np.arange(0, count + 1, every, dtype=np.int32))
 
 
 def columns(archetype: type, lengths: Any = None, **fields: Any) -> list[Column]:
@@ -212,13 +222,30 @@ def take(a: np.ndarray, rows: np.ndarray) -> np.ndarray:
     The trial's signals are fields of one structured row array, so each is a strided view; indexing
     such a view with an index array takes numpy's slow general path, a slice does not.
     """
+    global _LAST_ROWS
+    last = _LAST_ROWS
+    if last[0] is rows:  # a block takes many signals at the same rows: their slice is found once
+        sl = last[1]
+    else:
+        sl = _even_slice(rows)
+        _LAST_ROWS = (rows, sl)
+    return a[rows] if sl is None else a[sl].copy()
+
+
+#: The rows :func:`take` was last given and their slice (None: not evenly spaced); the array itself is
+#: kept, so ``is`` cannot match another array at the same address.
+_LAST_ROWS: tuple[Any, slice | None] = (None, None)
+
+
+def _even_slice(rows: np.ndarray) -> slice | None:
+    """The slice ``rows`` spell when they are evenly spaced and increasing (and not empty), else None."""
     n = len(rows)
     if n == 0:
-        return a[rows]
+        return None
     step = int(rows[1] - rows[0]) if n > 1 else 1
     if step > 0 and (n < 3 or bool((np.diff(rows) == step).all())):
-        return a[int(rows[0]):int(rows[-1]) + 1:step].copy()
-    return a[rows]
+        return slice(int(rows[0]), int(rows[-1]) + 1, step)
+    return None
 
 
 def static_items(key: Hashable, build: Callable[[], list[tuple[str, Any]]]) -> list[tuple[str, dict]]:

@@ -320,7 +320,7 @@ class TrialRecorder:
     def _send_estimate(self, rec, A: dict, pr: np.ndarray, dt: float) -> None:
         import rerun as rr
 
-        from shared_control.recording.columns import column, columns, send
+        from shared_control.recording.columns import column, columns, send, timeline
         from shared_control.recording.scene import quat_xyzw
         from shared_control.recording.uncertainty import (
             axis_cone,
@@ -334,7 +334,7 @@ class TrialRecorder:
         if not ok.any():
             return
         r, H, C = pr[ok], H[ok], C[ok]
-        t = r * dt
+        t = timeline(r * dt)  # one time column for the three entities
         send(rec, "world/hole_est", t, columns(rr.Transform3D, translation=H[:, :3, 3], quaternion=quat_xyzw(H[:, :3, :3])))
         colors = precision_colors(precision_fraction(C, self.ctx.tolerance))
         probs, n = self.settings.probabilities, len(r)
