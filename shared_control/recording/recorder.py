@@ -5,7 +5,7 @@ Use: ``run_trial(scenario, recorder=TrialRecorder(path, RecordSettings()))``. Th
 the resolved parameters as recording properties are written) and :meth:`TrialRecorder.finish` after
 it (the last rows, the end-of-trial events, the metrics and the JSON record as properties, the file
 closed with its footer). In between the loop's once-per-simulated-second progress callback hands
-the recorder the finished rows; every ``RecordSettings.block_s`` simulated seconds (4 by default)
+the recorder the finished rows; every ``RecordSettings.block_s`` simulated seconds (8 by default)
 :meth:`TrialLoop.fill_rows` fills their derived signals and the recorder sends them in columns
 (one chunk per entity and block, built from numpy and handed to the stream's native layer,
 :mod:`~shared_control.recording.columns`; no Rerun call per tick) and hands them to Rerun's

@@ -76,8 +76,10 @@ class RecordSettings:
     block_s : int
         Simulated seconds per streamed block (sent and flushed together; a trial killed mid-way
         loses at most its last block). Whole seconds: the trial loop reports progress once a second.
-        Default 4: each block has a fixed cost in Rerun calls whatever its length, so longer blocks
-        cost less per simulated second (``shared-control bench recording`` measures it).
+        Default 8: each block has a fixed cost in Rerun calls whatever its length (one chunk per
+        entity, built on the loop's thread and encoded again by Rerun's writer), so longer blocks
+        cost less per simulated second (``shared-control bench recording`` measures it); the price
+        is what a killed trial can lose, up to 8 simulated seconds.
     """
 
     images: bool = True
@@ -87,7 +89,7 @@ class RecordSettings:
     signal_rate_hz: float = 200.0
     pose_rate_hz: float = 50.0
     probabilities: tuple[float, ...] = (0.6827, 0.95)
-    block_s: int = 4
+    block_s: int = 8
 
     def __post_init__(self) -> None:
         if not isinstance(self.images, bool):
