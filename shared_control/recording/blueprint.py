@@ -62,7 +62,7 @@ class _Capture:
         self.items.append((entity_path, components_of([b for e in (entity, *extra) for b in batches_of(e)]), static))
 
 
-#: The default blueprint's messages, converted once per process (:func:`default_blueprint_storage`).
+#: The default blueprint's messages as one-row columns, converted once per process (:func:`default_blueprint_storage`).
 _MESSAGES: list[tuple[str, dict, bool]] | None = None
 
 
@@ -72,23 +72,30 @@ def default_blueprint_storage(application_id: str):
     What ``rerun.blueprint.api.create_in_memory_blueprint`` makes of ``default_blueprint()`` (a
     blueprint stream at ``blueprint`` sequence 0 and what the blueprint logs into it), with the
     blueprint's messages converted once per process and replayed into each new stream (the layout's
-    ids are then the same in every recording of the process). Returns its
+    ids are then the same in every recording of the process), each as the one-row chunk the stream's
+    batcher would make of it (static: no time column; else ``blueprint`` 0 and ``log_time`` now, the
+    wall clock the stream stamps on a log call), sent directly. Returns its
     ``rerun_bindings.PyMemorySinkStorage``, which a file sink consumes.
     """
     global _MESSAGES
+    import time
+
+    import pyarrow as pa
     import rerun_bindings
     from rerun import RecordingStream
+
+    from shared_control.recording.columns import one_row
 
     if _MESSAGES is None:
         cap = _Capture()
         default_blueprint()._log_to_stream(cap)
-        _MESSAGES = cap.items
+        _MESSAGES = [(path, one_row(comps), static) for path, comps, static in cap.items]
     stream = RecordingStream._from_native(rerun_bindings.new_blueprint(
         application_id=application_id, make_default=False, make_thread_default=False, default_enabled=True))
-    stream.set_time("blueprint", sequence=0)
     native = stream.to_native()
-    for path, comps, static in _MESSAGES:
-        rerun_bindings.log_arrow_msg(path, components=comps, static_=static, recording=native)
+    when = {"blueprint": pa.array([0], pa.int64()), "log_time": pa.array([time.time_ns()], pa.timestamp("ns"))}
+    for path, rows, static in _MESSAGES:
+        rerun_bindings.send_arrow_chunk(path, timelines={} if static else when, components=rows, recording=native)
     return stream.memory_recording().storage
 
 
