@@ -205,7 +205,15 @@ def one_row(components: dict) -> dict:
     row of a static chunk's column, as the batcher builds it from a static log call."""
     import pyarrow as pa
 
-    return {d: pa.ListArray.from_arrays(pa.array([0, len(a)], pa.int32()), a) for d, a in components.items()}
+    return {d: pa.ListArray.from_arrays(_one_row_offsets(len(a)), a) for d, a in components.items()}
+
+
+@lru_cache(maxsize=64)
+def _one_row_offsets(count: int):
+    """The int32 list offsets ``[0, count]`` of one row of ``count`` elements, kept (most are one)."""
+    import pyarrow as pa
+
+    return pa.array([0, count], pa.int32())
 
 
 def log_static(rec, entity: str, rows: dict) -> None:
