@@ -9,8 +9,10 @@ would build, made directly from numpy for the arrow types a recording uses (floa
 float32 vectors of fixed size, packed RGBA colours from uint8, 2D line strips, strings; anything
 else through the batch class itself), and the row lengths. :func:`send` hands such columns with
 their ``sim_time`` to the recording stream's native ``send_arrow_chunk``, which is what
-``send_columns`` ends in; :func:`log_static` does the same for ``log(..., static=True)``
-(``log_arrow_msg``). The arrow data, the descriptors and so the recording are those of
+``send_columns`` ends in; :func:`log_static` sends what ``log(..., static=True)`` logs as the
+one-row static chunk (no time column) that Rerun's batcher would make of it, straight to the same
+``send_arrow_chunk`` (the batcher's thread then has nothing to do for the static part).
+The arrow data, the descriptors and so the recording are those of
 ``Archetype.columns(field=data).partition(lengths)`` and ``rec.send_columns`` (``tests/test_recording_parts.py``
 compares them field by field, ``tests/test_recording_content.py`` whole recordings).
 
@@ -27,7 +29,7 @@ from __future__ import annotations
 
 from collections import OrderedDict
 from collections.abc import Callable, Hashable, Iterable
-from functools import cache
+from functools import cache, lru_cache
 from typing import Any
 
 import numpy as np
@@ -131,15 +133,25 @@ def column(archetype: type, field: str, data: Any, lengths: Any = None) -> Colum
     desc, batch, t = _field(archetype, field)
     values = batch_array(batch, t, data)
     if lengths is None:
-        offsets = np.arange(len(values) + 1, dtype=np.int32)
+        offsets = _even_offsets(len(values), 1)
     elif isinstance(lengths, (int, np.integer)):
         if lengths < 1 or len(values) % lengths:
             raise ValueError(f"{field}: {len(values)} elements are not rows of {lengths}")
-        offsets = np.arange(0, len(values) + 1, int(lengths), dtype=np.int32)
+        offsets = _even_offsets(len(values), int(lengths))
     else:
-        offsets = np.zeros(len(lengths) + 1, dtype=np.int32)
-        np.cumsum(lengths, out=offsets[1:])
-    return Column(desc, pa.ListArray.from_arrays(pa.array(offsets), values))
+        off = np.zeros(len(lengths) + 1, dtype=np.int32)
+        np.cumsum(lengths, out=off[1:])
+        offsets = pa.array(off)
+    return Column(desc, pa.ListArray.from_arrays(offsets, values))
+
+
+@lru_cache(maxsize=64)
+def _even_offsets(count: int, every: int):
+    """The int32 list offsets ``0, every, 2 every, ..., count`` (rows of ``every`` elements), kept: a
+    block's columns share their row counts and widths, and arrow arrays are immutable."""
+    import pyarrow as pa
+
+    return pa.array(np.arange(0, count + 1, every, dtype=np.int32))
 
 
 def columns(archetype: type, lengths: Any = None, **fields: Any) -> list[Column]:
@@ -188,11 +200,28 @@ def components_of(batches: Iterable[Any]) -> dict:
     return out
 
 
-def log_static(rec, entity: str, components: dict) -> None:
-    """``rec.log(entity, batches, static=True)`` of the ``{descriptor: array}`` :func:`static_items` keeps."""
+def one_row(components: dict) -> dict:
+    """``{descriptor: one-row list array}`` of ``{descriptor: arrow array}``: each batch as the single
+    row of a static chunk's column, as the batcher builds it from a static log call."""
+    import pyarrow as pa
+
+    return {d: pa.ListArray.from_arrays(_one_row_offsets(len(a)), a) for d, a in components.items()}
+
+
+@lru_cache(maxsize=64)
+def _one_row_offsets(count: int):
+    """The int32 list offsets ``[0, count]`` of one row of ``count`` elements, kept (most are one)."""
+    import pyarrow as pa
+
+    return pa.array([0, count], pa.int32())
+
+
+def log_static(rec, entity: str, rows: dict) -> None:
+    """``rec.log(entity, batches, static=True)`` of the ``{descriptor: one-row list array}`` :func:`static_items`
+    keeps: the static chunk (no time column) Rerun's batcher would build of it, sent directly."""
     import rerun_bindings
 
-    rerun_bindings.log_arrow_msg(entity, components=components, static_=True, recording=rec.to_native())
+    rerun_bindings.send_arrow_chunk(entity, timelines={}, components=rows, recording=rec.to_native())
 
 
 def take(a: np.ndarray, rows: np.ndarray) -> np.ndarray:
@@ -201,18 +230,35 @@ def take(a: np.ndarray, rows: np.ndarray) -> np.ndarray:
     The trial's signals are fields of one structured row array, so each is a strided view; indexing
     such a view with an index array takes numpy's slow general path, a slice does not.
     """
+    global _LAST_ROWS
+    last = _LAST_ROWS
+    if last[0] is rows:  # a block takes many signals at the same rows: their slice is found once
+        sl = last[1]
+    else:
+        sl = _even_slice(rows)
+        _LAST_ROWS = (rows, sl)
+    return a[rows] if sl is None else a[sl].copy()
+
+
+#: The rows :func:`take` was last given and their slice (None: not evenly spaced); the array itself is
+#: kept, so ``is`` cannot match another array at the same address.
+_LAST_ROWS: tuple[Any, slice | None] = (None, None)
+
+
+def _even_slice(rows: np.ndarray) -> slice | None:
+    """The slice ``rows`` spell when they are evenly spaced and increasing (and not empty), else None."""
     n = len(rows)
     if n == 0:
-        return a[rows]
+        return None
     step = int(rows[1] - rows[0]) if n > 1 else 1
     if step > 0 and (n < 3 or bool((np.diff(rows) == step).all())):
-        return a[int(rows[0]):int(rows[-1]) + 1:step].copy()
-    return a[rows]
+        return slice(int(rows[0]), int(rows[-1]) + 1, step)
+    return None
 
 
 def static_items(key: Hashable, build: Callable[[], list[tuple[str, Any]]]) -> list[tuple[str, dict]]:
-    """``[(entity, {descriptor: arrow array}), ...]`` of ``build()``'s ``[(entity, archetype or component
-    batches), ...]``, built once per key.
+    """``[(entity, {descriptor: one-row list array}), ...]`` (:func:`one_row`) of ``build()``'s
+    ``[(entity, archetype or component batches), ...]``, built once per key.
 
     For the static part of a recording, the same for every trial of a scene: ``key`` must name
     everything ``build`` reads. :func:`log_static` of an item logs what
@@ -220,7 +266,7 @@ def static_items(key: Hashable, build: Callable[[], list[tuple[str, Any]]]) -> l
     """
     items = _STATIC.get(key)
     if items is None:
-        items = [(entity, components_of(batches_of(arch))) for entity, arch in build()]
+        items = [(entity, one_row(components_of(batches_of(arch)))) for entity, arch in build()]
         _STATIC[key] = items
         while len(_STATIC) > STATIC_KEPT:
             _STATIC.popitem(last=False)
@@ -308,10 +354,9 @@ def any_values(values: dict[str, Any]) -> list:
 
 
 def send_property(rec, name: str, batches: Iterable[Any] | dict) -> None:
-    """``rec.send_property(name, batches)`` (static, under ``/__properties/<name>``); ``batches`` may be
-    their ``{descriptor: arrow array}`` already (:func:`components_of`, :func:`static_items`)."""
+    """``rec.send_property(name, batches)`` (static, under ``/__properties/<name>``) as :func:`log_static`
+    sends a static log; ``batches`` may be their one-row columns already (:func:`static_items`)."""
     import rerun_bindings
 
-    comps = batches if isinstance(batches, dict) else components_of(batches)
-    rerun_bindings.log_arrow_msg(rerun_bindings.new_property_entity_path([name]), components=comps,
-                                 static_=True, recording=rec.to_native())
+    log_static(rec, rerun_bindings.new_property_entity_path([name]),
+               batches if isinstance(batches, dict) else one_row(components_of(batches)))

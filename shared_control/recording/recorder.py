@@ -5,7 +5,7 @@ Use: ``run_trial(scenario, recorder=TrialRecorder(path, RecordSettings()))``. Th
 the resolved parameters as recording properties are written) and :meth:`TrialRecorder.finish` after
 it (the last rows, the end-of-trial events, the metrics and the JSON record as properties, the file
 closed with its footer). In between the loop's once-per-simulated-second progress callback hands
-the recorder the finished rows; every ``RecordSettings.block_s`` simulated seconds (4 by default)
+the recorder the finished rows; every ``RecordSettings.block_s`` simulated seconds (8 by default)
 :meth:`TrialLoop.fill_rows` fills their derived signals and the recorder sends them in columns
 (one chunk per entity and block, built from numpy and handed to the stream's native layer,
 :mod:`~shared_control.recording.columns`; no Rerun call per tick) and hands them to Rerun's
@@ -320,7 +320,7 @@ class TrialRecorder:
     def _send_estimate(self, rec, A: dict, pr: np.ndarray, dt: float) -> None:
         import rerun as rr
 
-        from shared_control.recording.columns import column, columns, send
+        from shared_control.recording.columns import column, columns, send, timeline
         from shared_control.recording.scene import quat_xyzw
         from shared_control.recording.uncertainty import (
             axis_cone,
@@ -334,7 +334,7 @@ class TrialRecorder:
         if not ok.any():
             return
         r, H, C = pr[ok], H[ok], C[ok]
-        t = r * dt
+        t = timeline(r * dt)  # one time column for the three entities
         send(rec, "world/hole_est", t, columns(rr.Transform3D, translation=H[:, :3, 3], quaternion=quat_xyzw(H[:, :3, :3])))
         colors = precision_colors(precision_fraction(C, self.ctx.tolerance))
         probs, n = self.settings.probabilities, len(r)
