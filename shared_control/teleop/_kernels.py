@@ -125,7 +125,7 @@ def norm_scale(x, k, limit):  # pragma: no cover - compiled
 
 
 @njit(cache=True, inline="always")
-def _quantize(x, q):  # pragma: no cover - compiled
+def quantize(x, q):  # pragma: no cover - compiled
     """An encoder's reading of ``x``: rounded to the nearest multiple of ``q`` (unchanged if ``q`` is 0)."""
     return np.rint(x / q) * q if q > 0.0 else x
 
@@ -171,11 +171,9 @@ def _clip_workspace(m):  # pragma: no cover - compiled
 @njit(cache=True)
 def hand_rotation_error(h, R, phi):  # pragma: no cover - compiled
     """The hand's rotational spring error ``phi = log(R_anchor R^T)`` (3,) [rad] into ``phi`` when the hand
-    has a rotational stiffness (``h.k_rot > 0``: returns True); otherwise ``phi`` is left as it is, False."""
-    if h.k_rot <= 0.0:
-        return False
-    rotation_error(h.R, R, phi)
-    return True
+    has a rotational stiffness (``h.k_rot > 0``); otherwise ``phi`` is left as it is."""
+    if h.k_rot > 0.0:
+        rotation_error(h.R, R, phi)
 
 
 @njit(cache=True)
@@ -189,8 +187,7 @@ def master6_step(m, f_cmd, t_cmd):  # pragma: no cover - compiled
     """
     h, C, Cr = m.hand, m.lin, m.rot
     fs, ts = norm_scale(f_cmd, 0, m.max_force), norm_scale(t_cmd, 0, m.max_torque)
-    m.force_saturated = 1 if fs < 1.0 else 0
-    m.torque_saturated = 1 if ts < 1.0 else 0
+    m.force_saturated, m.torque_saturated = fs < 1.0, ts < 1.0
     for i in range(3):
         m.f[i] = f_cmd[i] * fs
         m.t[i] = t_cmd[i] * ts
@@ -198,7 +195,7 @@ def master6_step(m, f_cmd, t_cmd):  # pragma: no cover - compiled
         x0, v0 = m.p[i], m.v[i]
         m.p[i] = C[0] * x0 + C[1] * v0 + C[4] * u
         m.v[i] = C[2] * x0 + C[3] * v0 + C[5] * u
-    m.at_workspace_limit = 1 if _clip_workspace(m) else 0
+    m.at_workspace_limit = _clip_workspace(m)
     phi, d = np.zeros(3), np.empty(3)
     hand_rotation_error(h, m.R, phi)  # the hand's rotational spring sampled (0 without one), the damping exact
     for i in range(3):
@@ -215,11 +212,11 @@ def master6_step(m, f_cmd, t_cmd):  # pragma: no cover - compiled
         over = _stop(phi, m.w, i, 1, m.angle_limits[i]) or over
     if over:
         rotvec_exp_into(phi[0], phi[1], phi[2], Rn)
-    m.at_angle_limit = 1 if over else 0
+    m.at_angle_limit = over
     m.R[:, :] = Rn
     for i in range(3):  # encoders
-        m.p_meas[i] = _quantize(m.p[i], m.resolution_m)
-        phi[i] = _quantize(phi[i], m.resolution_rad)
+        m.p_meas[i] = quantize(m.p[i], m.resolution_m)
+        phi[i] = quantize(phi[i], m.resolution_rad)
     if m.resolution_rad > 0.0:
         rotvec_exp_into(phi[0], phi[1], phi[2], m.R_meas)
     else:
@@ -254,14 +251,7 @@ def joystick_record_step(j, force_command, h_force, h_anchor, h_stiffness, h_dam
     elif x < j.lo:
         x, v, at_limit = j.lo, (0.0 if 0.0 > v else v), True
     j.x, j.v, j.f, j.f_hand = x, v, f, h_force + h_stiffness * (h_anchor - x) - h_damping * v
-    j.saturated = 1 if saturated else 0
-    j.at_limit = 1 if at_limit else 0
-
-
-@njit(cache=True)
-def joystick_measured(j):  # pragma: no cover - compiled
-    """The encoder's reading [m]: the position rounded to ``j.encoder`` (unchanged if 0)."""
-    return _quantize(j.x, j.encoder)
+    j.saturated, j.at_limit = saturated, at_limit
 
 
 # ------------------------------------------------------------------------------------------ channel
@@ -313,13 +303,6 @@ def channel_transfer(c, vals, send_ticks, u, tick, value, held):  # pragma: no c
 
 
 # ------------------------------------------------------------------------------------------ passivity
-@njit(cache=True)
-def port_scale(e, power, budget):  # pragma: no cover - compiled
-    """Factor in [0, 1] for this tick's output given its power ``F . v`` and the budget (``EnergyPort.scale``):
-    :func:`port_scale_exact` with the work ``W(s) = F . v T s``."""
-    return port_scale_exact(e, power * e.tick, 0.0, budget)
-
-
 @njit(cache=True)
 def port_correct_work(e, work_true):  # pragma: no cover - compiled
     """Replace the last tick's predicted work by the exact one (``EnergyPort.correct_work``)."""
@@ -384,14 +367,11 @@ def slave6_step(e, p_r, R_r, f_s, t_s, budget):  # pragma: no cover - compiled
     ``budget - e.returned``, and with ``e.give`` it gives back what exceeds ``e.reserve`` at the end."""
     B = port_budget(e, budget)
     if e.started == 0.0:
-        e.p_u[:] = p_r
-        e.p_r[:] = p_r
-        e.R_u[:, :] = R_r
-        e.R_r[:, :] = R_r
+        e.p_u[:] = e.p_r[:] = p_r
+        e.R_u[:, :] = e.R_r[:, :] = R_r
         e.started = 1.0
-    dr = np.empty(3)
+    dp, dr = np.empty(3), np.empty(3)
     rotation_error(R_r, e.R_r, dr)  # the received rotation's increment, world frame
-    dp = np.empty(3)
     for i in range(3):
         dp[i] = p_r[i] - e.p_r[i]
     w = w_inc = _work(e, f_s, t_s, dp, dr, 1.0)
@@ -536,16 +516,3 @@ def map6_setpoint(a, p_m, R_m):  # pragma: no cover - compiled
     mat3_mul(a.R_tm, X, Y)
     mat3_mul(Y, a.R_tm.T, X)
     mat3_mul(X, a.R_t0, a.R_t)
-
-
-@njit(cache=True)
-def map6_wrench(a, f_task, t_task, f_out, t_out):  # pragma: no cover - compiled
-    """Scaled force and torque in the master frame, ``s R_tm^T w`` (zero while declutched)."""
-    if a.engaged <= 0.0:
-        f_out[:] = 0.0
-        t_out[:] = 0.0
-        return
-    mat3_vec(a.R_tm.T, f_task, f_out)
-    mat3_vec(a.R_tm.T, t_task, t_out)
-    f_out *= a.sf
-    t_out *= a.st

@@ -88,10 +88,12 @@ class Mapping6(RecordBlock):
         return self.rec["p_t"].copy(), self.rec["R_t"].copy()
 
     def wrench_to_master(self, force_task: Array, torque_task: Array) -> tuple[Array, Array]:
-        """Scaled force (3,) and torque (3,) to display on the master, in the master's base frame."""
-        f, t = np.empty(3), np.empty(3)
-        K.map6_wrench(self.rec, np.asarray(force_task, dtype=float), np.asarray(torque_task, dtype=float), f, t)
-        return f, t
+        """Scaled force (3,) and torque (3,) to display on the master, in the master's base frame:
+        ``s_f R_tm^T F_task``, ``s_t R_tm^T tau_task`` (zero while declutched)."""
+        if not self.engaged:
+            return np.zeros(3), np.zeros(3)
+        R_mt = self.rec["R_tm"].T
+        return self.force_scale * (R_mt @ force_task), self.torque_scale * (R_mt @ torque_task)
 
 
 class Mapping1:

@@ -129,7 +129,7 @@ class Joystick1Dof(RecordBlock):
     @property
     def position_measured(self) -> float:
         """Encoder reading [m]: the position rounded to ``encoder_m`` (unchanged if 0)."""
-        return float(K.joystick_measured(self.rec))
+        return float(K.quantize(self.rec["x"], self.rec["encoder"]))
 
     def hold(self, hand: Hand) -> None:
         """The exact step's coefficients for the hand's gains (recomputed only when they change)."""

@@ -159,9 +159,10 @@ class EnergyPort(RecordBlock):
         """Factor in [0, 1] for this tick's output (force or wrench) given the power it would deliver.
 
         ``power_W`` is ``F . v`` (any dimension), ``budget_in_J`` the energy the other side has put in.
-        The closed form of the series damper: ``F' = F budget / (P T)`` when ``P T`` exceeds it.
+        The closed form of the series damper: ``F' = F budget / (P T)`` when ``P T`` exceeds it (the exact
+        work's scale of :meth:`scale_exact` with ``W(s) = P T s``).
         """
-        return K.port_scale(self.rec, float(power_W), float(budget_in_J))
+        return K.port_scale_exact(self.rec, float(power_W) * float(self.rec["tick"]), 0.0, float(budget_in_J))
 
     def scale_exact(self, a: float, b: float, budget_in_J: float) -> float:
         """Factor in [0, 1] for this tick's output whose exact work over the tick is ``W(s) = a s + b s^2``
@@ -173,7 +174,7 @@ class EnergyPort(RecordBlock):
 
     def control(self, force: float, velocity: float, budget_in_J: float) -> float:
         """The force to apply this tick, given the energy the other side has put in (``budget_in_J``)."""
-        f = force * K.port_scale(self.rec, float(force * velocity), float(budget_in_J))
+        f = force * self.scale(force * velocity, budget_in_J)
         self.rec["last_f"] = f
         return f
 

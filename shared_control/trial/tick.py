@@ -372,7 +372,7 @@ def master_side6(k, st, held):  # pragma: no cover - compiled
             s = TK.port_scale_exact(st.port_m, a, bq, TK.port_budget(st.port_m, held[BACK_E]))
             TK.port_give_back(st.port_m, held[BACK_E])
         else:
-            s = TK.port_scale(st.port_m, np.sum(f * m.v + t * m.w), held[BACK_E])
+            s = TK.port_scale_exact(st.port_m, np.sum(f * m.v + t * m.w) * st.port_m.tick, 0.0, held[BACK_E])
         f *= s
         t *= s
     TK.master6_step(m, f, t)
@@ -526,7 +526,7 @@ def arch_feedback1(st, held):  # pragma: no cover - compiled
     ``s_p v z``; the wave going out ``u1 = z . u``."""
     j, a, sp, z = st.joystick, st.arch, st.c.sp, held[BACK_AXIS:BACK_AXIS + 3]
     F = np.empty(3)
-    xm = _along(z, sp * (TK.joystick_measured(j) - st.x0), st.T_start[:3, 3])
+    xm = _along(z, sp * (TK.quantize(j.x, j.encoder) - st.x0), st.T_start[:3, 3])
     AR.master_force(a, xm, _along(z, sp * j.v), held, BACK_F, BACK_XS, BACK_VS, BACK_WS, BACK_M, F)
     a.u1 = SK._dot3(z, a.u_m)
     return st.c.sf * SK._dot3(z, F)
@@ -592,7 +592,7 @@ def tick1(k, st1, op1, ring, fwd, bwd, vid, world, sens, rows):  # pragma: no co
         if k:  # the last tick's force over the displacement it made (none before tick 0)
             TK.port_correct_work(st.port_m, st.f_last * (j.x - st.x_last))
         st.x_last = j.x
-        f *= TK.port_scale(st.port_m, f * j.v, held[BACK_E])
+        f *= TK.port_scale_exact(st.port_m, f * j.v * st.port_m.tick, 0.0, held[BACK_E])
     TK.joystick_record_step(j, f, op.hand_f1, op.hand_a1, op.arm_k, op.arm_b)  # the operator's hand
     st.f_last = f
     r = j.f / (f_fb + f_g) if f_fb + f_g != 0.0 else 0.0
@@ -602,7 +602,7 @@ def tick1(k, st1, op1, ring, fwd, bwd, vid, world, sens, rows):  # pragma: no co
         r * f_g) * z, z
     row.f_hand[0], row.v_master[0], row.p_master[0], row.stiffness[:] = j.f_hand, j.v, j.x, P[0].k_cur
     flags |= end_flags(k, st, math.isfinite(j.x))
-    st.obs_x, st.obs_v, st.obs_f = TK.joystick_measured(j), j.v, j.f          # the operator's next view
+    st.obs_x, st.obs_v, st.obs_f = TK.quantize(j.x, j.encoder), j.v, j.f      # the operator's next view
     flags |= video(k + 1, st1, vid, world) | operator1(k + 1, st, op, ring)   # its screen, its step
     if st.fwd.ui > c.refill_at:
         return flags | F_OUT
