@@ -65,8 +65,7 @@ def take(g, T_wp, T_ph, C, valid, tol, psd_rtol, sym_rtol):  # pragma: no cover 
     depth = 0.0
     for i in range(3):
         depth += T[i, 2] * (T_wp[i, 3] - T[i, 3])
-    idx = np.flatnonzero(g.guided)
-    S = np.zeros((6, 6))
+    idx, S = np.flatnonzero(g.guided), g.S_tgt
     if g.mode == TAKE_PRECISION:
         status = covariance_status(C, psd_rtol, sym_rtol)
         if status:
@@ -74,15 +73,13 @@ def take(g, T_wp, T_ph, C, valid, tol, psd_rtol, sym_rtol):  # pragma: no cover 
         precision_scale_unchecked(C, depth, g.w, idx, S)
         S *= g.gain
     elif g.mode == TAKE_FIXED:
+        S[:, :] = 0.0
         for i in idx:
             S[i, i] = g.gain
     g.T_ref[:, :] = T
     g.has_ref = 1.0
     g.depth = depth
-    if g.mode == TAKE_OTHER:
-        return TAKE_TARGET_LEFT
-    g.S_tgt[:, :] = S
-    return 0
+    return TAKE_TARGET_LEFT if g.mode == TAKE_OTHER else 0
 
 
 @njit(cache=True)
@@ -166,27 +163,15 @@ def _rotate6(R, x, out):  # pragma: no cover - compiled
 
 @njit(cache=True)
 def covariance_status(C, psd_rtol, sym_rtol):  # pragma: no cover - compiled
-    """0 if ``C`` (6, 6) is a covariance as :func:`shared_control.checks.as_covariance` accepts it,
-    else 1 non-finite, 2 asymmetric beyond ``sym_rtol`` of the largest entry, 3 an eigenvalue below
-    ``-psd_rtol`` times it (no Cholesky factor of ``C + psd_rtol max|C| I``)."""
+    """0 if ``C`` (6, 6) is a covariance as :func:`shared_control.checks.as_covariance` accepts it (the
+    same tests), else 1 non-finite, 2 asymmetric beyond ``sym_rtol`` of the largest entry, 3 the smallest
+    eigenvalue of the symmetric part ``(C + C^T) / 2`` below ``-psd_rtol`` times it."""
     if not np.all(np.isfinite(C)):
         return 1
-    scale = max(np.abs(C).max(), 1e-300)
+    scale = max(np.abs(C).max(), np.finfo(np.float64).tiny)
     if np.abs(C - C.T).max() > sym_rtol * scale:
         return 2
-    # PSD: the smallest eigenvalue is >= -psd_rtol * scale iff C + psd_rtol * scale * I is positive
-    # definite, i.e. has a Cholesky factor L (lower, column by column)
-    M, L = 0.5 * (C + C.T), np.zeros((6, 6))
-    for j in range(6):
-        M[j, j] += psd_rtol * scale
-        for i in range(j, 6):
-            a = M[i, j]
-            for k in range(j):
-                a -= L[i, k] * L[j, k]
-            if i == j and a <= 0.0:
-                return 3
-            L[i, j] = np.sqrt(a) if i == j else a / L[j, j]
-    return 0
+    return 3 if np.linalg.eigvalsh(0.5 * (C + C.T))[0] < -psd_rtol * scale else 0
 
 
 @njit(cache=True)
@@ -199,20 +184,17 @@ def precision_scale_unchecked(C, depth, w, idx, S):  # pragma: no cover - compil
     ``depth`` s [m] (:func:`shared_control.guidance.gains.fixture_covariance`), evaluated in the
     eigenbasis ``Z_g = V diag(lambda) V^T`` as ``S = V diag(1 / (1 + max(lambda, 0))) V^T`` and
     written symmetric, so ``0 <= S <= I`` holds to round-off whatever the conditioning of ``Z_g``.
-    Returns 0.
     """
     # Z = W A C A^T W, A = I + s (e0 e4^T - e1 e3^T)
     M = 0.5 * (C + C.T)
-    for j in range(6):  # rows: M <- A M
-        M[0, j] += depth * M[4, j]
-        M[1, j] -= depth * M[3, j]
-    for i in range(6):  # columns: M <- M A^T
-        M[i, 0] += depth * M[i, 4]
-        M[i, 1] -= depth * M[i, 3]
+    M[0, :] += depth * M[4, :]  # rows: M <- A M
+    M[1, :] -= depth * M[3, :]
+    M[:, 0] += depth * M[:, 4]  # columns: M <- M A^T
+    M[:, 1] -= depth * M[:, 3]
     n, wg = idx.shape[0], w[idx]
     S[:, :] = 0.0
     if n == 0:
-        return 0
+        return
     lam, V = np.linalg.eigh(np.outer(wg, wg) * M[idx][:, idx])  # Z_g
     f = 1.0 / (1.0 + np.maximum(lam, 0.0))
     for a in range(n):
@@ -222,7 +204,6 @@ def precision_scale_unchecked(C, depth, w, idx, S):  # pragma: no cover - compil
                 acc += V[a, k] * f[k] * V[b, k]
             S[idx[a], idx[b]] = acc
             S[idx[b], idx[a]] = acc
-    return 0
 
 
 @njit(cache=True)
