@@ -97,15 +97,13 @@ def rotvec_exp_into(x, y, z, out):  # pragma: no cover - compiled
     else:
         t = math.sqrt(t2)
         a, b = math.sin(t) / t, (1.0 - math.cos(t)) / t2
-    out[0, 0] = 1.0 - b * (y * y + z * z)
-    out[0, 1] = -a * z + b * x * y
-    out[0, 2] = a * y + b * x * z
-    out[1, 0] = a * z + b * x * y
-    out[1, 1] = 1.0 - b * (x * x + z * z)
-    out[1, 2] = -a * x + b * y * z
-    out[2, 0] = -a * y + b * x * z
-    out[2, 1] = a * x + b * y * z
-    out[2, 2] = 1.0 - b * (x * x + y * y)
+    r = (x, y, z)
+    for i in range(3):  # I + a K + b K^2, K = hat(r): the diagonal, the pair (i, j) with j = i + 1 cyclic, (j, i)
+        j, k = (i + 1) % 3, (i + 2) % 3
+        out[i, i] = 1.0 - b * (r[j] * r[j] + r[k] * r[k])
+        c = b * r[min(i, j)] * r[max(i, j)]
+        out[i, j] = c - a * r[k]
+        out[j, i] = c + a * r[k]
 
 
 @njit(cache=True, inline="always")
@@ -287,12 +285,11 @@ def channel_pull(c, vals, send_ticks, tick, held):  # pragma: no cover - compile
     """Deliver what arrives at ``tick`` into ``held`` if it is newer than the sample held (``Channel.pull``)."""
     slot = tick % c.size
     s = send_ticks[slot]
-    if s >= 0:
-        if s > c.held_tick:
-            held[:] = vals[slot, :]
-            c.held_tick = s
-            c.delivered += 1
-        send_ticks[slot] = -1
+    if s > c.held_tick:  # held_tick >= -1, so never an empty slot (-1)
+        held[:] = vals[slot, :]
+        c.held_tick = s
+        c.delivered += 1
+    send_ticks[slot] = -1
 
 
 @njit(cache=True)
