@@ -374,7 +374,7 @@ def master_side6(k, st, op, held, row):  # pragma: no cover - compiled
             s = TK.port_scale_exact(st.port_m, a, bq, TK.port_budget(st.port_m, held[BACK_E]))
             TK.port_give_back(st.port_m, held[BACK_E])
         else:
-            s = TK.port_scale(st.port_m, np.sum(f * m.v + t * m.w), held[BACK_E])
+            s = TK.port_scale_exact(st.port_m, np.sum(f * m.v + t * m.w) * st.port_m.tick, 0.0, held[BACK_E])
         f *= s
         t *= s
     TK.master6_step(m, f, t)
@@ -422,7 +422,7 @@ def outgoing1(k, st, fwd, P):  # pragma: no cover - compiled
     twist ``[(s_p v_held) z, 0]``.
     """
     o, j = st.out, st.joystick
-    o[FWD1_X], o[FWD1_V], o[FWD1_E] = TK.joystick_measured(j), j.v, st.port_m.E_in
+    o[FWD1_X], o[FWD1_V], o[FWD1_E] = TK.quantize(j.x, j.encoder), j.v, st.port_m.E_in
     a = st.arch
     if a.kind != AR.PF:
         o[FWD1_U], o[FWD1_FH] = a.u1, j.f_hand / st.c.sf
@@ -459,7 +459,7 @@ def arch_feedback1(st, held):  # pragma: no cover - compiled
     ``s_p v z``; the wave going out ``u1 = z . u``."""
     j, a, sp, z = st.joystick, st.arch, st.c.sp, held[BACK_AXIS:BACK_AXIS + 3]
     F = np.empty(3)
-    xm = st.T_start[:3, 3] + sp * (TK.joystick_measured(j) - st.x0) * z
+    xm = st.T_start[:3, 3] + sp * (TK.quantize(j.x, j.encoder) - st.x0) * z
     AR.master_force(a, xm, sp * j.v * z, held, BACK_F, BACK_XS, BACK_VS, BACK_WS, BACK_M, F)
     a.u1 = SK._dot3(z, a.u_m)
     return st.c.sf * SK._dot3(z, F)
@@ -500,7 +500,7 @@ def joystick_side1(k, st, op, held, row, P):  # pragma: no cover - compiled
         if k:  # the last tick's force over the displacement it made (none before tick 0)
             TK.port_correct_work(st.port_m, st.f_last * (j.x - st.x_last))
         st.x_last = j.x
-        f *= TK.port_scale(st.port_m, f * j.v, held[BACK_E])
+        f *= TK.port_scale_exact(st.port_m, f * j.v * st.port_m.tick, 0.0, held[BACK_E])
     TK.joystick_record_step(j, f, op.hand_f1, op.hand_a1, op.arm_k, op.arm_b)  # the operator's hand
     st.f_last = f
     r = j.f / (f_fb + f_g) if f_fb + f_g != 0.0 else 0.0
@@ -557,7 +557,7 @@ def _loop(one):
             flags |= F_ACT
         elif one:
             j = st.joystick
-            OK.step1(op, ring, k + 1, TK.joystick_measured(j), j.f, st.obs_T, st.obs_seen > 0.5, st.obs_ins > 0.5)
+            OK.step1(op, ring, k + 1, TK.quantize(j.x, j.encoder), j.f, st.obs_T, st.obs_seen > 0.5, st.obs_ins > 0.5)
         else:
             m = st.master
             OK.step6(op, ring, k + 1, m.p_meas, m.R_meas, m.f, m.t, st.obs_T, st.obs_seen > 0.5, st.obs_ins > 0.5)
