@@ -80,10 +80,10 @@ def test_batched_kernels_equal_numpy(method: str, n_links: int) -> None:
 def test_single_chain_kernel_equals_numpy(method: str) -> None:
     Ts, Cs = random_chain(np.random.default_rng(9), 6)
     T_ref, S_ref = _reference(Ts, Cs, method)
-    T_k, S_k = _kernels.chain(Ts, Cs, method)
+    T_k, S_k = compound.compiled_chain(Ts, Cs, method)
     np.testing.assert_allclose(T_k, T_ref, atol=1e-12)
     np.testing.assert_allclose(S_k, S_ref, rtol=1e-11, atol=1e-13 * np.abs(S_ref).max())
-    T_p, S_p = _kernels.chain(Ts[:2], Cs[:2], method)
+    T_p, S_p = compound.compiled_chain(Ts[:2], Cs[:2], method)
     T_n, S_n = _reference(Ts[:2], Cs[:2], method)
     np.testing.assert_allclose(T_p, T_n, atol=1e-12)
     np.testing.assert_allclose(S_p, S_n, rtol=1e-11, atol=1e-13 * np.abs(S_n).max())

@@ -76,21 +76,21 @@ def run(n_batch: int = 100000, repeats: int = 7, seed: int = 1, calls: int = 200
     lat: dict[str, float] = {}
     thr: dict[str, float] = {}
     many = max(int(calls), 10)
-    lat["first_order numba"] = _best_per_call(lambda: _kernels.chain(T1, C1, "first_order"), many, repeats)
+    lat["first_order numba"] = _best_per_call(lambda: compound.compiled_chain(T1, C1, "first_order"), many, repeats)
     lat["first_order numpy"] = _best_per_call(lambda: compound.compound_chain_first_order(T1, C1), many // 4, repeats)
-    lat["fourth_order numba"] = _best_per_call(lambda: _kernels.chain(T1, C1, "fourth_order"), many, repeats)
+    lat["fourth_order numba"] = _best_per_call(lambda: compound.compiled_chain(T1, C1, "fourth_order"), many, repeats)
     poses = [UncertainPose(T1[k], C1[k]) for k in range(6)]
     lat["first_order compose_chain (validated UncertainPose)"] = _best_per_call(
         lambda: compound.compose_chain(poses), many // 10, repeats)
-    pair4 = _best_per_call(lambda: _kernels.chain(T1[:2], C1[:2], "fourth_order"), many, repeats)
+    pair4 = _best_per_call(lambda: compound.compiled_chain(T1[:2], C1[:2], "fourth_order"), many, repeats)
 
     m = min(n_batch, 20000)
     thr_cpu: dict[str, float] = {}
     for method in ("first_order", "fourth_order"):
-        t = _best_per_call(partial(_kernels.chain, Ts, Cs, method), 1, repeats)
+        t = _best_per_call(partial(compound.compiled_chain, Ts, Cs, method), 1, repeats)
         thr[f"{method} numba"] = n_batch / t
         # per CPU-second of this process: what one core does when the others' load takes it away
-        t = _best_per_call(partial(_kernels.chain, Ts, Cs, method), 1, repeats, time.process_time)
+        t = _best_per_call(partial(compound.compiled_chain, Ts, Cs, method), 1, repeats, time.process_time)
         thr_cpu[f"{method} numba"] = n_batch / t
     t = _best_per_call(partial(compound.compound_chain_first_order, Ts[:m], Cs[:m]), 1, max(2, repeats // 2))
     thr["first_order numpy"] = m / t
@@ -136,10 +136,10 @@ def run(n_batch: int = 100000, repeats: int = 7, seed: int = 1, calls: int = 200
                                  many // 4, repeats)
         Tg, Cg = pt_global()
         ref4 = UncertainPose.from_pytransform3d(Tg, Cg).cov
-        ours4 = _kernels.chain(T1, C1, "fourth_order")[1]
+        ours4 = compound.compiled_chain(T1, C1, "fourth_order")[1]
         _, Cl = pt_local()
         ref1 = Cl[np.ix_(_SWAP, _SWAP)]
-        ours1 = _kernels.chain(T1, C1, "first_order")[1]
+        ours1 = compound.compiled_chain(T1, C1, "first_order")[1]
         out["pytransform3d"] = {
             "fourth_order_compound_s": pt_pair,
             "fourth_order_compound_ratio_numba": pt_pair / pair4,

@@ -23,13 +23,13 @@ _MISSING, _STALE, _NOT_FOUND = 1, 2, 4
 
 
 @nb.njit(cache=True, nogil=True)
-def read_sources(state, max_age, now, ages, ages_out):  # pragma: no cover - compiled
+def read_sources(state, max_age, now, ages):  # pragma: no cover - compiled
     """The bookkeeping of one estimator tick over the sources' state rows ``state`` (L, STATE_WIDTH).
 
     Returns the flag bits: the event bits of every source (then cleared), ``MISSING`` when a source
     never had a valid pose, ``STALE`` when a source's age ``now - stamp`` exceeds ``max_age[k]``
     (-1: never stale), ``NOT_FOUND`` when a source with a pose reports not found. Writes each age to
-    ``ages_out`` (L,) int64 (-1 when missing) and, for the sources with a pose, to ``ages`` (L,) float.
+    ``ages`` (L,) int64 (-1 when missing).
     """
     bits = 0
     for k in range(state.shape[0]):
@@ -37,12 +37,10 @@ def read_sources(state, max_age, now, ages, ages_out):  # pragma: no cover - com
         state[k, EVENTS] = 0
         if state[k, STAMP] == NONE:
             bits |= _MISSING
-            ages_out[k] = -1
+            ages[k] = -1
             continue
-        age = now - state[k, STAMP]
-        ages_out[k] = age
-        ages[k] = age
-        if max_age[k] >= 0 and age > max_age[k]:
+        ages[k] = now - state[k, STAMP]
+        if max_age[k] >= 0 and ages[k] > max_age[k]:
             bits |= _STALE
         if state[k, NOT_FOUND] != 0:
             bits |= _NOT_FOUND
@@ -50,45 +48,28 @@ def read_sources(state, max_age, now, ages, ages_out):  # pragma: no cover - com
 
 
 @nb.njit(cache=True, nogil=True)
-def tick_chain(Ts, covs, state, max_age, ages, ages_out, growth, floor, first, now, block, row):  # pragma: no cover - compiled
-    """:func:`read_sources`, then, unless ``MISSING``, :func:`tick_first_order` into row ``row`` of
-    ``block`` (n, >= 88): T (16 values, row-major), covariance (36), precision (36); returns the flag bits."""
-    bits = read_sources(state, max_age, now, ages, ages_out)
-    if bits & _MISSING:
-        return bits
-    w = block[row]
-    tick_first_order(Ts, covs, ages, growth, floor, first, w[:16].reshape((4, 4)), w[16:52].reshape((6, 6)),
-                     w[52:88].reshape((6, 6)))
-    return bits
-
-
-@nb.njit(cache=True, nogil=True)
-def tick_chain_grown(Ts, covs, state, max_age, ages, ages_out, growth, floor, first, now, grow, var_t, var_r, block,
-                     row):  # pragma: no cover - compiled
-    """:func:`tick_chain` into row ``row`` of ``block`` (n, 160), then, with ``grow``, the output's
-    covariance grown by :func:`grown_into` (``var_t``, ``var_r``) and its precision into columns 88-123
-    and 124-159; returns the flag bits."""
-    bits = tick_chain(Ts, covs, state, max_age, ages, ages_out, growth, floor, first, now, block, row)
-    if grow and not bits & _MISSING:
+def tick_chain(Ts, covs, state, max_age, ages, growth, floor, first, now, grow, var_t, var_r, block,
+               row):  # pragma: no cover - compiled
+    """:func:`read_sources`, then, unless ``MISSING``, into row ``row`` of ``block`` (n, 160): the first-order
+    compound of links ``first..L-1`` of Ts (L, 4, 4), covs (L, 6, 6) grown by ``ages[k] * growth[k]``
+    (its mean T, 16 values row-major, then its covariance in the object frame, 36) and its precision
+    ``(S + floor)^-1`` (:func:`precision_into`, 36); with ``grow``, the covariance grown by
+    :func:`grown_into` (``var_t``, ``var_r``) and its precision into columns 88-123 and 124-159.
+    Returns the flag bits."""
+    bits = read_sources(state, max_age, now, ages)
+    if not bits & _MISSING:
+        G = np.empty(covs.shape)
+        for k in range(first, Ts.shape[0]):
+            for i in range(6):
+                for j in range(6):
+                    G[k, i, j] = covs[k, i, j] + ages[k] * growth[k, i, j]
         w = block[row]
-        grown_into(w[16:52].reshape((6, 6)), var_t, var_r, floor, w[88:124].reshape((6, 6)), w[124:].reshape((6, 6)))
+        S = w[16:52].reshape((6, 6))
+        first_order_into(Ts, G, first, w[:16].reshape((4, 4)), S)
+        precision_into(S, floor, w[52:88].reshape((6, 6)))
+        if grow:
+            grown_into(S, var_t, var_r, floor, w[88:124].reshape((6, 6)), w[124:].reshape((6, 6)))
     return bits
-
-
-@nb.njit(cache=True, nogil=True)
-def tick_first_order(Ts, covs, ages, growth, floor, first, T_out, S_out, P_out):  # pragma: no cover - compiled
-    """Links ``first..L-1`` of Ts (L, 4, 4), covs (L, 6, 6) grown by ``ages[k] * growth[k]``.
-
-    Writes the chain's mean to T_out (4, 4), its first-order covariance (object frame) to S_out
-    (6, 6) and ``(S + floor)^-1`` (symmetrised) to P_out (6, 6).
-    """
-    G = np.empty(covs.shape)
-    for k in range(first, Ts.shape[0]):
-        for i in range(6):
-            for j in range(6):
-                G[k, i, j] = covs[k, i, j] + ages[k] * growth[k, i, j]
-    first_order_into(Ts, G, first, T_out, S_out)
-    precision_into(S_out, floor, P_out)
 
 
 @nb.njit(cache=True, nogil=True)
@@ -104,10 +85,5 @@ def precision_into(S, floor, P_out):  # pragma: no cover - compiled
 def grown_into(S, var_t, var_r, floor, S_out, P_out):  # pragma: no cover - compiled
     """An output's covariance ``S`` (6, 6) grown by an isotropic allowance, ``S + diag(var_t I_3, var_r I_3)``
     ([m^2], [rad^2]), into ``S_out``, and its safeguarded precision (:func:`precision_into`) into ``P_out``."""
-    for i in range(6):
-        for j in range(6):
-            S_out[i, j] = S[i, j]
-    for i in range(3):
-        S_out[i, i] += var_t
-        S_out[3 + i, 3 + i] += var_r
+    S_out[:, :] = S + np.diag(np.array([var_t, var_t, var_t, var_r, var_r, var_r]))
     precision_into(S_out, floor, P_out)

@@ -261,7 +261,6 @@ class ChainEstimator:
         n = len(links)
         self._Ts = np.tile(np.eye(4), (n, 1, 1))
         self._covs = np.zeros((n, 6, 6))
-        self._ages = np.zeros(n)
         self._ages_i = np.zeros(n, dtype=np.int64)
         self._state = np.zeros((n, STATE_WIDTH), dtype=np.int64)  # the sources' state rows (views)
         self._src = [Source(lk.name, lk.parent, lk.child, self._Ts[k], self._covs[k], self._state[k])
@@ -278,15 +277,11 @@ class ChainEstimator:
 
         self._read = EK.read_sources
         self._grow = EK.grown_into
-        self._kernel = self._kernel_grown = None
+        self._kernel = None
         if backend == "numba" and method == "first_order":
-            self._kernel, self._kernel_grown = EK.tick_chain, EK.tick_chain_grown
-            self._kernel_args = (self._Ts, self._covs, self._state, self._max_age, self._ages, self._ages_i,
+            self._kernel = EK.tick_chain
+            self._kernel_args = (self._Ts, self._covs, self._state, self._max_age, self._ages_i,
                                  self._growth, self._floor, self.first)
-        elif backend == "numba":
-            from shared_control.uncertainty import _kernels
-
-            self._chain4 = _kernels.chain
 
     def publish(self, name: str, sample: Sample, now: int) -> Flag:
         """Deliver a sample to source ``name`` at tick ``now``."""
@@ -304,7 +299,7 @@ class ChainEstimator:
         """Compound the latest samples as of tick ``now`` (call on :meth:`due` ticks)."""
         i = self._next_row()
         if self._kernel is not None:  # the sources' bookkeeping and the compound in one compiled call
-            bits = self._kernel(*self._kernel_args, now, self._block, i)
+            bits = self._kernel(*self._kernel_args, now, False, 0.0, 0.0, self._block, i)
         else:
             bits = self._tick_numpy(now, i)
         return self._output(bits, now, i)
@@ -315,15 +310,15 @@ class ChainEstimator:
         both are 0 or the output has no pose.
 
         The numba first-order backend does both in one compiled call
-        (:func:`~shared_control.estimation._kernels.tick_chain_grown`), with the same arithmetic as
+        (:func:`~shared_control.estimation._kernels.tick_chain`), with the same arithmetic as
         :meth:`tick` then :meth:`grown`.
         """
         grow = var_t > 0.0 or var_r > 0.0
-        if self._kernel_grown is None:
+        if self._kernel is None:
             out = self.tick(now)
             return out, (self.grown(out, var_t, var_r) if grow else out)
         i = self._next_row()
-        bits = self._kernel_grown(*self._kernel_args, now, grow, float(var_t), float(var_r), self._block, i)
+        bits = self._kernel(*self._kernel_args, now, grow, float(var_t), float(var_r), self._block, i)
         out = self._output(bits, now, i)
         if not grow or bits & _MISSING:
             return out, out
@@ -341,16 +336,14 @@ class ChainEstimator:
 
     def _tick_numpy(self, now: int, i: int) -> int:
         """The tick of the numpy backend and of the fourth order into row ``i``; returns the flag bits."""
-        bits = self._read(self._state, self._max_age, now, self._ages, self._ages_i)
+        bits = self._read(self._state, self._max_age, now, self._ages_i)
         if not bits & _MISSING:
             f = self.first
-            grown = self._covs[f:] + self._ages[f:, None, None] * self._growth[f:]
+            grown = self._covs[f:] + self._ages_i[f:, None, None] * self._growth[f:]
             if self.method == "first_order":
                 T, cov = compound_chain_first_order(self._Ts[f:], grown)
                 cov = 0.5 * (cov + cov.T)
-            elif self.backend == "numba":
-                T, cov = self._chain4(self._Ts[f:], grown, "fourth_order")
-            else:
+            else:  # compiled, whatever the backend
                 T, cov = compound_chain_fourth_order(self._Ts[f:], grown)
             w = self._block[i]
             w[:16], w[16:52], w[52:88] = T.ravel(), cov.ravel(), self.precision(cov).ravel()

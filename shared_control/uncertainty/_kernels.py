@@ -15,9 +15,9 @@ M^T; M is skew, so each product is a cross product) followed by ``R^T Y_ij R`` o
 distinct 3x3 blocks (:func:`_transport`). Fourth order transports the same way, then adds Barfoot &
 Furgale's terms (see :func:`.compound.fourth_order_terms`) written out on 3x3 blocks.
 
-Arrays are not validated here: :func:`.compound.compound_chain` and
-:func:`.montecarlo.sample_chain` validate and then call these. Compiled with ``cache=True``;
-:func:`warm_up` compiles every signature once.
+Arrays are not validated here: :func:`.compound.compound_chain` and :func:`.montecarlo.sample_chain`
+validate and then call these (:func:`chains`, :func:`sample_products`). Compiled with
+``cache=True``; :func:`warm_up` compiles every signature once.
 """
 
 from __future__ import annotations
@@ -26,11 +26,9 @@ import math
 
 import numba as nb
 import numpy as np
-from numpy.typing import NDArray
 
+from shared_control.sim._kernels import _cross
 from shared_control.uncertainty.se3 import _SMALL as SMALL_ANGLE
-
-Array = NDArray[np.float64]
 
 _jit = nb.njit(cache=True, nogil=True)
 _inline = nb.njit(cache=True, nogil=True, inline="always")
@@ -70,13 +68,18 @@ def skew(v0, v1, v2):  # pragma: no cover - compiled
 
 
 @_inline
+def _last_row(out):  # pragma: no cover - compiled
+    """``out[3] = [0, 0, 0, 1]``, the last row of a rigid transform (4, 4)."""
+    out[3, 0], out[3, 1], out[3, 2], out[3, 3] = 0.0, 0.0, 0.0, 1.0
+
+
+@_inline
 def rigid_mul(A, B, out):  # pragma: no cover - compiled
     """``out = A @ B`` for rigid transforms (4, 4) (last rows ``[0, 0, 0, 1]``, not read); ``out`` must not alias."""
     mat3_mul(A, B, out)
     for i in range(3):
         out[i, 3] = A[i, 0] * B[0, 3] + A[i, 1] * B[1, 3] + A[i, 2] * B[2, 3] + A[i, 3]
-        out[3, i] = 0.0
-    out[3, 3] = 1.0
+    _last_row(out)
 
 
 @_jit
@@ -86,8 +89,7 @@ def rigid_inv(T, out):  # pragma: no cover - compiled
         for j in range(3):
             out[i, j] = T[j, i]
         out[i, 3] = -(T[0, i] * T[0, 3] + T[1, i] * T[1, 3] + T[2, i] * T[2, 3])
-        out[3, i] = 0.0
-    out[3, 3] = 1.0
+    _last_row(out)
 
 
 @_jit
@@ -97,8 +99,7 @@ def pose_into(p, R9, out):  # pragma: no cover - compiled
         for j in range(3):
             out[i, j] = R9[3 * i + j]
         out[i, 3] = p[i]
-        out[3, i] = 0.0
-    out[3, 3] = 1.0
+    _last_row(out)
 
 
 @_inline
@@ -129,171 +130,130 @@ def exp_into(xi, E):  # pragma: no cover - compiled
             E[i, j] = e + a * K[i][j] + b * K2[i][j]
             s += (e + b * K[i][j] + c * K2[i][j]) * xi[j]
         E[i, 3] = s
-        E[3, i] = 0.0
-    E[3, 3] = 1.0
+    _last_row(E)
 
 
 # ---------------------------------------------------------------------------------- first order
 @_inline
-def _rotate_block(S, Ts, k, bi, bj, t, Y, upper_only):  # pragma: no cover - compiled
-    """``Y_ij = R^T S_ij R`` for the 3x3 block at (bi, bj), R = Ts[k, :3, :3]; upper triangle only if asked."""
-    for i in range(3):
-        for j in range(3):
-            t[i, j] = S[bi + i, bj] * Ts[k, 0, j] + S[bi + i, bj + 1] * Ts[k, 1, j] + S[bi + i, bj + 2] * Ts[k, 2, j]
-    for i in range(3):
-        for j in range(i if upper_only else 0, 3):
-            Y[bi + i, bj + j] = Ts[k, 0, i] * t[0, j] + Ts[k, 1, i] * t[1, j] + Ts[k, 2, i] * t[2, j]
+def _copy(src, dst, n):  # pragma: no cover - compiled
+    """``dst = src`` for (n, n) arrays, element by element (n a constant: the loops unroll)."""
+    for i in range(n):
+        for j in range(n):
+            dst[i, j] = src[i, j]
 
 
 @_inline
-def _transport(S, Ts, k, Y, t):  # pragma: no cover - compiled
-    """The upper triangle of ``Y = Ad(T^-1) S Ad(T^-1)^T``, T = Ts[k], for symmetric S (overwritten by its shear).
+def _transport(S, Ts, k, Y):  # pragma: no cover - compiled
+    """The upper triangle of ``Y = Ad(T^-1) S Ad(T^-1)^T``, T = Ts[k], for symmetric S (6, 6), which is
+    overwritten by its shear; Y (6, 6) scratch, its pr block (never read) holding ``S_ij R`` meanwhile.
 
-    Written on flat indices (no array views) so that the 6x6 working matrix stays in L1 and LLVM
-    unrolls the fixed 3- and 6-trip loops.
+    Written on flat indices and fixed-size views, so that LLVM unrolls the fixed 3- and 6-trip loops.
     """
-    q0, q1, q2 = Ts[k, 0, 3], Ts[k, 1, 3], Ts[k, 2, 3]
-    # shear K S K^T, K = [[I, -skew(q)], [0, I]]: -skew(q) a = a x q
-    for c in range(6):
-        a0, a1, a2 = S[3, c], S[4, c], S[5, c]
-        S[0, c] += a1 * q2 - a2 * q1
-        S[1, c] += a2 * q0 - a0 * q2
-        S[2, c] += a0 * q1 - a1 * q0
+    q = Ts[k, :3, 3]
+    for c in range(6):  # shear K S K^T, K = [[I, -skew(q)], [0, I]]: -skew(q) a = a x q
+        d = _cross(S[3, c], S[4, c], S[5, c], q)
+        for m in range(3):
+            S[m, c] += d[m]
     for r in range(3):  # rows 3-5 would be the pr block, never read
-        a0, a1, a2 = S[r, 3], S[r, 4], S[r, 5]
-        S[r, 0] += a1 * q2 - a2 * q1
-        S[r, 1] += a2 * q0 - a0 * q2
-        S[r, 2] += a0 * q1 - a1 * q0
-    # rotate the three distinct blocks (rr, rp, pp)
-    _rotate_block(S, Ts, k, 0, 0, t, Y, True)
-    _rotate_block(S, Ts, k, 0, 3, t, Y, False)
-    _rotate_block(S, Ts, k, 3, 3, t, Y, True)
+        d = _cross(S[r, 3], S[r, 4], S[r, 5], q)
+        for m in range(3):
+            S[r, m] += d[m]
+    R, t = Ts[k, :3, :3], Y[3:, :3]  # Y_ij = R^T S_ij R on the distinct blocks, S_ij R meanwhile in t
+    mat3_mul(S[:3, :3], R, t)
+    mat3_mul(R.T, t, Y[:3, :3])
+    mat3_mul(S[:3, 3:], R, t)
+    mat3_mul(R.T, t, Y[:3, 3:])
+    mat3_mul(S[3:, 3:], R, t)
+    mat3_mul(R.T, t, Y[3:, 3:])
 
 
 # --------------------------------------------------------------------------------- fourth order
 @_inline
-def _op1(M, out):  # pragma: no cover - compiled
-    """``out = <<M>> = -tr(M) I + M`` (3, 3)."""
-    t = M[0, 0] + M[1, 1] + M[2, 2]
+def _tr(S, r, c):  # pragma: no cover - compiled
+    """The trace of the 3x3 block of S at (r, c)."""
+    return S[r, c] + S[r + 1, c + 1] + S[r + 2, c + 2]
+
+
+@_inline
+def _op2_add(S1, a0, a1, S2, b0, b1, out, r, c):  # pragma: no cover - compiled
+    """``out[r:r+3, c:c+3] += <<M, N>> = <<M>><<N>> + <<N M>>``, ``<<M>> = M - tr(M) I``, for the blocks
+    ``M = S1[a0:a0+3, a1:a1+3]``, ``N = S2[b0:b0+3, b1:b1+3]``; each product summed left to right."""
+    tm, tn, t = _tr(S1, a0, a1), _tr(S2, b0, b1), 0.0
     for i in range(3):
         for j in range(3):
-            out[i, j] = M[i, j]
-        out[i, i] -= t
+            mn, nm = 0.0, 0.0
+            for k in range(3):
+                mn += (S1[a0 + i, a1 + k] - (tm if i == k else 0.0)) * (S2[b0 + k, b1 + j] - (tn if k == j else 0.0))
+                nm += S2[b0 + i, b1 + k] * S1[a0 + k, a1 + j]
+            out[r + i, c + j] += mn + nm
+            t += nm if i == j else 0.0
+    for i in range(3):
+        out[r + i, c + i] -= t
+
+
+@_inline
+def _a_into(S, A):  # pragma: no cover - compiled
+    """``A = [[<<S_pp>>, <<S_rp + S_pr>>], [0, <<S_pp>>]]`` (6, 6) of a covariance S (6, 6)."""
+    td, te = _tr(S, 3, 3), _tr(S, 0, 3) + _tr(S, 3, 0)
+    for i in range(3):
+        for j in range(3):
+            A[i, j] = A[3 + i, 3 + j] = S[3 + i, 3 + j] - (td if i == j else 0.0)
+            A[i, 3 + j] = S[i, 3 + j] + S[3 + i, j] - (te if i == j else 0.0)
+            A[3 + i, j] = 0.0
 
 
 @_jit
-def _op2_add(M, N, out, w):  # pragma: no cover - compiled
-    """``out += <<M, N>> = <<M>><<N>> + <<N M>>``; ``w`` is (4, 3, 3) scratch."""
-    _op1(M, w[0])
-    _op1(N, w[1])
-    mat3_mul(w[0], w[1], w[2])
-    mat3_mul(N, M, w[3])
-    t = w[3, 0, 0] + w[3, 1, 1] + w[3, 2, 2]
-    for i in range(3):
-        for j in range(3):
-            out[i, j] += w[2, i, j] + w[3, i, j]
-        out[i, i] -= t
+def _fourth_terms(S, C, W):  # pragma: no cover - compiled
+    """The upper triangle of the terms ``(A1 S2 + S2 A1^T + A2 S1 + S1 A2^T)/12 + B/4`` into W[0], for
+    S1 = S (its upper triangle given, mirrored here) and S2 = C (Barfoot & Furgale 2014, sec. III;
+    :mod:`.compound`'s equations); all arrays C-contiguous, W (5, 6, 6) scratch.
 
-
-@_jit
-def _fourth_terms(S1, S2, out, w):  # pragma: no cover - compiled
-    """``out = S1 + S2 + (A1 S2 + S2 A1^T + A2 S1 + S1 A2^T)/12 + B/4`` (Barfoot & Furgale 2014, sec. III).
-
-    All arrays C-contiguous; ``w`` is (20, 3, 3) scratch.
+    The distinct blocks of B at (r, c) (offsets 0 for r, 3 for p) are sums over pairs of blocks,
+    ``<<S1[a0, a1], S2[b0, b1]>>`` over ``a0 + b0 = c + 3`` and ``a1 + b1 = r + 3``, p before r:
+    four pairs for B_rr, two for B_rp, one for B_pp.
     """
-    # the blocks in contiguous scratch, so every helper compiles for one layout only
-    a_rr, a_rp, a_pr, a_pp, b_rr, b_rp, b_pr, b_pp = w[12], w[13], w[14], w[15], w[16], w[17], w[18], w[19]
-    for i in range(3):
-        for j in range(3):
-            a_rr[i, j], a_rp[i, j], a_pr[i, j], a_pp[i, j] = S1[i, j], S1[i, 3 + j], S1[3 + i, j], S1[3 + i, 3 + j]
-            b_rr[i, j], b_rp[i, j], b_pr[i, j], b_pp[i, j] = S2[i, j], S2[i, 3 + j], S2[3 + i, j], S2[3 + i, 3 + j]
-    sc, B_rr, B_rp, B_pp = w[:4], w[4], w[5], w[6]
-    for i in range(3):
-        for j in range(3):
-            B_rr[i, j], B_rp[i, j], B_pp[i, j] = 0.0, 0.0, 0.0
-    _op2_add(a_pp, b_rr, B_rr, sc)
-    _op2_add(a_pr, b_rp, B_rr, sc)
-    _op2_add(a_rp, b_pr, B_rr, sc)
-    _op2_add(a_rr, b_pp, B_rr, sc)
-    _op2_add(a_pp, b_pr, B_rp, sc)
-    _op2_add(a_pr, b_pp, B_rp, sc)
-    _op2_add(a_pp, b_pp, B_pp, sc)
-    # A blocks: A = [[D, E], [0, D]]
-    D1, E1, D2, E2, sym = w[7], w[8], w[9], w[10], w[11]
-    _op1(a_pp, D1)
-    _op1(b_pp, D2)
-    for i in range(3):
-        for j in range(3):
-            sym[i, j] = a_rp[i, j] + a_pr[i, j]
-    _op1(sym, E1)
-    for i in range(3):
-        for j in range(3):
-            sym[i, j] = b_rp[i, j] + b_pr[i, j]
-    _op1(sym, E2)
-    # P = A1 S2 + A2 S1 (6x6), then out = S1 + S2 + (P + P^T)/12 + B/4
-    for i in range(6):
-        for j in range(6):
-            acc = 0.0
-            if i < 3:
-                for k in range(3):
-                    acc += D1[i, k] * S2[k, j] + E1[i, k] * S2[3 + k, j]
-                    acc += D2[i, k] * S1[k, j] + E2[i, k] * S1[3 + k, j]
-            else:
-                for k in range(3):
-                    acc += D1[i - 3, k] * S2[3 + k, j] + D2[i - 3, k] * S1[3 + k, j]
-            out[i, j] = acc
-    for i in range(6):
-        for j in range(i, 6):
-            v = S1[i, j] + S2[i, j] + (out[i, j] + out[j, i]) / 12.0
-            if i < 3 and j < 3:
-                v += B_rr[i, j] / 4.0
-            elif i < 3:
-                v += B_rp[i, j - 3] / 4.0
-            else:
-                v += B_pp[i - 3, j - 3] / 4.0
-            out[i, j] = v
     for i in range(6):
         for j in range(i):
-            out[i, j] = out[j, i]
+            S[i, j] = S[j, i]
+    P, Q, B, A1, A2 = W[0], W[1], W[2], W[3], W[4]
+    _a_into(S, A1)
+    _a_into(C, A2)
+    mat_mul(A1, C, P)
+    mat_mul(A2, S, Q)
+    B[:, :] = 0.0
+    for r, c in ((0, 0), (0, 3), (3, 3)):
+        for a0 in range(3, c - 1, -3):
+            for a1 in range(3, r - 1, -3):
+                _op2_add(S, a0, a1, C, c + 3 - a0, r + 3 - a1, B, r, c)
+    for i in range(6):
+        for j in range(i, 6):
+            P[i, j] = (P[i, j] + Q[i, j] + P[j, i] + Q[j, i]) / 12.0 + B[i, j] / 4.0
 
 
 # ------------------------------------------------------------------------------------- chains
 @_inline
-def _chain(Ts, covs, first, fourth, T_out, S_out, S, Y, t, w, T, Tn):  # pragma: no cover - compiled
+def _chain(Ts, covs, first, fourth, T_out, S_out, W, Tw):  # pragma: no cover - compiled
     """Compound links ``first .. L-1`` of one chain Ts (L, 4, 4), covs (L, 6, 6) into T_out (4, 4),
-    S_out (6, 6) (the last link's child frame), first or (``fourth``) fourth order; S, Y (6, 6),
-    t (3, 3), T, Tn (4, 4), w (20, 3, 3) are scratch. The result is exactly symmetric.
+    S_out (6, 6) (the last link's child frame), first or (``fourth``) fourth order; W (6, 6, 6) (W[5]
+    only for the first order) and Tw (2, 4, 4) are scratch. The result is exactly symmetric.
 
     Inlined into its callers, it compiles with their flags: the batched kernel's ``fastmath`` lets
     it contract multiply-adds (round-off differs from numpy at the 1e-16 level; inputs are validated
     finite before they get here); :func:`first_order_into` keeps IEEE arithmetic.
     """
-    for i in range(4):
-        for j in range(4):
-            T[i, j] = Ts[first, i, j] if i < 3 else (1.0 if i == j else 0.0)
-    for i in range(6):
-        for j in range(6):
-            S[i, j] = covs[first, i, j]
+    T, Tn = Tw[0], Tw[1]
+    _copy(Ts[first], T, 4)
+    _copy(covs[first], S_out, 6)
     for k in range(first + 1, Ts.shape[0]):
-        _transport(S, Ts, k, Y, t)
-        if fourth:  # S = S1 + S2 + the fourth-order terms, S1 = Y (mirrored), S2 = C_k
-            for i in range(6):
-                for j in range(i):
-                    Y[i, j] = Y[j, i]
-            _fourth_terms(Y, covs[k], S, w)
-        else:  # S = Y + C_k from Y's upper triangle, mirrored
-            for i in range(6):
-                for j in range(i, 6):
-                    v = Y[i, j] + covs[k, i, j]
-                    S[i, j] = v
-                    S[j, i] = v
+        _transport(S_out, Ts, k, W[5])
+        if fourth:
+            _fourth_terms(W[5], covs[k], W)
+        for i in range(6):  # S <- Y + C_k (+ the fourth-order terms) from the upper triangle, mirrored
+            for j in range(i, 6):
+                S_out[i, j] = S_out[j, i] = W[5, i, j] + covs[k, i, j] + (W[0, i, j] if fourth else 0.0)
         rigid_mul(T, Ts[k], Tn)  # pose: T <- T T_k
         T, Tn = Tn, T
-    for i in range(6):
-        for j in range(6):
-            S_out[i, j] = S[i, j]
-            if i < 4 and j < 4:
-                T_out[i, j] = T[i, j]
+    _copy(T, T_out, 4)
 
 
 @nb.njit(cache=True, nogil=True)
@@ -304,48 +264,33 @@ def first_order_into(Ts, covs, first, T_out, S_out):  # pragma: no cover - compi
     tick); not validated here (:func:`.compound.compound_chain` validates). Without ``fastmath``, so
     that a caller in another module gets the same result whether it was compiled in the process or
     loaded from numba's cache."""
-    _chain(Ts, covs, first, False, T_out, S_out, np.empty((6, 6)), np.empty((6, 6)), np.empty((3, 3)),
-           np.empty((1, 3, 3)), np.empty((4, 4)), np.empty((4, 4)))
+    _chain(Ts, covs, first, False, T_out, S_out, np.empty((6, 6, 6)), np.empty((2, 4, 4)))
 
 
 @nb.njit(cache=True, nogil=True, fastmath=True)
-def _chains(Ts, covs, fourth, T_out, S_out):  # pragma: no cover - compiled
-    """N chains (N, L, 4, 4)/(N, L, 6, 6) into (N, 4, 4), (N, 6, 6); first or (``fourth``) fourth order."""
-    S, Y, t, w = np.empty((6, 6)), np.empty((6, 6)), np.empty((3, 3)), np.empty((20, 3, 3))
-    T, Tn = np.empty((4, 4)), np.empty((4, 4))
+def chains(Ts, covs, fourth, T_out, S_out):  # pragma: no cover - compiled
+    """N chains Ts (N, L, 4, 4), covs (N, L, 6, 6), C-contiguous, into T_out (N, 4, 4), S_out (N, 6, 6);
+    first or (``fourth``) fourth order (:func:`.compound.compiled_chain` calls it on any leading axes)."""
+    W, Tw = np.empty((6, 6, 6)), np.empty((2, 4, 4))
     for n in range(Ts.shape[0]):  # the method as a constant in each inlined copy: no branch in the loop
         if fourth:
-            _chain(Ts[n], covs[n], 0, True, T_out[n], S_out[n], S, Y, t, w, T, Tn)
+            _chain(Ts[n], covs[n], 0, True, T_out[n], S_out[n], W, Tw)
         else:
-            _chain(Ts[n], covs[n], 0, False, T_out[n], S_out[n], S, Y, t, w, T, Tn)
-
-
-def chain(Ts: Array, covs: Array, method: str = "first_order") -> tuple[Array, Array]:
-    """One chain, Ts (L, 4, 4), covs (L, 6, 6) -> (4, 4), (6, 6), or N chains, (N, L, ...) ->
-    (N, 4, 4), (N, 6, 6); ``method`` "first_order" or "fourth_order" (see :mod:`.compound`)."""
-    Ts = np.ascontiguousarray(Ts, dtype=np.float64)
-    covs = np.ascontiguousarray(covs, dtype=np.float64)
-    one = Ts.ndim == 3
-    if one:
-        Ts, covs = Ts[None], covs[None]
-    T_out, S_out = np.empty((Ts.shape[0], 4, 4)), np.empty((Ts.shape[0], 6, 6))
-    _chains(Ts, covs, method == "fourth_order", T_out, S_out)
-    return (T_out[0], S_out[0]) if one else (T_out, S_out)
+            _chain(Ts[n], covs[n], 0, False, T_out[n], S_out[n], W, Tw)
 
 
 # ----------------------------------------------------------------------------- Monte-Carlo
 @_jit
-def _sample_products(Ts, F, z, linear, X_out):  # pragma: no cover - compiled
-    """``X_out[i] = prod_k Ts[k] D(F[k] z[k, i])``, D = :func:`exp_into` or ``I + hat(.)``.
+def sample_products(Ts, F, z, linear, X):  # pragma: no cover - compiled
+    """``X[i] <- X[i] prod_k Ts[k] D(F[k] z[k, i])`` in place, D = :func:`exp_into` or (``linear``) ``I + hat(.)``.
 
-    Ts (L, 4, 4), F (L, 6, 6), z (L, n, 6) standard normals, X_out (n, 4, 4).
+    Ts (L, 4, 4), F (L, 6, 6), z (L, n, 6) standard normals, X (n, 4, 4) (the start poses, identities
+    for the chain's samples).
     """
-    xi, D, XT, I4 = np.empty(6), np.eye(4), np.empty((4, 4)), np.eye(4)
+    xi, D, XT = np.empty(6), np.eye(4), np.empty((4, 4))
     for i in range(z.shape[1]):
-        X = X_out[i]
-        X[:, :] = I4
         for k in range(Ts.shape[0]):
-            for r in range(6):
+            for r in range(6):  # xi = F_k z_k,i
                 acc = 0.0
                 for c in range(6):
                     acc += F[k, r, c] * z[k, i, c]
@@ -356,23 +301,12 @@ def _sample_products(Ts, F, z, linear, X_out):  # pragma: no cover - compiled
                 D[0, 3], D[1, 3], D[2, 3] = xi[0], xi[1], xi[2]
             else:
                 exp_into(xi, D)
-            rigid_mul(X, Ts[k], XT)
-            rigid_mul(XT, D, X)
-
-
-def sample_products(Ts: Array, F: Array, z: Array, method: str = "exp") -> Array:
-    """Final poses (n, 4, 4) of a sampled chain: Ts (L, 4, 4), factors F (L, 6, 6), z (L, n, 6)."""
-    X = np.empty((z.shape[1], 4, 4))
-    _sample_products(np.ascontiguousarray(Ts, dtype=np.float64), np.ascontiguousarray(F, dtype=np.float64),
-                     np.ascontiguousarray(z, dtype=np.float64), method == "linear", X)
-    return X
+            rigid_mul(X[i], Ts[k], XT)
+            rigid_mul(XT, D, X[i])
 
 
 def warm_up() -> None:
     """Compile (or load from the cache) every kernel signature once."""
-    Ts = np.tile(np.eye(4), (1, 2, 1, 1))
-    Cs = np.tile(np.eye(6), (1, 2, 1, 1))
-    for method in ("first_order", "fourth_order"):
-        chain(Ts, Cs, method)
-    for method in ("exp", "linear"):
-        sample_products(Ts[0], Cs[0], np.zeros((2, 1, 6)), method)
+    Ts, Cs = np.tile(np.eye(4), (1, 2, 1, 1)), np.tile(np.eye(6), (1, 2, 1, 1))
+    chains(Ts, Cs, True, np.empty((1, 4, 4)), np.empty((1, 6, 6)))
+    sample_products(Ts[0], Cs[0], np.zeros((2, 1, 6)), False, np.tile(np.eye(4), (1, 1, 1)))

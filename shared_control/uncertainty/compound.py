@@ -92,13 +92,18 @@ def compound_chain_first_order(Ts: Array, covs: Array) -> tuple[Array, Array]:
 
 
 # ----------------------------------------------------------------------------------- fourth order
-def _fourth_order(Ts: Array, covs: Array) -> tuple[Array, Array]:
-    """The compiled fourth-order chain (:func:`._kernels.chain`) over any leading axes: (..., L, 4, 4)."""
+def compiled_chain(Ts: Array, covs: Array, method: str = "fourth_order") -> tuple[Array, Array]:
+    """The compiled chain of either method (:func:`._kernels.chains`) over any leading axes: Ts
+    (..., L, 4, 4), covs (..., L, 6, 6) -> (..., 4, 4), (..., 6, 6). Not validated (a kernel;
+    :func:`compound_chain` validates)."""
     from shared_control.uncertainty import _kernels
 
-    lead = Ts.shape[:-3]
-    T, cov = _kernels.chain(Ts.reshape((-1,) + Ts.shape[-3:]), covs.reshape((-1,) + covs.shape[-3:]), "fourth_order")
-    return T.reshape(lead + (4, 4)), cov.reshape(lead + (6, 6))
+    lead, L = Ts.shape[:-3], Ts.shape[-3]
+    T, cov = np.empty(lead + (4, 4)), np.empty(lead + (6, 6))
+    _kernels.chains(np.ascontiguousarray(Ts, dtype=float).reshape(-1, L, 4, 4),
+                    np.ascontiguousarray(covs, dtype=float).reshape(-1, L, 6, 6), method == "fourth_order",
+                    T.reshape(-1, 4, 4), cov.reshape(-1, 6, 6))
+    return T, cov
 
 
 def fourth_order_terms(S1: Array, S2: Array) -> Array:
@@ -109,7 +114,7 @@ def fourth_order_terms(S1: Array, S2: Array) -> Array:
     """
     S1, S2 = np.broadcast_arrays(np.asarray(S1, dtype=float), np.asarray(S2, dtype=float))
     Ts = np.broadcast_to(np.eye(4), S1.shape[:-2] + (2, 4, 4))
-    return _fourth_order(Ts, np.stack([S1, S2], axis=-3))[1] - S1 - S2
+    return compiled_chain(Ts, np.stack([S1, S2], axis=-3))[1] - S1 - S2
 
 
 def compound_fourth_order(T1: Array, cov1: Array, T2: Array, cov2: Array) -> tuple[Array, Array]:
@@ -120,7 +125,7 @@ def compound_fourth_order(T1: Array, cov1: Array, T2: Array, cov2: Array) -> tup
     """
     T1, T2 = np.broadcast_arrays(np.asarray(T1, dtype=float), np.asarray(T2, dtype=float))
     cov1, cov2 = np.broadcast_arrays(np.asarray(cov1, dtype=float), np.asarray(cov2, dtype=float))
-    return _fourth_order(np.stack([T1, T2], axis=-3), np.stack([cov1, cov2], axis=-3))
+    return compiled_chain(np.stack([T1, T2], axis=-3), np.stack([cov1, cov2], axis=-3))
 
 
 def compound_chain_fourth_order(Ts: Array, covs: Array) -> tuple[Array, Array]:
@@ -129,7 +134,7 @@ def compound_chain_fourth_order(Ts: Array, covs: Array) -> tuple[Array, Array]:
     Shapes as :func:`compound_chain_first_order`: (L, ...) or (N, L, ...). The result is the
     covariance in the last link's child frame.
     """
-    return _fourth_order(np.asarray(Ts, dtype=float), np.asarray(covs, dtype=float))
+    return compiled_chain(np.asarray(Ts, dtype=float), np.asarray(covs, dtype=float))
 
 
 _PAIR = {"first_order": compound_first_order, "fourth_order": compound_fourth_order}
@@ -180,9 +185,7 @@ def compound_chain(
     if backend == "numpy":
         return CHAIN_METHODS[method](T_arr, C_arr)
     if backend == "numba":
-        from shared_control.uncertainty import _kernels
-
-        return _kernels.chain(T_arr, C_arr, method)
+        return compiled_chain(T_arr, C_arr, method)
     raise InputError(f"backend: unknown backend {backend!r}; allowed: 'numpy', 'numba'")
 
 

@@ -93,11 +93,12 @@ def sample_chain(
     T_arr, C_arr = check_chain(Ts, covs)
     F = error_factors(C_arr)
     z = rng.standard_normal((T_arr.shape[0], int(n), 6))
+    X = np.broadcast_to(np.eye(4), (int(n), 4, 4)).copy()
     if backend == "numba":
         from shared_control.uncertainty import _kernels
 
-        return _kernels.sample_products(T_arr, F, z, method)
-    X = np.broadcast_to(np.eye(4), (int(n), 4, 4)).copy()
+        _kernels.sample_products(np.ascontiguousarray(T_arr), np.ascontiguousarray(F), z, method == "linear", X)
+        return X
     for k in range(T_arr.shape[0]):
         xi = z[k] @ F[k].T
         D = se3.exp(xi) if method == "exp" else np.eye(4) + se3.hat(xi)
