@@ -18,6 +18,13 @@ Furgale's terms (see :func:`.compound.fourth_order_terms`) written out on 3x3 bl
 Arrays are not validated here: :func:`.compound.compound_chain` and :func:`.montecarlo.sample_chain`
 validate and then call these (:func:`chains`, :func:`sample_products`). Compiled with
 ``cache=True``; :func:`warm_up` compiles every signature once.
+
+**Flags.** numba compiles a kernel that does not state ``fastmath`` with the flags of the caller
+being compiled when it is first needed, and then reuses that machine code for every later caller
+in the process and saves it to the cache. So every kernel here that is not inlined states
+``fastmath=False`` (``_jit``): a callee shared by the batched :func:`chains` (``fastmath``) and the
+per-tick callers (IEEE) keeps IEEE arithmetic whoever compiles it first. Inlined callees
+(``_inline``) become part of each caller and take its flags, as intended.
 """
 
 from __future__ import annotations
@@ -30,7 +37,7 @@ import numpy as np
 from shared_control.sim._kernels import _cross
 from shared_control.uncertainty.se3 import _SMALL as SMALL_ANGLE
 
-_jit = nb.njit(cache=True, nogil=True)
+_jit = nb.njit(cache=True, nogil=True, fastmath=False)
 _inline = nb.njit(cache=True, nogil=True, inline="always")
 
 
@@ -256,7 +263,7 @@ def _chain(Ts, covs, first, fourth, T_out, S_out, W, Tw):  # pragma: no cover - 
     _copy(T, T_out, 4)
 
 
-@nb.njit(cache=True, nogil=True)
+@_jit
 def first_order_into(Ts, covs, first, T_out, S_out):  # pragma: no cover - compiled
     """First-order compound ``T = Ts[first] ... Ts[L-1]``, ``S <- Ad(T_k^-1) S Ad(T_k^-1)^T + C_k``
     (thesis eq. 3.20-3.22), of one chain Ts (L, 4, 4), covs (L, 6, 6), into T_out (4, 4) and S_out
