@@ -110,11 +110,12 @@ def test_monte_carlo_kernel_equals_numpy_with_the_same_draws(method: str) -> Non
 
 
 def test_shared_callees_keep_their_own_flags_whoever_compiles_them_first(tmp_path) -> None:
-    """The batched chain kernel (fast-math) compiled first in a fresh process must not hand its flags
-    to the kernels it calls that are not inlined: those are shared with the per-tick callers, which
-    must get IEEE arithmetic whatever the process compiled before. Checked in a child process with
-    its own empty cache: every compiled kernel but the batched one is free of fast-math instructions,
-    and ``mat_mul`` then sums left to right bit for bit as plain IEEE doubles do."""
+    """The kernels that are not inlined are shared by the batched chains and the per-tick callers
+    (vision, guidance): whichever caller compiles them first in a process, they must keep IEEE
+    arithmetic, since numba hands an unstated flag down from the caller being compiled and reuses
+    that machine code for every later caller. Checked in a child process with its own empty cache
+    that compiles the batched kernel first: no compiled kernel of the module has fast-math
+    instructions, and ``mat_mul`` then sums left to right bit for bit as plain IEEE doubles do."""
     import os
     import subprocess
     import sys
@@ -124,16 +125,14 @@ def test_shared_callees_keep_their_own_flags_whoever_compiles_them_first(tmp_pat
         "from shared_control.uncertainty import _kernels as K\n"
         "Ts, Cs = np.tile(np.eye(4), (2, 3, 1, 1)), np.tile(np.eye(6), (2, 3, 1, 1))\n"
         "Ts[..., :3, 3] = np.arange(18.0).reshape(2, 3, 3) / 7.0\n"
-        "for fourth in (True, False):\n"
-        "    K.chains(Ts, Cs, fourth, np.empty((2, 4, 4)), np.empty((2, 6, 6)))\n"
-        "K.first_order_into(Ts[0], Cs[0], 0, np.empty((4, 4)), np.empty((6, 6)))\n"
+        "K.chains(Ts, Cs, True, np.empty((2, 4, 4)), np.empty((2, 6, 6)))\n"
         "rng = np.random.default_rng(5)\n"
         "A, B, out = rng.normal(size=(6, 6)), rng.normal(size=(6, 6)), np.empty((6, 6))\n"
         "K.mat_mul(A, B, out)\n"
         "ref = [[sum((A[i, k] * B[k, j] for k in range(1, 6)), A[i, 0] * B[0, j]) for j in range(6)]\n"
         "       for i in range(6)]\n"
         "fast = re.compile(r'= f(add|sub|mul|div) (fast|reassoc|contract|nnan|ninf|nsz|arcp|afn)')\n"
-        "for name in ('mat_mul', '_fourth_terms', 'first_order_into', 'chains'):\n"
+        "for name in ('mat_mul', '_fourth_terms', 'chains'):\n"
         "    d = getattr(K, name)\n"
         "    print(name, [bool(fast.search(d.inspect_llvm(s))) for s in d.overloads])\n"
         "print('mat_mul', 'ieee' if out.tobytes() == np.array(ref).tobytes() else 'differs')\n"
@@ -143,5 +142,4 @@ def test_shared_callees_keep_their_own_flags_whoever_compiles_them_first(tmp_pat
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     out = subprocess.run([sys.executable, "-c", code], env=env, cwd=root, capture_output=True, text=True,
                          check=True).stdout.split("\n")
-    assert out[:5] == ["mat_mul [False]", "_fourth_terms [False]", "first_order_into [False]", "chains [True]",
-                       "mat_mul ieee"]
+    assert out[:4] == ["mat_mul [False]", "_fourth_terms [False]", "chains [False]", "mat_mul ieee"]

@@ -2,8 +2,8 @@
 compound, safeguarded precision.
 
 The bookkeeping of :meth:`ChainEstimator.tick` over the sources' state rows (:mod:`.sources`), the
-first-order compound of :func:`shared_control.uncertainty._kernels.first_order_into` (the one
-compiled first-order compound; thesis eq. 3.20-3.22) and the precision of
+first-order compound of :func:`shared_control.uncertainty._kernels.chain_into` (the one
+compiled compound; thesis eq. 3.20-3.22) and the precision of
 :meth:`ChainEstimator.precision`, in one numba call so a tick costs a few microseconds and the same
 number of operations whatever the inputs. The result equals the numpy path's to round-off (relative
 1e-12 of the covariance's largest entry; tests/test_estimator.py). Compiled with ``cache=True`` on
@@ -16,7 +16,7 @@ import numba as nb
 import numpy as np
 
 from shared_control.estimation.sources import EVENTS, NONE, NOT_FOUND, STAMP
-from shared_control.uncertainty._kernels import first_order_into
+from shared_control.uncertainty._kernels import chain_into
 
 # Flag bits (sources.Flag), as plain ints for the compiled code
 _MISSING, _STALE, _NOT_FOUND = 1, 2, 4
@@ -65,7 +65,7 @@ def tick_chain(Ts, covs, state, max_age, ages, growth, floor, first, now, grow, 
                     G[k, i, j] = covs[k, i, j] + ages[k] * growth[k, i, j]
         w = block[row]
         S = w[16:52].reshape((6, 6))
-        first_order_into(Ts, G, first, w[:16].reshape((4, 4)), S)
+        chain_into(Ts, G, first, False, w[:16].reshape((4, 4)), S, np.empty((6, 6, 6)), np.empty((4, 4)))
         precision_into(S, floor, w[52:88].reshape((6, 6)))
         if grow:
             grown_into(S, var_t, var_r, floor, w[88:124].reshape((6, 6)), w[124:].reshape((6, 6)))

@@ -19,12 +19,13 @@ Arrays are not validated here: :func:`.compound.compound_chain` and :func:`.mont
 validate and then call these (:func:`chains`, :func:`sample_products`). Compiled with
 ``cache=True``; :func:`warm_up` compiles every signature once.
 
-**Flags.** numba compiles a kernel that does not state ``fastmath`` with the flags of the caller
-being compiled when it is first needed, and then reuses that machine code for every later caller
-in the process and saves it to the cache. So every kernel here that is not inlined states
-``fastmath=False`` (``_jit``): a callee shared by the batched :func:`chains` (``fastmath``) and the
-per-tick callers (IEEE) keeps IEEE arithmetic whoever compiles it first. Inlined callees
-(``_inline``) become part of each caller and take its flags, as intended.
+**Flags.** Every kernel here computes in IEEE arithmetic (no ``fastmath``), and every kernel that
+is not inlined states ``fastmath=False`` (``_jit``). numba compiles a kernel that does not state a
+flag with the flags of the caller being compiled when it is first needed, then reuses that machine
+code for every later caller in the process and saves it to the cache: a fast-math caller would
+hand its flags to a callee it shares with the per-tick kernels, and a trial's result would depend
+on what the process compiled before it. Inlined callees (``_inline``) become part of each caller
+and take its flags: inline them only into IEEE callers.
 """
 
 from __future__ import annotations
@@ -166,12 +167,9 @@ def _transport(S, Ts, k, Y):  # pragma: no cover - compiled
         for m in range(3):
             S[r, m] += d[m]
     R, t = Ts[k, :3, :3], Y[3:, :3]  # Y_ij = R^T S_ij R on the distinct blocks, S_ij R meanwhile in t
-    mat3_mul(S[:3, :3], R, t)
-    mat3_mul(R.T, t, Y[:3, :3])
-    mat3_mul(S[:3, 3:], R, t)
-    mat3_mul(R.T, t, Y[:3, 3:])
-    mat3_mul(S[3:, 3:], R, t)
-    mat3_mul(R.T, t, Y[3:, 3:])
+    for r, c in ((0, 0), (0, 3), (3, 3)):
+        mat3_mul(S[r:r + 3, c:c + 3], R, t)
+        mat3_mul(R.T, t, Y[r:r + 3, c:c + 3])
 
 
 # --------------------------------------------------------------------------------- fourth order
@@ -239,17 +237,18 @@ def _fourth_terms(S, C, W):  # pragma: no cover - compiled
 
 # ------------------------------------------------------------------------------------- chains
 @_inline
-def _chain(Ts, covs, first, fourth, T_out, S_out, W, Tw):  # pragma: no cover - compiled
+def chain_into(Ts, covs, first, fourth, T_out, S_out, W, Tw):  # pragma: no cover - compiled
     """Compound links ``first .. L-1`` of one chain Ts (L, 4, 4), covs (L, 6, 6) into T_out (4, 4),
     S_out (6, 6) (the last link's child frame), first or (``fourth``) fourth order; W (6, 6, 6) (W[5]
-    only for the first order) and Tw (2, 4, 4) are scratch. The result is exactly symmetric.
+    only for the first order) and Tw (4, 4) are scratch; T_out and S_out must not alias the inputs.
+    The result is exactly symmetric. First order: ``T = Ts[first] ... Ts[L-1]``,
+    ``S <- Ad(T_k^-1) S Ad(T_k^-1)^T + C_k`` (thesis eq. 3.20-3.22).
 
-    Inlined into its callers, it compiles with their flags: the batched kernel's ``fastmath`` lets
-    it contract multiply-adds (round-off differs from numpy at the 1e-16 level; inputs are validated
-    finite before they get here); :func:`first_order_into` keeps IEEE arithmetic.
+    The one compiled body of the compound, for :func:`chains` and compiled callers in other modules
+    (the estimator's tick); not validated here (:func:`.compound.compound_chain` validates). Inlined
+    into its callers, it compiles with their flags (IEEE: the module docstring's rule).
     """
-    T, Tn = Tw[0], Tw[1]
-    _copy(Ts[first], T, 4)
+    _copy(Ts[first], T_out, 4)
     _copy(covs[first], S_out, 6)
     for k in range(first + 1, Ts.shape[0]):
         _transport(S_out, Ts, k, W[5])
@@ -258,32 +257,17 @@ def _chain(Ts, covs, first, fourth, T_out, S_out, W, Tw):  # pragma: no cover - 
         for i in range(6):  # S <- Y + C_k (+ the fourth-order terms) from the upper triangle, mirrored
             for j in range(i, 6):
                 S_out[i, j] = S_out[j, i] = W[5, i, j] + covs[k, i, j] + (W[0, i, j] if fourth else 0.0)
-        rigid_mul(T, Ts[k], Tn)  # pose: T <- T T_k
-        T, Tn = Tn, T
-    _copy(T, T_out, 4)
+        rigid_mul(T_out, Ts[k], Tw)  # pose: T <- T T_k
+        _copy(Tw, T_out, 4)
 
 
 @_jit
-def first_order_into(Ts, covs, first, T_out, S_out):  # pragma: no cover - compiled
-    """First-order compound ``T = Ts[first] ... Ts[L-1]``, ``S <- Ad(T_k^-1) S Ad(T_k^-1)^T + C_k``
-    (thesis eq. 3.20-3.22), of one chain Ts (L, 4, 4), covs (L, 6, 6), into T_out (4, 4) and S_out
-    (6, 6), the covariance in the last link's child frame. For compiled callers (the estimator's
-    tick); not validated here (:func:`.compound.compound_chain` validates). Without ``fastmath``, so
-    that a caller in another module gets the same result whether it was compiled in the process or
-    loaded from numba's cache."""
-    _chain(Ts, covs, first, False, T_out, S_out, np.empty((6, 6, 6)), np.empty((2, 4, 4)))
-
-
-@nb.njit(cache=True, nogil=True, fastmath=True)
 def chains(Ts, covs, fourth, T_out, S_out):  # pragma: no cover - compiled
     """N chains Ts (N, L, 4, 4), covs (N, L, 6, 6), C-contiguous, into T_out (N, 4, 4), S_out (N, 6, 6);
     first or (``fourth``) fourth order (:func:`.compound.compiled_chain` calls it on any leading axes)."""
-    W, Tw = np.empty((6, 6, 6)), np.empty((2, 4, 4))
-    for n in range(Ts.shape[0]):  # the method as a constant in each inlined copy: no branch in the loop
-        if fourth:
-            _chain(Ts[n], covs[n], 0, True, T_out[n], S_out[n], W, Tw)
-        else:
-            _chain(Ts[n], covs[n], 0, False, T_out[n], S_out[n], W, Tw)
+    W, Tw = np.empty((6, 6, 6)), np.empty((4, 4))
+    for n in range(Ts.shape[0]):
+        chain_into(Ts[n], covs[n], 0, fourth, T_out[n], S_out[n], W, Tw)
 
 
 # ----------------------------------------------------------------------------- Monte-Carlo
