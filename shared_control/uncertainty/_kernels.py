@@ -272,26 +272,22 @@ def chains(Ts, covs, fourth, T_out, S_out):  # pragma: no cover - compiled
 
 # ----------------------------------------------------------------------------- Monte-Carlo
 @_jit
-def sample_products(Ts, F, z, linear, X):  # pragma: no cover - compiled
-    """``X[i] <- X[i] prod_k Ts[k] D(F[k] z[k, i])`` in place, D = :func:`exp_into` or (``linear``) ``I + hat(.)``.
+def sample_products(Ts, xi, linear, X):  # pragma: no cover - compiled
+    """``X[i] <- X[i] prod_k Ts[k] D(xi[k, i])`` in place, D = :func:`exp_into` or (``linear``) ``I + hat(.)``.
 
-    Ts (L, 4, 4), F (L, 6, 6), z (L, n, 6) standard normals, X (n, 4, 4) (the start poses, identities
-    for the chain's samples).
+    Ts (L, 4, 4), xi (L, n, 6) the perturbations ``[rho, phi]`` of each link in each sample (the
+    caller's ``F_k z_k,i``), X (n, 4, 4) (the start poses, identities for the chain's samples).
     """
-    xi, D, XT = np.empty(6), np.eye(4), np.empty((4, 4))
-    for i in range(z.shape[1]):
+    D, XT = np.eye(4), np.empty((4, 4))
+    for i in range(xi.shape[1]):
         for k in range(Ts.shape[0]):
-            for r in range(6):  # xi = F_k z_k,i
-                acc = 0.0
-                for c in range(6):
-                    acc += F[k, r, c] * z[k, i, c]
-                xi[r] = acc
-            if linear:  # I + hat(xi)
-                D[0, 1], D[0, 2], D[1, 2] = -xi[5], xi[4], -xi[3]
-                D[1, 0], D[2, 0], D[2, 1] = xi[5], -xi[4], xi[3]
-                D[0, 3], D[1, 3], D[2, 3] = xi[0], xi[1], xi[2]
+            x = xi[k, i]
+            if linear:  # I + hat(x)
+                D[0, 1], D[0, 2], D[1, 2] = -x[5], x[4], -x[3]
+                D[1, 0], D[2, 0], D[2, 1] = x[5], -x[4], x[3]
+                D[0, 3], D[1, 3], D[2, 3] = x[0], x[1], x[2]
             else:
-                exp_into(xi, D)
+                exp_into(x, D)
             rigid_mul(X[i], Ts[k], XT)
             rigid_mul(XT, D, X[i])
 
@@ -300,4 +296,4 @@ def warm_up() -> None:
     """Compile (or load from the cache) every kernel signature once."""
     Ts, Cs = np.tile(np.eye(4), (1, 2, 1, 1)), np.tile(np.eye(6), (1, 2, 1, 1))
     chains(Ts, Cs, True, np.empty((1, 4, 4)), np.empty((1, 6, 6)))
-    sample_products(Ts[0], Cs[0], np.zeros((2, 1, 6)), False, np.tile(np.eye(4), (1, 1, 1)))
+    sample_products(Ts[0], np.zeros((2, 1, 6)), False, np.tile(np.eye(4), (1, 1, 1)))

@@ -92,16 +92,15 @@ def sample_chain(
         raise InputError(f"backend: unknown backend {backend!r}; allowed: 'numpy', 'numba'")
     T_arr, C_arr = check_chain(Ts, covs)
     F = error_factors(C_arr)
-    z = rng.standard_normal((T_arr.shape[0], int(n), 6))
+    xi = rng.standard_normal((T_arr.shape[0], int(n), 6)) @ np.swapaxes(F, -1, -2)  # F_k z_k,i
     X = np.broadcast_to(np.eye(4), (int(n), 4, 4)).copy()
     if backend == "numba":
         from shared_control.uncertainty import _kernels
 
-        _kernels.sample_products(np.ascontiguousarray(T_arr), np.ascontiguousarray(F), z, method == "linear", X)
+        _kernels.sample_products(np.ascontiguousarray(T_arr), xi, method == "linear", X)
         return X
     for k in range(T_arr.shape[0]):
-        xi = z[k] @ F[k].T
-        D = se3.exp(xi) if method == "exp" else np.eye(4) + se3.hat(xi)
+        D = se3.exp(xi[k]) if method == "exp" else np.eye(4) + se3.hat(xi[k])
         X = X @ (T_arr[k] @ D)
     return X
 
