@@ -167,9 +167,12 @@ def _transport(S, Ts, k, Y):  # pragma: no cover - compiled
         for m in range(3):
             S[r, m] += d[m]
     R, t = Ts[k, :3, :3], Y[3:, :3]  # Y_ij = R^T S_ij R on the distinct blocks, S_ij R meanwhile in t
-    for r, c in ((0, 0), (0, 3), (3, 3)):
-        mat3_mul(S[r:r + 3, c:c + 3], R, t)
-        mat3_mul(R.T, t, Y[r:r + 3, c:c + 3])
+    mat3_mul(S[:3, :3], R, t)
+    mat3_mul(R.T, t, Y[:3, :3])
+    mat3_mul(S[:3, 3:], R, t)
+    mat3_mul(R.T, t, Y[:3, 3:])
+    mat3_mul(S[3:, 3:], R, t)
+    mat3_mul(R.T, t, Y[3:, 3:])
 
 
 # --------------------------------------------------------------------------------- fourth order
@@ -266,8 +269,11 @@ def chains(Ts, covs, fourth, T_out, S_out):  # pragma: no cover - compiled
     """N chains Ts (N, L, 4, 4), covs (N, L, 6, 6), C-contiguous, into T_out (N, 4, 4), S_out (N, 6, 6);
     first or (``fourth``) fourth order (:func:`.compound.compiled_chain` calls it on any leading axes)."""
     W, Tw = np.empty((6, 6, 6)), np.empty((4, 4))
-    for n in range(Ts.shape[0]):
-        chain_into(Ts[n], covs[n], 0, fourth, T_out[n], S_out[n], W, Tw)
+    for n in range(Ts.shape[0]):  # the method as a constant in each inlined copy: no branch in the loop
+        if fourth:
+            chain_into(Ts[n], covs[n], 0, True, T_out[n], S_out[n], W, Tw)
+        else:
+            chain_into(Ts[n], covs[n], 0, False, T_out[n], S_out[n], W, Tw)
 
 
 # ----------------------------------------------------------------------------- Monte-Carlo
