@@ -80,10 +80,10 @@ def test_batched_kernels_equal_numpy(method: str, n_links: int) -> None:
 def test_single_chain_kernel_equals_numpy(method: str) -> None:
     Ts, Cs = random_chain(np.random.default_rng(9), 6)
     T_ref, S_ref = _reference(Ts, Cs, method)
-    T_k, S_k = _kernels.chain(Ts, Cs, method)
+    T_k, S_k = compound.compiled_chain(Ts, Cs, method)
     np.testing.assert_allclose(T_k, T_ref, atol=1e-12)
     np.testing.assert_allclose(S_k, S_ref, rtol=1e-11, atol=1e-13 * np.abs(S_ref).max())
-    T_p, S_p = _kernels.chain(Ts[:2], Cs[:2], method)
+    T_p, S_p = compound.compiled_chain(Ts[:2], Cs[:2], method)
     T_n, S_n = _reference(Ts[:2], Cs[:2], method)
     np.testing.assert_allclose(T_p, T_n, atol=1e-12)
     np.testing.assert_allclose(S_p, S_n, rtol=1e-11, atol=1e-13 * np.abs(S_n).max())
@@ -107,3 +107,39 @@ def test_monte_carlo_kernel_equals_numpy_with_the_same_draws(method: str) -> Non
     a = montecarlo.sample_chain(Ts, Cs, 2000, np.random.default_rng(1), method, backend="numpy")
     b = montecarlo.sample_chain(Ts, Cs, 2000, np.random.default_rng(1), method, backend="numba")
     np.testing.assert_allclose(b, a, atol=1e-12 * max(1.0, float(np.abs(a).max())))
+
+
+def test_shared_callees_keep_their_own_flags_whoever_compiles_them_first(tmp_path) -> None:
+    """The kernels that are not inlined are shared by the batched chains and the per-tick callers
+    (vision, guidance): whichever caller compiles them first in a process, they must keep IEEE
+    arithmetic, since numba hands an unstated flag down from the caller being compiled and reuses
+    that machine code for every later caller. Checked in a child process with its own empty cache
+    that compiles the batched kernel first: no compiled kernel of the module has fast-math
+    instructions, and ``mat_mul`` then sums left to right bit for bit as plain IEEE doubles do."""
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "import re, numpy as np\n"
+        "from shared_control.uncertainty import _kernels as K\n"
+        "Ts, Cs = np.tile(np.eye(4), (2, 3, 1, 1)), np.tile(np.eye(6), (2, 3, 1, 1))\n"
+        "Ts[..., :3, 3] = np.arange(18.0).reshape(2, 3, 3) / 7.0\n"
+        "K.chains(Ts, Cs, True, np.empty((2, 4, 4)), np.empty((2, 6, 6)))\n"
+        "rng = np.random.default_rng(5)\n"
+        "A, B, out = rng.normal(size=(6, 6)), rng.normal(size=(6, 6)), np.empty((6, 6))\n"
+        "K.mat_mul(A, B, out)\n"
+        "ref = [[sum((A[i, k] * B[k, j] for k in range(1, 6)), A[i, 0] * B[0, j]) for j in range(6)]\n"
+        "       for i in range(6)]\n"
+        "fast = re.compile(r'= f(add|sub|mul|div) (fast|reassoc|contract|nnan|ninf|nsz|arcp|afn)')\n"
+        "for name in ('mat_mul', '_fourth_terms', 'chains'):\n"
+        "    d = getattr(K, name)\n"
+        "    print(name, [bool(fast.search(d.inspect_llvm(s))) for s in d.overloads])\n"
+        "print('mat_mul', 'ieee' if out.tobytes() == np.array(ref).tobytes() else 'differs')\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CACHE_DIR", "SHARED_CONTROL_NUMBA_DIGEST")}
+    env["NUMBA_CACHE_DIR"] = str(tmp_path / "numba")  # empty: every kernel compiles in the child
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    out = subprocess.run([sys.executable, "-c", code], env=env, cwd=root, capture_output=True, text=True,
+                         check=True).stdout.split("\n")
+    assert out[:4] == ["mat_mul [False]", "_fourth_terms [False]", "chains [False]", "mat_mul ieee"]
