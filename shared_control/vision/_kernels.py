@@ -65,24 +65,16 @@ def _keep_if_facing(q, nrm, ut, cam, sin_graze, spt, pts, k):  # pragma: no cove
     return k + 1
 
 
-@nb.njit(cache=True, nogil=True, inline="always")
-def _grid(T, geom, sp, corr_width):  # pragma: no cover - compiled
-    """The cell counts ``(n, nu, nz)`` of the grid of :func:`_facing_points` at the spacing
-    ``correlation_width * Px(z)``: the floor's n x n cells of ``[-(w + t), w + t]^2``, each wall's
-    nu x nz cells of ``[-w, w] x [c, H]``."""
+@nb.njit(cache=True, nogil=True)
+def _facing_points(T, geom, sp, corr_width, sin_graze):  # pragma: no cover - compiled
+    """The grid's facing points, in grid order (``HoleSurface.surface_grid``'s: the floor around the
+    opening, then the walls at x = +w, -w, y = +w, -w), as rows (q, a, c) (see :func:`_keep_if_facing`)
+    of a new (count, 5) array. The grid's spacing is ``correlation_width * Px(z)``: the floor's n x n
+    cells of ``[-(w + t), w + t]^2``, each wall's nu x nz cells of ``[-w, w] x [c, H]``."""
     w, t, Hd, c = geom[0], geom[1], geom[2], geom[3]
     s = corr_width * T[2, 3] * sp[0] / sp[1]
-    return _n_cells(-(w + t), w + t, s), _n_cells(-w, w, s), _n_cells(c, Hd, s)
-
-
-@nb.njit(cache=True, nogil=True)
-def _facing_points(T, geom, sp, corr_width, sin_graze, pts):  # pragma: no cover - compiled
-    """The grid's facing points, in grid order (``HoleSurface.surface_grid``'s: the floor around the
-    opening, then the walls at x = +w, -w, y = +w, -w), as rows (q, a, c) of ``pts`` (see
-    :func:`_keep_if_facing`); returns their count. ``pts`` needs a row for each grid point
-    (``n^2 + 4 nu nz`` of :func:`_grid`)."""
-    w, t, Hd, c = geom[0], geom[1], geom[2], geom[3]
-    n, nu, nz = _grid(T, geom, sp, corr_width)
+    n, nu, nz = _n_cells(-(w + t), w + t, s), _n_cells(-w, w, s), _n_cells(c, Hd, s)
+    pts = np.empty((n * n + 4 * nu * nz, 5))
     cam = -(T[0, :3] * T[0, 3] + T[1, :3] * T[1, 3] + T[2, :3] * T[2, 3])  # the camera in the object frame: -R^T p
     ut, spt = (T[2, 0], T[2, 1], T[2, 2], T[2, 3]), (sp[0], sp[1], sp[2], sp[3], sp[4], sp[5], sp[6])
     k = 0
@@ -101,7 +93,7 @@ def _facing_points(T, geom, sp, corr_width, sin_graze, pts):  # pragma: no cover
                     q = (sign * w, u, zz) if axis == 0 else (u, sign * w, zz)
                     nrm = (-sign, 0.0, 0.0) if axis == 0 else (0.0, -sign, 0.0)
                     k = _keep_if_facing(q, nrm, ut, cam, sin_graze, spt, pts, k)
-    return k
+    return pts[:k]
 
 
 @nb.njit(cache=True, nogil=True, inline="always")
@@ -137,9 +129,7 @@ def _ill_conditioned(H, Hi):  # pragma: no cover - compiled
         Hi[:, :] = np.linalg.inv(H)
     except Exception:  # singular: cond is inf
         return True
-    if math.sqrt(np.sum(H * H)) * math.sqrt(np.sum(Hi * Hi)) <= COND_SURELY_BELOW:
-        return False
-    return np.linalg.cond(H) > 1e12
+    return math.sqrt(np.sum(H * H)) * math.sqrt(np.sum(Hi * Hi)) > COND_SURELY_BELOW and np.linalg.cond(H) > 1e12
 
 
 @nb.njit(cache=True, nogil=True)
@@ -157,25 +147,20 @@ def hole_fit_covariance(T, geom, sp, corr_width, sin_graze, out):  # pragma: no 
     ``w = Q^T u = u x q``: ``H`` and ``M`` from a few sums over the points (:func:`_normal_matrix`),
     instead of two 6x6 products per point.
     """
-    n, nu, nz = _grid(T, geom, sp, corr_width)
-    pts = np.empty((n * n + 4 * nu * nz, 5))
-    count = _facing_points(T, geom, sp, corr_width, sin_graze, pts)
-    u = (T[2, 0], T[2, 1], T[2, 2])
+    pts = _facing_points(T, geom, sp, corr_width, sin_graze)
+    count, u = pts.shape[0], (T[2, 0], T[2, 1], T[2, 2])
     # the sums (g, g q) into the rows of s and g x x^T into the blocks of S2 for the weights g = (1, a, c)
     # and x = (q, q, w), w = u x q; row and block 3 stay zero
     s, S2, saq2 = np.zeros((4, 4)), np.zeros((4, 3, 3)), 0.0  # saq2 = sum a |q|^2
     for p in range(count):
         q, g = (pts[p, 0], pts[p, 1], pts[p, 2]), (1.0, pts[p, 3], pts[p, 4])
-        w = (u[1] * q[2] - u[2] * q[1], u[2] * q[0] - u[0] * q[2], u[0] * q[1] - u[1] * q[0])
+        x = (q, q, (u[1] * q[2] - u[2] * q[1], u[2] * q[0] - u[0] * q[2], u[0] * q[1] - u[1] * q[0]))
         for k in range(3):
             s[k, 0] += g[k]
             for i in range(3):
                 s[k, 1 + i] += g[k] * q[i]
-        for i in range(3):
-            for j in range(3):
-                S2[0, i, j] += q[i] * q[j]
-                S2[1, i, j] += g[1] * q[i] * q[j]
-                S2[2, i, j] += g[2] * w[i] * w[j]
+                for j in range(3):  # g = 1 for k = 0: the product (1 q_i) q_j is q_i q_j exactly
+                    S2[k, i, j] += g[k] * x[k][i] * x[k][j]
         saq2 += g[1] * (q[0] * q[0] + q[1] * q[1] + q[2] * q[2])
     H, M, Hi = np.empty((6, 6)), np.empty((6, 6)), np.empty((6, 6))
     _normal_matrix(s[0], s[3], S2[0, 0, 0] + S2[0, 1, 1] + S2[0, 2, 2], S2[0], S2[3], u, H)  # S = I
