@@ -140,6 +140,16 @@ def sym_eig6(A, V, w):  # pragma: no cover - compiled
         w[i] = A[i, i]
 
 
+@njit(cache=True, inline="always")
+def _eig_apply(V, w, x, t, out, half, d=None):  # pragma: no cover - compiled
+    """``out = V diag(w)^-p V^T x`` (6,) with ``p = 1/2`` when ``half``, else 1 (with ``d`` (6,), ``V^T diag(d) x``):
+    ``Lambda^1/2 x`` or ``Lambda x`` for ``Lambda^-1 = V diag(w) V^T``; ``t`` (6,) scratch."""
+    _mv(V.T, x, t, d)
+    for i in range(6):
+        t[i] /= np.sqrt(w[i]) if half else w[i]
+    _mv(V, t, out)
+
+
 @njit(cache=True)
 def _spd_inv6(A, out):  # pragma: no cover - compiled
     """``out = A^-1`` for the symmetric positive definite 6x6 ``A`` by Cholesky ``A = L L^T`` (``L``
@@ -233,8 +243,7 @@ def impedance_torque(jac, jminv, dof0, qpos, qvel, qpos0, bias, x, xmat, P, tau_
     rotation_log(m3, e[3:6])
     # velocity error with the setpoint twist fed forward
     _mv(J, qd, ev)
-    for r in range(6):
-        ev[r] = c0.v_d[r] - ev[r]
+    np.subtract(c0.v_d, ev, ev)
     # F = K e + D ev, K = blockdiag(Rd diag(k) Rd^T); both applied as Rd (diag (Rd^T v))
     use_fixed = c0.use_damping != 0
     le, lv, ka = m3[0], m3[1], m3[2]
@@ -252,33 +261,21 @@ def impedance_torque(jac, jminv, dof0, qpos, qvel, qpos0, bias, x, xmat, P, tau_
     if not use_fixed:
         # factorization design (Albu-Schaeffer, Ott, Frese & Hirzinger, ICRA 2003):
         # D = L Z S + S Z L, L = Lambda^1/2 = V diag(w^-1/2) V^T, S = K^1/2, Z = diag(zeta)
-        _mv(V.T, ev, t)  # L ev
-        for i in range(6):
-            t[i] /= np.sqrt(w[i])
-        _mv(V, t, lev)
-        _mv(V.T, sv, t, c0.zeta)  # L Z (S ev)
-        for i in range(6):
-            t[i] /= np.sqrt(w[i])
-        _mv(V, t, tmp)
-        for i in range(6):
-            F[i] += tmp[i]
+        _eig_apply(V, w, ev, t, lev, True)  # L ev
+        _eig_apply(V, w, sv, t, tmp, True, c0.zeta)  # L Z (S ev)
+        F += tmp
         for o in (0, 3):  # S Z (L ev)
             _mv(Rd.T, lev[o:o + 3], lv, c0.zeta[o:o + 3])
             for a in range(3):
                 lv[a] = np.sqrt(k[o + a]) * lv[a]
             _mv(Rd, lv, le)
-            for i in range(3):
-                F[o + i] += le[i]
+            F[o:o + 3] += le
     # tau = J^T F + (I - J^T Lambda J M^-1) tau0 + bias, tau0 = Kn (qn - q) - Dn qd
     for c in range(7):
         tau0[c] = c0.k_null[c] * (c0.q_null[c] - qpos[qpos0 + c]) - c0.d_null[c] * qd[c]
     _mv(A, tau0, y)
-    _mv(V.T, y, t)
-    for i in range(6):
-        t[i] /= w[i]
-    _mv(V, t, g)  # g = F - Lambda y
-    for i in range(6):
-        g[i] = F[i] - g[i]
+    _eig_apply(V, w, y, t, g, False)  # g = F - Lambda y
+    np.subtract(F, g, g)
     for c in range(7):
         s = tau0[c] + bias[dof0 + c]
         for r in range(6):
@@ -326,11 +323,8 @@ def support_to_wrench(f_s, t_s, R_s, p_s, weight, com, point, out):  # pragma: n
 def load_setpoint(T, twist, tol, P):  # pragma: no cover - compiled
     """Validate ``T`` (4, 4) and ``twist`` (6,) and write them into the controller's record ``P`` (1,)
     :data:`IMPEDANCE`; False (and ``P`` untouched) if invalid."""
-    if not is_rigid_transform(T, tol):
+    if not (is_rigid_transform(T, tol) and np.isfinite(twist).all()):
         return False
-    for i in range(6):
-        if not np.isfinite(twist[i]):
-            return False
     c = P[0]
     c.x_d[:] = T[:3, 3]
     c.R_d[:, :] = T[:3, :3]
@@ -359,8 +353,7 @@ def loop_signals(sd, site_xpos, site_xmat, xipos, cvel, subtree_com, P, Q, ft, c
     fl, tip, peg = int(Q[Q_FLANGE]), int(Q[Q_TIP]), int(Q[Q_PEG])
     support_to_wrench(sd[af:af + 3], sd[at:at + 3], site_xmat[fl], site_xpos[fl], Q[Q_WEIGHT:Q_WEIGHT + 3],
                       xipos[peg], site_xpos[tip], ft)
-    for i in range(6):
-        ft[i] = -ft[i]
+    np.negative(ft, ft)
     cmd[:] = P[0].wrench
     b, r = int(Q[Q_TIP_BODY]), int(Q[Q_ROOT])
     p = site_xpos[tip]
