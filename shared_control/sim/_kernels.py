@@ -235,7 +235,8 @@ def impedance_torque(jac, jminv, dof0, qpos, qvel, qpos0, bias, x, xmat, P, tau_
     rotation_log(m3, e[3:6])
     # velocity error with the setpoint twist fed forward
     _mv(J, qd, ev)
-    np.subtract(c0.v_d, ev, ev)
+    for r in range(6):
+        ev[r] = c0.v_d[r] - ev[r]
     # F = K e + D ev, K = blockdiag(Rd diag(k) Rd^T); both applied as Rd (diag (Rd^T v))
     use_fixed = c0.use_damping != 0
     le, lv, ka = m3[0], m3[1], m3[2]
@@ -255,19 +256,22 @@ def impedance_torque(jac, jminv, dof0, qpos, qvel, qpos0, bias, x, xmat, P, tau_
         # D = L Z S + S Z L, L = Lambda^1/2 = V diag(w^-1/2) V^T, S = K^1/2, Z = diag(zeta)
         _eig_apply(V, w, ev, t, lev, True)  # L ev
         _eig_apply(V, w, sv, t, tmp, True, c0.zeta)  # L Z (S ev)
-        F += tmp
+        for i in range(6):
+            F[i] += tmp[i]
         for o in (0, 3):  # S Z (L ev)
             _mv(Rd.T, lev[o:o + 3], lv, c0.zeta[o:o + 3])
             for a in range(3):
                 lv[a] = np.sqrt(k[o + a]) * lv[a]
             _mv(Rd, lv, le)
-            F[o:o + 3] += le
+            for i in range(3):
+                F[o + i] += le[i]
     # tau = J^T F + (I - J^T Lambda J M^-1) tau0 + bias, tau0 = Kn (qn - q) - Dn qd
     for c in range(7):
         tau0[c] = c0.k_null[c] * (c0.q_null[c] - qpos[qpos0 + c]) - c0.d_null[c] * qd[c]
     _mv(A, tau0, y)
     _eig_apply(V, w, y, t, g, False)  # g = F - Lambda y
-    np.subtract(F, g, g)
+    for i in range(6):
+        g[i] = F[i] - g[i]
     for c in range(7):
         s = tau0[c] + bias[dof0 + c]
         for r in range(6):
@@ -315,8 +319,11 @@ def support_to_wrench(f_s, t_s, R_s, p_s, weight, com, point, out):  # pragma: n
 def load_setpoint(T, twist, tol, P):  # pragma: no cover - compiled
     """Validate ``T`` (4, 4) and ``twist`` (6,) and write them into the controller's record ``P`` (1,)
     :data:`IMPEDANCE`; False (and ``P`` untouched) if invalid."""
-    if not (is_rigid_transform(T, tol) and np.isfinite(twist).all()):
+    if not is_rigid_transform(T, tol):
         return False
+    for i in range(6):
+        if not np.isfinite(twist[i]):
+            return False
     c = P[0]
     c.x_d[:] = T[:3, 3]
     c.R_d[:, :] = T[:3, :3]
@@ -345,7 +352,8 @@ def loop_signals(sd, site_xpos, site_xmat, xipos, cvel, subtree_com, P, Q, ft, c
     fl, tip, peg = int(Q[Q_FLANGE]), int(Q[Q_TIP]), int(Q[Q_PEG])
     support_to_wrench(sd[af:af + 3], sd[at:at + 3], site_xmat[fl], site_xpos[fl], Q[Q_WEIGHT:Q_WEIGHT + 3],
                       xipos[peg], site_xpos[tip], ft)
-    np.negative(ft, ft)
+    for i in range(6):
+        ft[i] = -ft[i]
     cmd[:] = P[0].wrench
     b, r = int(Q[Q_TIP_BODY]), int(Q[Q_ROOT])
     p = site_xpos[tip]
