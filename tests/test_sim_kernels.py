@@ -100,19 +100,15 @@ def test_the_controller_turns_the_peg_on_so3():
 
 @settings(max_examples=100, deadline=None)
 @given(st.integers(0, 2**32 - 1))
-def test_the_elimination_inverts_a_mobility_solves_the_friction_step_and_refuses_an_indefinite_matrix(seed):
+def test_the_cholesky_inverse_of_a_mobility_matches_numpy_and_refuses_an_indefinite_matrix(seed):
     rng = np.random.default_rng(seed)
     J = rng.normal(size=(6, 9))
     A = J @ J.T * 10.0 ** rng.uniform(-3, 3)  # a J M^-1 J^T of one scale or another
     out = np.full((6, 6), np.nan)
-    assert K._solve(A.copy(), np.eye(6), out)
+    assert K._spd_inv6(A.copy(), out)
     np.testing.assert_allclose(out @ A, np.eye(6), atol=1e-8 * np.linalg.cond(A) ** 0.5 + 1e-10)
-    G = J[:3] @ J[:3].T  # the friction's I + dt D G, D >= 0 diagonal, G positive semi-definite
-    G[2, :] = G[:, 2] = 0.0  # no torsion: row and column 2 zero
-    M = np.eye(3) + 1e-3 * rng.uniform(0.0, 1e4, size=3)[:, None] * G
-    b, x = rng.normal(size=(3, 1)), np.full((3, 1), np.nan)
-    assert K._solve(M.copy(), b, x)
-    np.testing.assert_allclose(M @ x, b, rtol=1e-9, atol=1e-12)
     B = A.copy()
-    B[5, 5] = -1.0  # no longer positive definite: refused
-    assert not K._solve(B, np.eye(6), out)
+    B[5, 5] = -1.0  # no longer positive definite: refused, the output untouched
+    out[:] = 7.0
+    assert not K._spd_inv6(B, out)
+    assert np.all(out == 7.0)

@@ -151,33 +151,41 @@ def _eig_apply(V, w, x, t, out, half, d=None):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def _solve(A, B, X):  # pragma: no cover - compiled
-    """``X = A^-1 B`` for ``A`` (n, n) and ``B``, ``X`` (n, m) by Gauss-Jordan elimination without pivoting
-    (``A`` overwritten); False (``X`` then meaningless) when a pivot is not positive.
-
-    The pivots are those of Gaussian elimination. For a symmetric ``A`` they are those of ``A = L D L^T``,
-    all positive exactly when ``A`` is positive definite, which needs no pivoting (Golub & Van Loan,
-    *Matrix Computations*, 4th ed., 4.2). The bristle friction's ``I + dt D G`` (``D`` diagonal >= 0,
-    ``G`` symmetric positive semi-definite) has positive pivots too: with ``D > 0`` it is
-    ``D^1/2 (I + dt D^1/2 G D^1/2) D^-1/2``, whose leading minors are those of the positive definite
-    middle factor; with ``D = 0`` it is ``I``.
-    """
-    n = A.shape[0]
-    X[:, :] = B
-    for j in range(n):
-        if A[j, j] <= 0.0:
-            return False
-        for i in range(n):
-            if i != j:  # row i -= (A_ij / A_jj) row j: column j cleared above and below the pivot
-                f = A[i, j] / A[j, j]
-                for k in range(j + 1, n):
-                    A[i, k] -= f * A[j, k]
-                for c in range(X.shape[1]):
-                    X[i, c] -= f * X[j, c]
-    for i in range(n):
-        for c in range(X.shape[1]):
-            X[i, c] /= A[i, i]
+def _spd_inv6(A, out):  # pragma: no cover - compiled
+    """``out = A^-1`` for the symmetric positive definite 6x6 ``A`` by Cholesky ``A = L L^T`` (``L``
+    overwrites ``A``'s lower triangle); False (``out`` untouched) if ``A`` is not positive definite."""
+    for j in range(6):  # column j of L: s = A_ij - sum_k<j L_ik L_jk; L_jj = sqrt(s), L_ij = s / L_jj (i > j)
+        for i in range(j, 6):
+            s = A[i, j]
+            for k in range(j):
+                s -= A[i, k] * A[j, k]
+            if i == j and s <= 0.0:
+                return False
+            A[i, j] = np.sqrt(s) if i == j else s / A[j, j]
+    for c in range(6):  # L y = e_c, then L^T x = y, in column c of out
+        for i in range(6):
+            s = 1.0 if i == c else 0.0
+            for k in range(i):
+                s -= A[i, k] * out[k, c]
+            out[i, c] = s / A[i, i]
+        for i in range(5, -1, -1):
+            s = out[i, c]
+            for k in range(i + 1, 6):
+                s -= A[k, i] * out[k, c]
+            out[i, c] = s / A[i, i]
     return True
+
+
+@njit(cache=True)
+def _solve3(A, b, x):  # pragma: no cover - compiled
+    """``x = A^-1 b`` for a 3x3 ``A`` (Cramer's rule; ``A = I + dt D G`` is well conditioned)."""
+    c00 = A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1]
+    c01 = A[1, 2] * A[2, 0] - A[1, 0] * A[2, 2]
+    c02 = A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0]
+    det = A[0, 0] * c00 + A[0, 1] * c01 + A[0, 2] * c02
+    x[0] = (b[0] * c00 + A[0, 1] * (A[1, 2] * b[2] - b[1] * A[2, 2]) + A[0, 2] * (b[1] * A[2, 1] - A[1, 1] * b[2])) / det
+    x[1] = (A[0, 0] * (b[1] * A[2, 2] - A[1, 2] * b[2]) + b[0] * c01 + A[0, 2] * (A[1, 0] * b[2] - b[1] * A[2, 0])) / det
+    x[2] = (A[0, 0] * (A[1, 1] * b[2] - b[1] * A[2, 1]) + A[0, 1] * (b[1] * A[2, 0] - A[1, 0] * b[2]) + b[0] * c02) / det
 
 
 @njit(cache=True)
@@ -615,13 +623,12 @@ def bristle_friction(frs, patches, slots, ncon, con_geom, con_pos, con_frame, co
         return
     act = act[:npatch]
     # constrained mobility of body a at ref: A6 = (Lambda + N^T R^-1 N)^-1, Lambda = (J M^-1 J^T)^-1
-    eye = np.eye(6)
     _mobility6(jminv, jac, H)
-    if not _solve(H, eye, fr.Lam):
+    if not _spd_inv6(H, fr.Lam):
         _mobility6(jminv, jac, H)
         for i in range(6):  # a singular chain: treat the lost directions as very heavy
             H[i, i] += 1e-9
-        _solve(H, eye, fr.Lam)
+        _spd_inv6(H, fr.Lam)
     v3 = np.empty((6, 3))  # scratch: Dg, rhs, x, then Mx (3, 3)
     Dg, rhs, x, Mx = v3[0], v3[1], v3[2], v3[3:]
     sweeps = 0
@@ -639,7 +646,7 @@ def bristle_friction(frs, patches, slots, ncon, con_geom, con_pos, con_frame, co
                     NQ[j] += ir * Wc[i, j]
                     for k in range(6):
                         H[j, k] += ir * Wc[i, j] * Wc[i, k]
-        _solve(H, eye, A6)
+        _spd_inv6(H, A6)
         # Y = A6 (W - W_applied): the twist change (per dt) of the forces under trial
         _mv(A6, fr.w_applied, Y)
         for r in range(6):
@@ -683,7 +690,7 @@ def bristle_friction(frs, patches, slots, ncon, con_geom, con_pos, con_frame, co
                             b -= dt * G[i, j] * F[j]
                             Mx[i, j] = (1.0 if i == j else 0.0) + dt * Dg[i] * G[i, j]
                         rhs[i] = -(k_b * Z[i] + Dg[i] * b)
-                    _solve(Mx, rhs.reshape((3, 1)), x.reshape((3, 1)))
+                    _solve3(Mx, rhs, x)
                     fm = np.sqrt(_dot3(x, x))
                     p.stick = 1 if fm <= fmax else 0
                     if fm > fmax:  # radial return onto the cone: the trial's direction, mu fn
