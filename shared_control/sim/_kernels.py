@@ -140,6 +140,16 @@ def sym_eig6(A, V, w):  # pragma: no cover - compiled
         w[i] = A[i, i]
 
 
+@njit(cache=True, inline="always")
+def _eig_apply(V, w, x, t, out, half, d=None):  # pragma: no cover - compiled
+    """``out = V diag(w)^-p V^T x`` (6,) with ``p = 1/2`` when ``half``, else 1 (with ``d`` (6,), ``V^T diag(d) x``):
+    ``Lambda^1/2 x`` or ``Lambda x`` for ``Lambda^-1 = V diag(w) V^T``; ``t`` (6,) scratch."""
+    _mv(V.T, x, t, d)
+    for i in range(6):
+        t[i] /= np.sqrt(w[i]) if half else w[i]
+    _mv(V, t, out)
+
+
 @njit(cache=True)
 def _spd_inv6(A, out):  # pragma: no cover - compiled
     """``out = A^-1`` for the symmetric positive definite 6x6 ``A`` by Cholesky ``A = L L^T`` (``L``
@@ -252,14 +262,8 @@ def impedance_torque(jac, jminv, dof0, qpos, qvel, qpos0, bias, x, xmat, P, tau_
     if not use_fixed:
         # factorization design (Albu-Schaeffer, Ott, Frese & Hirzinger, ICRA 2003):
         # D = L Z S + S Z L, L = Lambda^1/2 = V diag(w^-1/2) V^T, S = K^1/2, Z = diag(zeta)
-        _mv(V.T, ev, t)  # L ev
-        for i in range(6):
-            t[i] /= np.sqrt(w[i])
-        _mv(V, t, lev)
-        _mv(V.T, sv, t, c0.zeta)  # L Z (S ev)
-        for i in range(6):
-            t[i] /= np.sqrt(w[i])
-        _mv(V, t, tmp)
+        _eig_apply(V, w, ev, t, lev, True)  # L ev
+        _eig_apply(V, w, sv, t, tmp, True, c0.zeta)  # L Z (S ev)
         for i in range(6):
             F[i] += tmp[i]
         for o in (0, 3):  # S Z (L ev)
@@ -273,10 +277,7 @@ def impedance_torque(jac, jminv, dof0, qpos, qvel, qpos0, bias, x, xmat, P, tau_
     for c in range(7):
         tau0[c] = c0.k_null[c] * (c0.q_null[c] - qpos[qpos0 + c]) - c0.d_null[c] * qd[c]
     _mv(A, tau0, y)
-    _mv(V.T, y, t)
-    for i in range(6):
-        t[i] /= w[i]
-    _mv(V, t, g)  # g = F - Lambda y
+    _eig_apply(V, w, y, t, g, False)  # g = F - Lambda y
     for i in range(6):
         g[i] = F[i] - g[i]
     for c in range(7):
