@@ -230,19 +230,8 @@ def take(a: np.ndarray, rows: np.ndarray) -> np.ndarray:
     The trial's signals are fields of one structured row array, so each is a strided view; indexing
     such a view with an index array takes numpy's slow general path, a slice does not.
     """
-    global _LAST_ROWS
-    last = _LAST_ROWS
-    if last[0] is rows:  # a block takes many signals at the same rows: their slice is found once
-        sl = last[1]
-    else:
-        sl = _even_slice(rows)
-        _LAST_ROWS = (rows, sl)
+    sl = _even_slice(rows)
     return a[rows] if sl is None else a[sl].copy()
-
-
-#: The rows :func:`take` was last given and their slice (None: not evenly spaced); the array itself is
-#: kept, so ``is`` cannot match another array at the same address.
-_LAST_ROWS: tuple[Any, slice | None] = (None, None)
 
 
 def _even_slice(rows: np.ndarray) -> slice | None:
